@@ -1,0 +1,48 @@
+//! The engine's typed errors. The CLI adds context with anyhow; nothing here panics on bad input.
+
+use std::path::PathBuf;
+
+/// Everything that can go wrong in the engine itself (not inside a stage: see [`StageFailure`]).
+#[derive(Debug, thiserror::Error)]
+pub enum EngineError {
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: not a valid manifest: {message}")]
+    BadManifest { path: PathBuf, message: String },
+    #[error("parameters of {identity} cannot be serialised as JSON: {message}")]
+    BadParams { identity: String, message: String },
+    #[error("{identity}: input `{role}` refers to an instance that is not in the graph")]
+    UnknownInput { identity: String, role: String },
+    #[error("two instances are both called {identity}; identities must be unique within a graph")]
+    DuplicateIdentity { identity: String },
+    #[error("no instance matches `{query}`{hint}")]
+    NotFound { query: String, hint: String },
+    #[error("`{query}` is ambiguous: it matches {candidates}")]
+    Ambiguous { query: String, candidates: String },
+}
+
+impl EngineError {
+    pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        EngineError::Io { path: path.into(), source }
+    }
+}
+
+/// Why a stage's run failed: any error the stage returns, or a panic caught by the executor.
+pub type StageFailure = Box<dyn std::error::Error + Send + Sync + 'static>;
+
+pub type Result<T, E = EngineError> = std::result::Result<T, E>;
+
+/// Adds the path to an `io::Error`, the one context every file error needs.
+pub(crate) trait IoContext<T> {
+    fn at(self, path: impl Into<PathBuf>) -> Result<T>;
+}
+
+impl<T> IoContext<T> for std::io::Result<T> {
+    fn at(self, path: impl Into<PathBuf>) -> Result<T> {
+        self.map_err(|e| EngineError::io(path, e))
+    }
+}

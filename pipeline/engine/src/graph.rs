@@ -1,0 +1,170 @@
+//! The graph of stage instances that a profile expands into, and the key of each instance.
+
+use std::collections::{BTreeMap, HashMap};
+use std::sync::Arc;
+
+use serde::Serialize;
+use serde_json::Value;
+
+use crate::error::{EngineError, Result};
+use crate::hash::{Digest, FieldHasher, canonical_json};
+use crate::stage::{CodeVersion, Stage};
+
+/// Index of an instance in its [`Graph`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct NodeId(pub usize);
+
+/// What the application says about one instance before it is added to the graph.
+pub struct InstanceSpec {
+    pub stage: Arc<dyn Stage>,
+    /// What tells this instance apart from its siblings of the same stage, e.g. `s02` or
+    /// `alpha=0.3,s02,seed=1`. Empty for a stage with a single instance.
+    pub label: String,
+    pub params: Value,
+    /// Upstream instances by role; roles are sorted, so their order here does not matter.
+    pub inputs: Vec<(String, NodeId)>,
+    /// The seeds the instance's generators are derived from, recorded in its manifest.
+    pub seeds: BTreeMap<String, u64>,
+}
+
+/// Everything the key is made of. Kept beside the key so that `why` can say which part changed.
+#[derive(Clone, Debug, Serialize)]
+pub struct KeyParts {
+    pub stage: String,
+    pub code_version: CodeVersion,
+    pub params: Value,
+    /// Role -> (upstream identity, upstream key).
+    pub inputs: BTreeMap<String, (String, Digest)>,
+}
+
+impl KeyParts {
+    /// blake3 over the stage name, the code version, the canonical parameters and the keys of
+    /// the inputs. An upstream key stands for everything upstream, so a change anywhere above
+    /// an instance changes its key, and a change elsewhere does not.
+    pub fn key(&self) -> Digest {
+        let mut h = FieldHasher::new("make-paper instance key v1");
+        h.field(self.stage.as_bytes())
+            .field(self.code_version.source.as_bytes())
+            .field(&self.code_version.explicit.to_le_bytes())
+            .field(canonical_json(&self.params).as_bytes());
+        for (role, (_, key)) in &self.inputs {
+            h.field(role.as_bytes()).field(key.to_hex().as_bytes());
+        }
+        h.finish()
+    }
+}
+
+/// One instance in the graph, with its key computed.
+pub struct Node {
+    pub id: NodeId,
+    pub stage: Arc<dyn Stage>,
+    pub identity: String,
+    pub parts: KeyParts,
+    pub key: Digest,
+    pub inputs: BTreeMap<String, NodeId>,
+    pub seeds: BTreeMap<String, u64>,
+}
+
+/// A DAG of instances in insertion order, which is a topological order: an input must be added
+/// before the instances that read it.
+#[derive(Default)]
+pub struct Graph {
+    nodes: Vec<Node>,
+    by_identity: HashMap<String, NodeId>,
+}
+
+pub fn identity_of(stage: &str, label: &str) -> String {
+    if label.is_empty() { stage.to_string() } else { format!("{stage}[{label}]") }
+}
+
+impl Graph {
+    pub fn new() -> Graph {
+        Graph::default()
+    }
+
+    pub fn add(&mut self, spec: InstanceSpec) -> Result<NodeId> {
+        let identity = identity_of(spec.stage.name(), &spec.label);
+        if self.by_identity.contains_key(&identity) {
+            return Err(EngineError::DuplicateIdentity { identity });
+        }
+        let mut inputs = BTreeMap::new();
+        let mut input_parts = BTreeMap::new();
+        for (role, id) in spec.inputs {
+            let upstream = self
+                .nodes
+                .get(id.0)
+                .ok_or_else(|| EngineError::UnknownInput { identity: identity.clone(), role: role.clone() })?;
+            input_parts.insert(role.clone(), (upstream.identity.clone(), upstream.key));
+            inputs.insert(role, id);
+        }
+        let parts = KeyParts {
+            stage: spec.stage.name().to_string(),
+            code_version: spec.stage.code_version(),
+            params: spec.params,
+            inputs: input_parts,
+        };
+        let id = NodeId(self.nodes.len());
+        let key = parts.key();
+        self.by_identity.insert(identity.clone(), id);
+        self.nodes.push(Node { id, stage: spec.stage, identity, parts, key, inputs, seeds: spec.seeds });
+        Ok(id)
+    }
+
+    pub fn nodes(&self) -> &[Node] {
+        &self.nodes
+    }
+
+    pub fn node(&self, id: NodeId) -> &Node {
+        &self.nodes[id.0]
+    }
+
+    pub fn len(&self) -> usize {
+        self.nodes.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.nodes.is_empty()
+    }
+
+    pub fn by_identity(&self, identity: &str) -> Option<&Node> {
+        self.by_identity.get(identity).map(|id| &self.nodes[id.0])
+    }
+
+    /// Finds an instance by exact identity, by key prefix (at least 6 hex digits), or by stage
+    /// name when the stage has a single instance.
+    pub fn find(&self, query: &str) -> Result<&Node> {
+        if let Some(node) = self.by_identity(query) {
+            return Ok(node);
+        }
+        let mut matches: Vec<&Node> = if query.len() >= 6 && query.chars().all(|c| c.is_ascii_hexdigit()) {
+            self.nodes.iter().filter(|n| n.key.to_hex().starts_with(&query.to_ascii_lowercase())).collect()
+        } else {
+            self.nodes.iter().filter(|n| n.parts.stage == query).collect()
+        };
+        match matches.len() {
+            1 => Ok(matches.remove(0)),
+            0 => Err(EngineError::NotFound {
+                query: query.to_string(),
+                hint: format!(" in this profile (try `make-paper plan` to list its {} instances)", self.nodes.len()),
+            }),
+            _ => Err(EngineError::Ambiguous {
+                query: query.to_string(),
+                candidates: matches.iter().take(5).map(|n| n.identity.as_str()).collect::<Vec<_>>().join(", "),
+            }),
+        }
+    }
+
+    /// The instances that read `id`, directly or through others, in topological order.
+    pub fn downstream_of(&self, id: NodeId) -> Vec<NodeId> {
+        let mut reached = vec![false; self.nodes.len()];
+        reached[id.0] = true;
+        let mut out = Vec::new();
+        for node in &self.nodes[id.0 + 1..] {
+            if node.inputs.values().any(|i| reached[i.0]) {
+                reached[node.id.0] = true;
+                out.push(node.id);
+            }
+        }
+        out
+    }
+}

@@ -1,0 +1,24 @@
+//! The make-paper engine: content-hashed stage instances, an artifact store that never holds a
+//! half-written artifact, a planner that says why each instance runs, and executors.
+//!
+//! It knows nothing of EEG, decoders or robots: an application describes its stages with the
+//! [`Stage`] trait, expands its configuration into a [`Graph`] of instances, and hands that to
+//! [`plan()`] and [`run_local`].
+
+pub mod error;
+pub mod exec;
+pub mod graph;
+pub mod hash;
+pub mod manifest;
+pub mod plan;
+pub mod stage;
+pub mod store;
+
+pub use error::{EngineError, Result, StageFailure};
+pub use exec::{Outcome, RunOptions, RunReport, run_instance, run_local};
+pub use graph::{Graph, InstanceSpec, KeyParts, Node, NodeId, identity_of};
+pub use hash::{Digest, canonical_json, hash_file};
+pub use manifest::Manifest;
+pub use plan::{Change, Decision, PlanItem, compare, plan};
+pub use stage::{CodeVersion, InputArtifact, ProgressSink, RunContext, Stage};
+pub use store::{DEFAULT_STORE_DIR, Store};

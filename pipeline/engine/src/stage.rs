@@ -1,0 +1,133 @@
+//! What a stage is: a name, a code version and a run function that writes files into a staging
+//! directory. The engine never looks inside the files.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+use crate::error::StageFailure;
+use crate::hash::Digest;
+
+/// The version of a stage's code: a digest of its own sources, computed at build time (so an edit
+/// reruns it, and a cosmetic edit elsewhere does not), plus an explicit number for deliberate
+/// bumps (say, after a dependency upgrade that changes results).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CodeVersion {
+    /// Hex digest of the stage's source files, from the build script.
+    pub source: String,
+    /// Bumped by hand when results change for a reason the sources do not show.
+    pub explicit: u32,
+}
+
+impl CodeVersion {
+    pub fn new(source: &str, explicit: u32) -> CodeVersion {
+        CodeVersion { source: source.to_string(), explicit }
+    }
+}
+
+/// One kind of step in the pipeline (`preprocess`, `decoder`, ...). An instance of it is the stage
+/// plus parameters and inputs: see [`crate::graph::InstanceSpec`].
+pub trait Stage: Send + Sync {
+    /// Short and stable: it is part of every key and every identity (`preprocess[s02]`).
+    fn name(&self) -> &str;
+    fn code_version(&self) -> CodeVersion;
+    /// Writes the instance's outputs into `ctx.out_dir()`. Anything left there when it returns
+    /// `Ok` becomes the artifact; on `Err` (or a panic) nothing is kept but the log.
+    fn run(&self, ctx: &RunContext) -> Result<(), StageFailure>;
+}
+
+/// A committed upstream artifact, as a running stage sees it.
+#[derive(Clone, Debug)]
+pub struct InputArtifact {
+    pub identity: String,
+    pub key: Digest,
+    /// The directory holding the upstream instance's output files.
+    pub dir: PathBuf,
+}
+
+impl InputArtifact {
+    pub fn file(&self, name: &str) -> PathBuf {
+        self.dir.join(name)
+    }
+}
+
+/// Reports a running instance's progress to whoever draws it (a progress bar, or nothing).
+pub trait ProgressSink: Send + Sync {
+    fn set(&self, position: u64, length: u64);
+    fn message(&self, text: &str);
+}
+
+struct NoProgress;
+impl ProgressSink for NoProgress {
+    fn set(&self, _: u64, _: u64) {}
+    fn message(&self, _: &str) {}
+}
+
+/// Everything a stage's `run` may touch: its parameters, its inputs, where to write, and a log.
+pub struct RunContext<'a> {
+    pub(crate) identity: &'a str,
+    pub(crate) params: &'a Value,
+    pub(crate) inputs: BTreeMap<String, InputArtifact>,
+    pub(crate) out_dir: PathBuf,
+    pub(crate) log: Mutex<Option<File>>,
+    pub(crate) progress: &'a dyn ProgressSink,
+}
+
+impl<'a> RunContext<'a> {
+    /// A context outside any store, for unit tests of a stage and for `replay`-like tools.
+    pub fn detached(
+        identity: &'a str,
+        params: &'a Value,
+        inputs: BTreeMap<String, InputArtifact>,
+        out_dir: PathBuf,
+        log: Option<File>,
+    ) -> RunContext<'a> {
+        RunContext { identity, params, inputs, out_dir, log: Mutex::new(log), progress: &NoProgress }
+    }
+
+    pub fn identity(&self) -> &str {
+        self.identity
+    }
+
+    /// The instance's parameters as the stage's own typed struct.
+    pub fn params<T: DeserializeOwned>(&self) -> Result<T, StageFailure> {
+        serde_json::from_value(self.params.clone())
+            .map_err(|e| format!("{}: parameters do not match the stage: {e}", self.identity).into())
+    }
+
+    pub fn out_dir(&self) -> &Path {
+        &self.out_dir
+    }
+
+    pub fn input(&self, role: &str) -> Result<&InputArtifact, StageFailure> {
+        self.inputs.get(role).ok_or_else(|| format!("{}: no input called `{role}`", self.identity).into())
+    }
+
+    /// Inputs whose role starts with `prefix`, in role order (for example every `epochs/...`).
+    pub fn inputs_with_prefix<'s>(&'s self, prefix: &'s str) -> impl Iterator<Item = (&'s str, &'s InputArtifact)> + 's {
+        self.inputs.iter().filter(move |(role, _)| role.starts_with(prefix)).map(|(r, a)| (r.as_str(), a))
+    }
+
+    /// Appends a line to the instance's log (kept in the store beside its outputs).
+    pub fn log(&self, line: impl AsRef<str>) {
+        if let Ok(mut guard) = self.log.lock() {
+            if let Some(file) = guard.as_mut() {
+                let _ = writeln!(file, "{}", line.as_ref());
+            }
+        }
+    }
+
+    pub fn progress(&self, position: u64, length: u64) {
+        self.progress.set(position, length);
+    }
+
+    pub fn progress_message(&self, text: &str) {
+        self.progress.message(text);
+    }
+}

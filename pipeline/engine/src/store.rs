@@ -1,0 +1,351 @@
+//! The content-addressed artifact store: one directory per committed instance, named by its key.
+//!
+//! ```text
+//! STORE/objects/<key>/manifest.json   provenance (schemas/manifest.schema.json)
+//! STORE/objects/<key>/log.txt         the run's log
+//! STORE/objects/<key>/out/...         the outputs
+//! STORE/staging/<key>.<pid>.<n>/      an instance being written; renamed into objects/ when done
+//! STORE/failed/<key>/                 log.txt and error.txt of the last failed attempt
+//! STORE/locks/<key>.lock              held while an instance runs (flock: released on crash)
+//! STORE/locks/store.lock              shared by runs, exclusive for gc
+//! ```
+
+use std::collections::{BTreeMap, HashSet};
+use std::fs::{self, File, OpenOptions};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use serde::Serialize;
+
+use crate::error::{IoContext, Result};
+use crate::hash::{Digest, hash_file};
+use crate::manifest::{Manifest, OutputRecord};
+
+pub const DEFAULT_STORE_DIR: &str = ".make-paper";
+const MANIFEST: &str = "manifest.json";
+const LOG: &str = "log.txt";
+const OUT: &str = "out";
+
+static STAGING_COUNTER: AtomicU64 = AtomicU64::new(0);
+
+pub struct Store {
+    root: PathBuf,
+}
+
+/// An exclusive lock on one instance key, released when dropped (or when the process dies).
+pub struct InstanceLock {
+    _file: File,
+}
+
+/// A shared (runs) or exclusive (gc) lock on the whole store.
+pub struct StoreLock {
+    _file: File,
+}
+
+/// A directory being filled by a running instance, not yet visible in `objects/`.
+pub struct Staging {
+    pub dir: PathBuf,
+}
+
+impl Staging {
+    pub fn out_dir(&self) -> PathBuf {
+        self.dir.join(OUT)
+    }
+    pub fn log_path(&self) -> PathBuf {
+        self.dir.join(LOG)
+    }
+}
+
+/// One problem `verify` found.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct Corruption {
+    pub key: String,
+    pub identity: String,
+    pub path: String,
+    pub problem: String,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct GcEntry {
+    pub key: String,
+    pub identity: String,
+    pub bytes: u64,
+}
+
+impl Store {
+    /// Opens (creating if needed) a store rooted at `root`.
+    pub fn open(root: impl Into<PathBuf>) -> Result<Store> {
+        let root = root.into();
+        for sub in ["objects", "staging", "failed", "locks"] {
+            let dir = root.join(sub);
+            fs::create_dir_all(&dir).at(&dir)?;
+        }
+        Ok(Store { root })
+    }
+
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    pub fn instance_dir(&self, key: &Digest) -> PathBuf {
+        self.root.join("objects").join(key.to_hex())
+    }
+
+    pub fn out_dir(&self, key: &Digest) -> PathBuf {
+        self.instance_dir(key).join(OUT)
+    }
+
+    pub fn log_path(&self, key: &Digest) -> PathBuf {
+        self.instance_dir(key).join(LOG)
+    }
+
+    pub fn failed_dir(&self, key: &Digest) -> PathBuf {
+        self.root.join("failed").join(key.to_hex())
+    }
+
+    /// Committed means the rename happened: the manifest is the last thing written before it.
+    pub fn is_committed(&self, key: &Digest) -> bool {
+        self.instance_dir(key).join(MANIFEST).is_file()
+    }
+
+    pub fn manifest(&self, key: &Digest) -> Result<Manifest> {
+        Manifest::read(&self.instance_dir(key).join(MANIFEST))
+    }
+
+    /// The recorded failure of the last attempt at `key`, if it failed.
+    pub fn failure(&self, key: &Digest) -> Option<String> {
+        fs::read_to_string(self.failed_dir(key).join("error.txt")).ok()
+    }
+
+    fn lock_file(&self, name: &str) -> Result<File> {
+        let path = self.root.join("locks").join(name);
+        OpenOptions::new().create(true).truncate(false).write(true).open(&path).at(&path)
+    }
+
+    /// Blocks until no other process runs `key`.
+    pub fn lock_instance(&self, key: &Digest) -> Result<InstanceLock> {
+        let name = format!("{}.lock", key.to_hex());
+        let file = self.lock_file(&name)?;
+        file.lock().at(self.root.join("locks").join(&name))?;
+        Ok(InstanceLock { _file: file })
+    }
+
+    fn try_lock_instance(&self, key_hex: &str) -> Result<Option<InstanceLock>> {
+        let file = self.lock_file(&format!("{key_hex}.lock"))?;
+        Ok(file.try_lock().ok().map(|_| InstanceLock { _file: file }))
+    }
+
+    /// Runs hold the store shared; `gc` holds it exclusively, so it never deletes under a run.
+    pub fn lock_shared(&self) -> Result<StoreLock> {
+        let file = self.lock_file("store.lock")?;
+        file.lock_shared().at(self.root.join("locks/store.lock"))?;
+        Ok(StoreLock { _file: file })
+    }
+
+    pub fn lock_exclusive(&self) -> Result<StoreLock> {
+        let file = self.lock_file("store.lock")?;
+        file.lock().at(self.root.join("locks/store.lock"))?;
+        Ok(StoreLock { _file: file })
+    }
+
+    /// A fresh staging directory for `key`. Call with the instance lock held.
+    pub fn begin(&self, key: &Digest) -> Result<Staging> {
+        let n = STAGING_COUNTER.fetch_add(1, Ordering::Relaxed);
+        let dir = self.root.join("staging").join(format!("{}.{}.{n}", key.to_hex(), std::process::id()));
+        let out = dir.join(OUT);
+        fs::create_dir_all(&out).at(&out)?;
+        Ok(Staging { dir })
+    }
+
+    /// Removes staging directories left by runs that died (their instance lock is free).
+    /// Returns how many were removed.
+    pub fn clean_stale(&self) -> Result<usize> {
+        let staging = self.root.join("staging");
+        let mut removed = 0;
+        for entry in fs::read_dir(&staging).at(&staging)? {
+            let entry = entry.at(&staging)?;
+            let name = entry.file_name().to_string_lossy().to_string();
+            let key_hex = name.split('.').next().unwrap_or_default().to_string();
+            if let Some(_lock) = self.try_lock_instance(&key_hex)? {
+                fs::remove_dir_all(entry.path()).at(entry.path())?;
+                removed += 1;
+            }
+        }
+        Ok(removed)
+    }
+
+    /// Hashes everything the stage wrote, in path order.
+    pub fn hash_outputs(out_dir: &Path) -> Result<Vec<OutputRecord>> {
+        let mut files = Vec::new();
+        collect_files(out_dir, out_dir, &mut files)?;
+        files.sort();
+        files
+            .into_iter()
+            .map(|rel| {
+                let (blake3, size) = hash_file(&out_dir.join(&rel))?;
+                Ok(OutputRecord { path: rel, blake3, size })
+            })
+            .collect()
+    }
+
+    /// Writes the manifest into the staging directory and renames it into `objects/`.
+    /// If another process committed the same key meanwhile, ours is dropped: the key says the
+    /// two are the same artifact.
+    pub fn commit(&self, staging: Staging, manifest: &Manifest) -> Result<()> {
+        let manifest_path = staging.dir.join(MANIFEST);
+        fs::write(&manifest_path, manifest.to_json()).at(&manifest_path)?;
+        File::open(&manifest_path).and_then(|f| f.sync_all()).at(&manifest_path)?;
+        let target = self.instance_dir(&manifest.key);
+        if target.exists() {
+            fs::remove_dir_all(&staging.dir).at(&staging.dir)?;
+            return Ok(());
+        }
+        fs::rename(&staging.dir, &target).at(&target)?;
+        let _ = fs::remove_dir_all(self.failed_dir(&manifest.key));
+        Ok(())
+    }
+
+    /// Keeps the log and the error of a failed attempt, and drops its partial outputs.
+    pub fn record_failure(&self, staging: Staging, key: &Digest, error: &str) -> Result<PathBuf> {
+        let dir = self.failed_dir(key);
+        let _ = fs::remove_dir_all(&dir);
+        fs::create_dir_all(&dir).at(&dir)?;
+        let log = dir.join(LOG);
+        if staging.log_path().exists() {
+            fs::rename(staging.log_path(), &log).at(&log)?;
+        }
+        fs::write(dir.join("error.txt"), error).at(dir.join("error.txt"))?;
+        fs::remove_dir_all(&staging.dir).at(&staging.dir)?;
+        Ok(log)
+    }
+
+    /// Every committed instance's key, sorted.
+    pub fn keys(&self) -> Result<Vec<Digest>> {
+        let objects = self.root.join("objects");
+        let mut keys = Vec::new();
+        for entry in fs::read_dir(&objects).at(&objects)? {
+            let entry = entry.at(&objects)?;
+            if let Some(key) = Digest::from_hex(&entry.file_name().to_string_lossy()) {
+                keys.push(key);
+            }
+        }
+        keys.sort();
+        Ok(keys)
+    }
+
+    /// Every readable manifest; unreadable ones are reported by `verify`, not here.
+    pub fn manifests(&self) -> Result<Vec<Manifest>> {
+        Ok(self.keys()?.iter().filter_map(|k| self.manifest(k).ok()).collect())
+    }
+
+    /// The most recent committed manifest of each identity.
+    pub fn latest_by_identity(&self) -> Result<BTreeMap<String, Manifest>> {
+        let mut latest: BTreeMap<String, Manifest> = BTreeMap::new();
+        for m in self.manifests()? {
+            let newer = latest.get(&m.identity).is_none_or(|old| m.finished_at > old.finished_at);
+            if newer {
+                latest.insert(m.identity.clone(), m);
+            }
+        }
+        Ok(latest)
+    }
+
+    /// Rehashes every output of every committed instance.
+    pub fn verify(&self) -> Result<(usize, Vec<Corruption>)> {
+        let keys = self.keys()?;
+        let mut problems = Vec::new();
+        for key in &keys {
+            problems.extend(self.verify_instance(key));
+        }
+        Ok((keys.len(), problems))
+    }
+
+    fn verify_instance(&self, key: &Digest) -> Vec<Corruption> {
+        let problem = |identity: &str, path: &str, text: String| Corruption {
+            key: key.to_hex(),
+            identity: identity.to_string(),
+            path: path.to_string(),
+            problem: text,
+        };
+        let manifest = match self.manifest(key) {
+            Ok(m) => m,
+            Err(e) => return vec![problem("?", MANIFEST, e.to_string())],
+        };
+        let id = manifest.identity.as_str();
+        let mut problems = Vec::new();
+        if manifest.key != *key {
+            problems.push(problem(id, MANIFEST, format!("records key {} but lives under {}", manifest.key, key)));
+        }
+        let out = self.out_dir(key);
+        let recorded: HashSet<&str> = manifest.outputs.iter().map(|o| o.path.as_str()).collect();
+        for output in &manifest.outputs {
+            match hash_file(&out.join(&output.path)) {
+                Err(e) => problems.push(problem(id, &output.path, format!("unreadable: {e}"))),
+                Ok((digest, size)) if digest != output.blake3 || size != output.size => problems.push(problem(
+                    id,
+                    &output.path,
+                    format!("content changed: blake3 {} ({} bytes), manifest says {} ({} bytes)", digest.short(), size, output.blake3.short(), output.size),
+                )),
+                Ok(_) => {}
+            }
+        }
+        if let Ok(actual) = Self::hash_outputs(&out) {
+            for extra in actual.iter().filter(|o| !recorded.contains(o.path.as_str())) {
+                problems.push(problem(id, &extra.path, "file not in the manifest".to_string()));
+            }
+        }
+        problems
+    }
+
+    /// Removes every committed instance whose key is not in `keep`, plus failure records and
+    /// stale staging directories. Holds the store exclusively, so no run is in progress.
+    pub fn gc(&self, keep: &HashSet<Digest>, dry_run: bool) -> Result<Vec<GcEntry>> {
+        let _lock = self.lock_exclusive()?;
+        let mut removed = Vec::new();
+        for key in self.keys()? {
+            if keep.contains(&key) {
+                continue;
+            }
+            let dir = self.instance_dir(&key);
+            let identity = self.manifest(&key).map(|m| m.identity).unwrap_or_else(|_| "?".to_string());
+            removed.push(GcEntry { key: key.to_hex(), identity, bytes: dir_size(&dir) });
+            if !dry_run {
+                fs::remove_dir_all(&dir).at(&dir)?;
+            }
+        }
+        if !dry_run {
+            self.clean_stale()?;
+            let failed = self.root.join("failed");
+            fs::remove_dir_all(&failed).at(&failed)?;
+            fs::create_dir_all(&failed).at(&failed)?;
+        }
+        Ok(removed)
+    }
+}
+
+fn collect_files(base: &Path, dir: &Path, out: &mut Vec<String>) -> Result<()> {
+    for entry in fs::read_dir(dir).at(dir)? {
+        let entry = entry.at(dir)?;
+        let path = entry.path();
+        if entry.file_type().at(&path)?.is_dir() {
+            collect_files(base, &path, out)?;
+        } else {
+            let rel = path.strip_prefix(base).unwrap_or(&path);
+            out.push(rel.components().map(|c| c.as_os_str().to_string_lossy()).collect::<Vec<_>>().join("/"));
+        }
+    }
+    Ok(())
+}
+
+fn dir_size(dir: &Path) -> u64 {
+    let mut total = 0;
+    if let Ok(entries) = fs::read_dir(dir) {
+        for entry in entries.flatten() {
+            match entry.file_type() {
+                Ok(t) if t.is_dir() => total += dir_size(&entry.path()),
+                _ => total += entry.metadata().map(|m| m.len()).unwrap_or(0),
+            }
+        }
+    }
+    total
+}

@@ -1,0 +1,333 @@
+//! The engine's promises, tested with small stages: keys, caching, atomic commits, locking,
+//! failure isolation and verification.
+
+mod common;
+
+use std::collections::HashSet;
+use std::process::{Command, Stdio};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use common::*;
+use engine::{Decision, Graph, Outcome, RunOptions, Stage, Store, plan, run_local};
+use serde_json::json;
+
+fn opts(jobs: usize) -> RunOptions {
+    RunOptions { jobs, ..RunOptions::default() }
+}
+
+fn run(graph: &Graph, store: &Store, jobs: usize) -> engine::RunReport {
+    let p = plan(graph, store).unwrap();
+    run_local(graph, &p, store, &opts(jobs)).unwrap()
+}
+
+fn keys(g: &Graph) -> Vec<String> {
+    g.nodes().iter().map(|n| n.key.to_hex()).collect()
+}
+
+fn versioned(name: &str, version: &str) -> Arc<dyn Stage> {
+    Arc::new(Echo { name: name.into(), version: version.into(), behaviour: Behaviour::Normal, journal: None })
+}
+
+#[test]
+fn key_changes_exactly_when_params_inputs_or_code_change() {
+    let base = keys(&diamond(echo("src"), echo("a"), echo("b"), 1));
+    // Same description, built again: same keys.
+    assert_eq!(base, keys(&diamond(echo("src"), echo("a"), echo("b"), 1)));
+    // A parameter of the source: it and everything downstream change.
+    let seed2 = keys(&diamond(echo("src"), echo("a"), echo("b"), 2));
+    assert!(base.iter().zip(&seed2).all(|(a, b)| a != b));
+    // The code of `a`: both a instances and b change, the source does not.
+    let code = keys(&diamond(echo("src"), versioned("a", "v2"), echo("b"), 1));
+    assert_eq!(base[0], code[0]);
+    assert!(base[1..].iter().zip(&code[1..]).all(|(a, b)| a != b));
+    // The code of `b` only: only b changes.
+    let code_b = keys(&diamond(echo("src"), echo("a"), versioned("b", "v2"), 1));
+    assert_eq!(base[..3], code_b[..3]);
+    assert_ne!(base[3], code_b[3]);
+    // The explicit version alone changes the key too.
+    struct Bumped;
+    impl Stage for Bumped {
+        fn name(&self) -> &str {
+            "b"
+        }
+        fn code_version(&self) -> engine::CodeVersion {
+            engine::CodeVersion::new("v1", 2)
+        }
+        fn run(&self, _: &engine::RunContext) -> Result<(), engine::StageFailure> {
+            Ok(())
+        }
+    }
+    let bumped = keys(&diamond(echo("src"), echo("a"), Arc::new(Bumped), 1));
+    assert_eq!(base[..3], bumped[..3]);
+    assert_ne!(base[3], bumped[3]);
+}
+
+#[test]
+fn key_ignores_parameter_order_and_input_order() {
+    let s = echo("src");
+    let a = echo("a");
+    let mut g1 = Graph::new();
+    let x = g1.add(spec(&s, "x", json!({"p": 1, "q": [1.5, 2]}), vec![])).unwrap();
+    let y = g1.add(spec(&s, "y", json!({}), vec![])).unwrap();
+    let k1 = g1.add(spec(&a, "", json!({}), vec![("l", x), ("r", y)])).unwrap();
+    let mut g2 = Graph::new();
+    let x = g2.add(spec(&s, "x", json!({"q": [1.5, 2], "p": 1}), vec![])).unwrap();
+    let y = g2.add(spec(&s, "y", json!({}), vec![])).unwrap();
+    let k2 = g2.add(spec(&a, "", json!({}), vec![("r", y), ("l", x)])).unwrap();
+    assert_eq!(g1.node(k1).key, g2.node(k2).key);
+    // Swapping which upstream plays which role is a different instance.
+    let mut g3 = Graph::new();
+    let x = g3.add(spec(&s, "x", json!({"p": 1, "q": [1.5, 2]}), vec![])).unwrap();
+    let y = g3.add(spec(&s, "y", json!({}), vec![])).unwrap();
+    let k3 = g3.add(spec(&a, "", json!({}), vec![("l", y), ("r", x)])).unwrap();
+    assert_ne!(g1.node(k1).key, g3.node(k3).key);
+}
+
+#[test]
+fn rerun_of_a_finished_plan_executes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path().join("store")).unwrap();
+    let journal = dir.path().join("journal");
+    let stage = |name: &str| -> Arc<dyn Stage> {
+        Arc::new(Echo { name: name.into(), version: "v1".into(), behaviour: Behaviour::Normal, journal: Some(journal.clone()) })
+    };
+    let g = diamond(stage("src"), stage("a"), stage("b"), 1);
+    let first = run(&g, &store, 2);
+    assert!(first.succeeded());
+    assert_eq!(first.ran(), 4);
+    let second_plan = plan(&g, &store).unwrap();
+    assert!(second_plan.iter().all(|p| p.status == Decision::Cached));
+    let second = run(&g, &store, 2);
+    assert_eq!(second.ran(), 0);
+    assert_eq!(journal_lines(&journal).len(), 4);
+    // The output of b holds what both inputs wrote: inputs were wired by role.
+    let b = g.by_identity("b").unwrap();
+    let text = std::fs::read_to_string(store.out_dir(&b.key).join("out.txt")).unwrap();
+    assert!(text.contains("left: a[x]") && text.contains("right: a[y]"), "{text}");
+}
+
+#[test]
+fn plan_says_which_part_of_the_key_changed() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path()).unwrap();
+    run(&diamond(echo("src"), echo("a"), echo("b"), 1), &store, 1);
+    let p = plan(&diamond(echo("src"), versioned("a", "v2"), echo("b"), 1), &store).unwrap();
+    let reason = |id: &str| p.iter().find(|i| i.identity == id).unwrap().reason.clone();
+    assert_eq!(p[0].status, Decision::Cached);
+    assert!(reason("a[x]").starts_with("code changed"), "{}", reason("a[x]"));
+    assert_eq!(reason("b"), "input left (a[x]) changed; input right (a[y]) changed");
+    let p = plan(&diamond(echo("src"), echo("a"), echo("b"), 7), &store).unwrap();
+    assert_eq!(p[0].reason, "parameter seed: 1 -> 7");
+}
+
+#[test]
+fn a_failure_stops_only_its_dependents() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path()).unwrap();
+    for behaviour in [Behaviour::Fail, Behaviour::Panic] {
+        let src = echo("src");
+        let ok = echo("ok");
+        let bad: Arc<dyn Stage> = Arc::new(Echo { name: "bad".into(), version: "v1".into(), behaviour: behaviour.clone(), journal: None });
+        let after = echo("after");
+        let mut g = Graph::new();
+        let s = g.add(spec(&src, "", json!({}), vec![])).unwrap();
+        let b = g.add(spec(&bad, "", json!({}), vec![("src", s)])).unwrap();
+        g.add(spec(&ok, "", json!({}), vec![("src", s)])).unwrap();
+        g.add(spec(&after, "", json!({}), vec![("in", b)])).unwrap();
+        let report = run(&g, &store, 2);
+        let outcome = |id: &str| report.outcomes.iter().find(|(i, _)| i == id).unwrap().1.clone();
+        assert!(matches!(outcome("ok"), Outcome::Ran { .. } | Outcome::Cached));
+        match outcome("bad") {
+            Outcome::Failed { error, log } => {
+                assert!(error.contains("told to"), "{error}");
+                assert!(std::fs::read_to_string(log).unwrap().contains("writing"));
+            }
+            other => panic!("bad: {other:?}"),
+        }
+        assert_eq!(outcome("after"), Outcome::Skipped { failed_input: "bad".into() });
+        assert_eq!(report.failures().len(), 2);
+        assert!(store.is_committed(&g.by_identity("ok").unwrap().key));
+        assert!(!store.is_committed(&g.by_identity("bad").unwrap().key));
+        let p = plan(&g, &store).unwrap();
+        assert!(p.iter().find(|i| i.identity == "bad").unwrap().reason.starts_with("failed last time"));
+        assert_eq!(std::fs::read_dir(store.root().join("staging")).unwrap().count(), 0);
+    }
+}
+
+#[test]
+fn verify_catches_one_flipped_byte_and_an_extra_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path()).unwrap();
+    let g = diamond(echo("src"), echo("a"), echo("b"), 1);
+    run(&g, &store, 2);
+    assert_eq!(store.verify().unwrap(), (4, vec![]));
+    let target = g.by_identity("a[y]").unwrap();
+    let file = store.out_dir(&target.key).join("out.txt");
+    let mut bytes = std::fs::read(&file).unwrap();
+    bytes[3] ^= 0x01;
+    std::fs::write(&file, &bytes).unwrap();
+    let (checked, problems) = store.verify().unwrap();
+    assert_eq!(checked, 4);
+    assert_eq!(problems.len(), 1);
+    assert_eq!(problems[0].identity, "a[y]");
+    assert_eq!(problems[0].path, "out.txt");
+    assert!(problems[0].problem.starts_with("content changed"));
+    std::fs::write(store.out_dir(&g.nodes()[0].key).join("stray"), "x").unwrap();
+    assert_eq!(store.verify().unwrap().1.len(), 2);
+}
+
+#[test]
+fn manifest_records_inputs_outputs_and_seeds() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path()).unwrap();
+    let mut g = diamond(echo("src"), echo("a"), echo("b"), 1);
+    let last = echo("seeded");
+    let mut s = spec(&last, "", json!({"seed": 5}), vec![("in", engine::NodeId(3))]);
+    s.seeds.insert("init".into(), 5);
+    g.add(s).unwrap();
+    run(&g, &store, 1);
+    let node = g.by_identity("seeded").unwrap();
+    let m = store.manifest(&node.key).unwrap();
+    assert_eq!(m.key, node.key);
+    assert_eq!(m.seeds.get("init"), Some(&5));
+    assert_eq!(m.inputs.len(), 1);
+    let upstream = store.manifest(&g.by_identity("b").unwrap().key).unwrap();
+    assert_eq!(m.inputs[0].outputs_digest, upstream.outputs_digest);
+    assert_eq!(m.outputs.len(), 1);
+    assert_eq!(m.outputs[0].size, std::fs::metadata(store.out_dir(&node.key).join("out.txt")).unwrap().len());
+}
+
+#[test]
+fn gc_keeps_what_is_reachable() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path()).unwrap();
+    let g1 = diamond(echo("src"), echo("a"), echo("b"), 1);
+    let g2 = diamond(echo("src"), echo("a"), echo("b"), 2);
+    run(&g1, &store, 2);
+    run(&g2, &store, 2);
+    let keep: HashSet<_> = g1.nodes().iter().map(|n| n.key).collect();
+    let dry = store.gc(&keep, true).unwrap();
+    assert_eq!(dry.len(), 4);
+    assert_eq!(store.keys().unwrap().len(), 8);
+    let removed = store.gc(&keep, false).unwrap();
+    assert_eq!(removed.len(), 4);
+    assert_eq!(store.keys().unwrap().into_iter().collect::<HashSet<_>>(), keep);
+}
+
+// ---- crash and concurrency: these run this test binary again as a child process ----
+
+const CHILD: &str = "ENGINE_TEST_CHILD";
+
+/// The child's graph: a slow source and two quick consumers. `hang` makes the source stop
+/// halfway through writing; the key is the same either way.
+fn child_graph(journal: &std::path::Path, hang: bool) -> Graph {
+    let behaviour = if hang { Behaviour::Hang } else { Behaviour::Normal };
+    let mk = |name: &str, behaviour: Behaviour| -> Arc<dyn Stage> {
+        Arc::new(Echo { name: name.into(), version: "v1".into(), behaviour, journal: Some(journal.to_path_buf()) })
+    };
+    diamond(mk("src", behaviour), mk("a", Behaviour::Normal), mk("b", Behaviour::Normal), 1)
+}
+
+/// Entry point of the child process; a no-op in the normal test run.
+#[test]
+fn child_process_entry() {
+    let Ok(mode) = std::env::var(CHILD) else { return };
+    let store_dir = std::env::var("ENGINE_TEST_STORE").unwrap();
+    let journal = std::path::PathBuf::from(std::env::var("ENGINE_TEST_JOURNAL").unwrap());
+    let store = Store::open(store_dir).unwrap();
+    let report = run(&child_graph(&journal, mode == "hang"), &store, 2);
+    assert!(report.succeeded());
+}
+
+fn spawn_child(mode: &str, store: &std::path::Path, journal: &std::path::Path) -> std::process::Child {
+    Command::new(std::env::current_exe().unwrap())
+        .args(["child_process_entry", "--exact", "--nocapture", "--test-threads=1"])
+        .env(CHILD, mode)
+        .env("ENGINE_TEST_STORE", store)
+        .env("ENGINE_TEST_JOURNAL", journal)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
+#[test]
+fn sigkill_in_the_middle_of_a_stage_leaves_no_partial_instance() {
+    let dir = tempfile::tempdir().unwrap();
+    let store_dir = dir.path().join("store");
+    let journal = dir.path().join("journal");
+    let mut child = spawn_child("hang", &store_dir, &journal);
+    // Wait until the source stage has written half of its output into staging.
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let partial = loop {
+        let found = std::fs::read_dir(store_dir.join("staging"))
+            .into_iter()
+            .flatten()
+            .flatten()
+            .map(|e| e.path().join("out/partial.txt"))
+            .find(|p| p.exists());
+        if let Some(p) = found {
+            break p;
+        }
+        assert!(Instant::now() < deadline, "the child never started its stage");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    child.kill().unwrap(); // SIGKILL on Unix
+    child.wait().unwrap();
+    let store = Store::open(&store_dir).unwrap();
+    assert!(store.keys().unwrap().is_empty(), "nothing may be committed by a killed run");
+    assert!(partial.exists(), "the leftover is there until the next run cleans it");
+    let g = child_graph(&journal, false);
+    let report = run(&g, &store, 2);
+    assert!(report.succeeded());
+    assert_eq!(report.ran(), 4);
+    assert!(!partial.exists());
+    assert_eq!(std::fs::read_dir(store_dir.join("staging")).unwrap().count(), 0);
+    assert_eq!(store.verify().unwrap(), (4, vec![]));
+    let src = store.out_dir(&g.nodes()[0].key);
+    assert!(!src.join("partial.txt").exists());
+}
+
+#[test]
+fn two_concurrent_runs_produce_one_copy_of_each_instance() {
+    let dir = tempfile::tempdir().unwrap();
+    let store_dir = dir.path().join("store");
+    let journal = dir.path().join("journal");
+    let children: Vec<_> = (0..2).map(|_| spawn_child("run", &store_dir, &journal)).collect();
+    for mut child in children {
+        assert!(child.wait().unwrap().success());
+    }
+    let mut ran = journal_lines(&journal);
+    ran.sort();
+    assert_eq!(ran, vec!["a[x]", "a[y]", "b", "src"], "each instance runs exactly once across both processes");
+    let store = Store::open(&store_dir).unwrap();
+    assert_eq!(store.keys().unwrap().len(), 4);
+    assert_eq!(store.verify().unwrap().1, vec![]);
+}
+
+#[test]
+fn manifests_validate_against_the_schema() {
+    let schema_path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../schemas/manifest.schema.json");
+    let schema: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(schema_path).unwrap()).unwrap();
+    let mut schemas = boon::Schemas::new();
+    let mut compiler = boon::Compiler::new();
+    compiler.add_resource("manifest.schema.json", schema).unwrap();
+    let index = compiler.compile("manifest.schema.json", &mut schemas).unwrap();
+
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path()).unwrap();
+    let g = diamond(echo("src"), echo("a"), echo("b"), 1);
+    run(&g, &store, 2);
+    for key in store.keys().unwrap() {
+        let text = std::fs::read_to_string(store.instance_dir(&key).join("manifest.json")).unwrap();
+        let value: serde_json::Value = serde_json::from_str(&text).unwrap();
+        if let Err(e) = schemas.validate(&value, index) {
+            panic!("manifest of {key} does not match the schema: {e}");
+        }
+        // And the schema is strict enough to reject a manifest missing its outputs.
+        let mut broken = value.clone();
+        broken.as_object_mut().unwrap().remove("outputs");
+        assert!(schemas.validate(&broken, index).is_err());
+    }
+}
