@@ -1,0 +1,207 @@
+//! `why`, `inspect`, `verify` and `gc`: reading and checking the store.
+
+use std::collections::HashSet;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use engine::{Digest, Manifest, Store};
+use serde::Serialize;
+
+use super::{open_store, session};
+use crate::pipeline::{self, DatasetSource};
+use crate::{Global, Selection, exit, profile, render};
+
+#[derive(Serialize)]
+struct WhyReport {
+    identity: String,
+    key: String,
+    status: &'static str,
+    /// The cached instance compared against, if any.
+    previous_key: Option<String>,
+    previous_finished_at: Option<String>,
+    changes: Vec<engine::Change>,
+}
+
+pub fn why(global: &Global, selection: &Selection, query: &str, json: bool) -> Result<u8> {
+    let s = session(global, selection)?;
+    let node = s.pipeline.graph.find(query)?;
+    let cached = s.store.is_committed(&node.key);
+    let previous = if cached {
+        None
+    } else {
+        s.store.latest_by_identity()?.remove(&node.identity)
+    };
+    let report = WhyReport {
+        identity: node.identity.clone(),
+        key: node.key.to_hex(),
+        status: if cached { "cached" } else { "run" },
+        previous_key: previous.as_ref().map(|m| m.key.to_hex()),
+        previous_finished_at: previous.as_ref().map(|m| m.finished_at.clone()),
+        changes: previous.as_ref().map(|m| engine::compare(&node.parts, m)).unwrap_or_default(),
+    };
+    if json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+        return Ok(exit::OK);
+    }
+    print!("{}", render_why(&report, s.store.failure(&node.key)));
+    Ok(exit::OK)
+}
+
+fn render_why(r: &WhyReport, failure: Option<String>) -> String {
+    let head = format!("{} (key {})", r.identity, &r.key[..12]);
+    if r.status == "cached" {
+        return format!("{head} is cached: its code, parameters and inputs are those of the stored run.\n");
+    }
+    let mut out = format!("{head} will run.\n");
+    if let Some(error) = failure {
+        out.push_str(&format!("  its last attempt failed: {}\n", error.lines().next().unwrap_or_default()));
+    }
+    match (&r.previous_key, &r.previous_finished_at) {
+        (Some(key), Some(at)) => {
+            out.push_str(&format!("  compared with the cached run {} (finished {at}):\n", &key[..12]));
+            for change in &r.changes {
+                out.push_str(&format!("  - {change}\n"));
+            }
+        }
+        _ => out.push_str("  no earlier run of this instance is in the store.\n"),
+    }
+    out
+}
+
+/// Finds the manifest a user means: a path into the store, a key (prefix) in the store, or an
+/// identity in the profile's graph.
+fn resolve(store: &Store, target: &str, selection: &Selection, global: &Global) -> Result<Manifest> {
+    let path = Path::new(target);
+    if path.exists() {
+        return manifest_at_path(path);
+    }
+    if target.len() >= 6 && target.chars().all(|c| c.is_ascii_hexdigit()) {
+        let matches: Vec<Digest> = store.keys()?.into_iter().filter(|k| k.to_hex().starts_with(&target.to_ascii_lowercase())).collect();
+        match matches.len() {
+            1 => return Ok(store.manifest(&matches[0])?),
+            0 => {}
+            n => bail!("key prefix {target} matches {n} instances; give more digits"),
+        }
+    }
+    let s = session(global, selection)?;
+    let node = s.pipeline.graph.find(target)?;
+    if !store.is_committed(&node.key) {
+        bail!("{} is not in the store yet (key {}); `make-paper why {}` says why", node.identity, node.key.short(), node.identity);
+    }
+    Ok(store.manifest(&node.key)?)
+}
+
+fn manifest_at_path(path: &Path) -> Result<Manifest> {
+    let mut dir: PathBuf = std::fs::canonicalize(path)?;
+    loop {
+        let candidate = if dir.is_file() && dir.file_name().is_some_and(|n| n == "manifest.json") { dir.clone() } else { dir.join("manifest.json") };
+        if candidate.is_file() {
+            return Manifest::read(&candidate).with_context(|| format!("reading {}", candidate.display()));
+        }
+        if !dir.pop() {
+            bail!("{} is not inside an instance of a make-paper store", path.display());
+        }
+    }
+}
+
+#[derive(Serialize)]
+struct Lineage {
+    identity: String,
+    key: String,
+    role: Option<String>,
+    inputs: Vec<Lineage>,
+}
+
+fn lineage(store: &Store, manifest: &Manifest, role: Option<String>) -> Lineage {
+    let inputs = manifest
+        .inputs
+        .iter()
+        .map(|input| match store.manifest(&input.key) {
+            Ok(m) => lineage(store, &m, Some(input.role.clone())),
+            Err(_) => Lineage { identity: format!("{} (missing from the store)", input.identity), key: input.key.to_hex(), role: Some(input.role.clone()), inputs: vec![] },
+        })
+        .collect();
+    Lineage { identity: manifest.identity.clone(), key: manifest.key.to_hex(), role, inputs }
+}
+
+fn render_lineage(l: &Lineage, prefix: &str, out: &mut String) {
+    for (i, input) in l.inputs.iter().enumerate() {
+        let last = i + 1 == l.inputs.len();
+        let role = input.role.as_deref().unwrap_or("");
+        out.push_str(&format!("{prefix}{} {role}: {} {}\n", if last { "└──" } else { "├──" }, input.identity, &input.key[..12]));
+        render_lineage(input, &format!("{prefix}{}", if last { "    " } else { "│   " }), out);
+    }
+}
+
+pub fn inspect(global: &Global, selection: &Selection, target: &str, json: bool) -> Result<u8> {
+    let store = open_store(global)?;
+    let manifest = resolve(&store, target, selection, global)?;
+    let tree = lineage(&store, &manifest, None);
+    if json {
+        let value = serde_json::json!({ "manifest": manifest, "path": store.instance_dir(&manifest.key), "lineage": tree });
+        println!("{}", serde_json::to_string_pretty(&value)?);
+        return Ok(exit::OK);
+    }
+    let m = &manifest;
+    let mut out = format!("{}  key {}\n", m.identity, m.key);
+    out.push_str(&format!("  path      {}\n", store.instance_dir(&m.key).display()));
+    out.push_str(&format!("  status    {:?}, {:.2} s, finished {} on {}\n", m.status, m.duration_s, m.finished_at, m.host));
+    out.push_str(&format!("  code      v{} + sources {}\n", m.code_version.explicit, &m.code_version.source[..12.min(m.code_version.source.len())]));
+    out.push_str(&format!("  params    {}\n", engine::canonical_json(&m.params)));
+    if !m.seeds.is_empty() {
+        out.push_str(&format!("  seeds     {}\n", m.seeds.iter().map(|(k, v)| format!("{k}={v}")).collect::<Vec<_>>().join(" ")));
+    }
+    out.push_str("  outputs\n");
+    for o in &m.outputs {
+        out.push_str(&format!("    {:<28} {:>10}  blake3 {}\n", o.path, render::bytes(o.size), o.blake3.short()));
+    }
+    out.push_str(&format!("  lineage\n    {} {}\n", m.identity, m.key.short()));
+    render_lineage(&tree, "    ", &mut out);
+    print!("{out}");
+    Ok(exit::OK)
+}
+
+pub fn verify(global: &Global, json: bool) -> Result<u8> {
+    let store = open_store(global)?;
+    let (checked, problems) = store.verify()?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&serde_json::json!({ "checked": checked, "problems": problems }))?);
+    } else if problems.is_empty() {
+        println!("verified {checked} instances in {}: every output matches its manifest", store.root().display());
+    } else {
+        println!("verified {checked} instances in {}: {} problems", store.root().display(), problems.len());
+        for p in &problems {
+            println!("  {} {} {}: {}", p.identity, &p.key[..12], p.path, p.problem);
+        }
+    }
+    Ok(if problems.is_empty() { exit::OK } else { exit::FAILURE })
+}
+
+pub fn gc(global: &Global, profiles: &[String], dataset: Option<PathBuf>, dry_run: bool) -> Result<u8> {
+    let store = open_store(global)?;
+    let names: Vec<String> = if profiles.is_empty() {
+        profile::BUILT_IN.iter().map(|(n, _)| n.to_string()).collect()
+    } else {
+        profiles.to_vec()
+    };
+    let mut keep: HashSet<Digest> = HashSet::new();
+    for name in &names {
+        let (profile, _) = profile::load(name)?;
+        let mut sources = vec![DatasetSource::Synthetic];
+        if let Some(dir) = &dataset {
+            sources.push(DatasetSource::Directory(dir.clone()));
+        }
+        for source in sources {
+            let p = pipeline::build(&profile, &source, &store)?;
+            keep.extend(p.graph.nodes().iter().map(|n| n.key));
+        }
+    }
+    let removed = store.gc(&keep, dry_run)?;
+    let bytes: u64 = removed.iter().map(|r| r.bytes).sum();
+    let verb = if dry_run { "would remove" } else { "removed" };
+    println!("{verb} {} instances ({}) not reached by {}", removed.len(), render::bytes(bytes), names.join(", "));
+    for r in &removed {
+        println!("  {} {} {}", &r.key[..12], r.identity, render::bytes(r.bytes));
+    }
+    Ok(exit::OK)
+}

@@ -1,0 +1,153 @@
+//! `make-paper`: reproduce "Accelerating Reinforcement Learning via Error-Related Human Brain
+//! Signals" end to end, as a staged, content-hashed pipeline.
+//!
+//! This binary is thin: it parses the command line, loads a profile, expands it into the stage
+//! graph (`pipeline.rs`) and hands that to the engine or to a stage family's crate.
+
+mod commands;
+mod pipeline;
+mod profile;
+mod render;
+mod stages;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Args, Parser, Subcommand};
+
+/// Exit codes scripts can rely on.
+pub mod exit {
+    /// Everything asked for was done (or already cached).
+    pub const OK: u8 = 0;
+    /// The command ran, and found a failure: a stage failed, `verify` found a corrupt artifact.
+    pub const FAILURE: u8 = 1;
+    /// The command could not run: bad arguments, a malformed profile or input file.
+    pub const ERROR: u8 = 2;
+}
+
+#[derive(Parser)]
+#[command(
+    name = "make-paper",
+    version,
+    about = "Reproduce the RLIHF paper (ErrP-decoded human feedback for SAC) end to end",
+    long_about = "Reproduce \"Accelerating Reinforcement Learning via Error-Related Human Brain Signals\" end to end: \
+EEG preprocessing, leave-one-subject-out EEGNet decoders, SAC rollouts, metrics, Table I and the figures.\n\n\
+Every stage instance is cached in a content-addressed store under the blake3 key of its code, parameters and \
+inputs: change one parameter and exactly the instances that depend on it run again. `plan` says what would run \
+and why; `why`, `inspect` and `verify` audit the store.",
+    after_help = "Start with:\n  make-paper plan               what the default (quick) profile would run\n  make-paper reproduce          run it\n  make-paper reproduce --profile smoke   a run of seconds\n\nExit codes: 0 done, 1 a stage or check failed, 2 bad invocation or input."
+)]
+struct Cli {
+    #[command(flatten)]
+    global: Global,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Args, Clone)]
+pub struct Global {
+    /// The artifact store.
+    #[arg(long, global = true, env = "MAKE_PAPER_STORE", default_value = engine::DEFAULT_STORE_DIR)]
+    pub store: PathBuf,
+    /// No progress bars or per-instance lines.
+    #[arg(long, short, global = true)]
+    pub quiet: bool,
+}
+
+/// Which profile and which raw data: shared by every command that expands the graph.
+#[derive(Args, Clone)]
+pub struct Selection {
+    /// A built-in profile (smoke, quick, paper) or the path of a profile TOML file.
+    #[arg(long, short, default_value = profile::DEFAULT_PROFILE)]
+    pub profile: String,
+    /// The real HRI-ErrP recordings (a directory of sXX_robot.set + .fdt) instead of the
+    /// built-in synthetic dataset.
+    #[arg(long, value_name = "DIR")]
+    pub dataset: Option<PathBuf>,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run every stage of a profile that is not cached yet.
+    Reproduce {
+        #[command(flatten)]
+        selection: Selection,
+        /// Instances run at once (default: the number of cores).
+        #[arg(long, short)]
+        jobs: Option<usize>,
+    },
+    /// Dry run: list every instance, cached or to run, and why.
+    Plan {
+        #[command(flatten)]
+        selection: Selection,
+        /// Print a JSON list of {stage, identity, key, status, reason, changes}.
+        #[arg(long)]
+        json: bool,
+    },
+    /// How far a profile is: per stage, instances done, to run and failed.
+    Status {
+        #[command(flatten)]
+        selection: Selection,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Which part of an instance's key changed since its last cached run: code, a parameter or an input.
+    Why {
+        /// An identity (`preprocess[s02]`), a stage with one instance, or a key prefix.
+        instance: String,
+        #[command(flatten)]
+        selection: Selection,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Show a cached instance's manifest and lineage.
+    Inspect {
+        /// An identity in the profile, a key (prefix) in the store, or a path into the store.
+        target: String,
+        #[command(flatten)]
+        selection: Selection,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Rehash every artifact in the store; exit 1 and list those that no longer match.
+    Verify {
+        #[arg(long)]
+        json: bool,
+    },
+    /// Remove every instance that none of the given profiles reaches.
+    Gc {
+        /// Profiles to keep (repeatable; default: all built-in profiles on the synthetic dataset).
+        #[arg(long = "profile", short)]
+        profiles: Vec<String>,
+        /// Keep the instances of these real-data directories' profiles too.
+        #[arg(long, value_name = "DIR")]
+        dataset: Option<PathBuf>,
+        /// Only list what would be removed.
+        #[arg(long)]
+        dry_run: bool,
+    },
+    /// EEG files: inspect recordings in EEGLAB, BrainVision or EDF/BDF format.
+    #[command(subcommand)]
+    Eeg(commands::eeg::EegCommand),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Reproduce { selection, jobs } => commands::run::reproduce(&cli.global, &selection, jobs),
+        Command::Plan { selection, json } => commands::run::plan(&cli.global, &selection, json),
+        Command::Status { selection, json } => commands::run::status(&cli.global, &selection, json),
+        Command::Why { instance, selection, json } => commands::audit::why(&cli.global, &selection, &instance, json),
+        Command::Inspect { target, selection, json } => commands::audit::inspect(&cli.global, &selection, &target, json),
+        Command::Verify { json } => commands::audit::verify(&cli.global, json),
+        Command::Gc { profiles, dataset, dry_run } => commands::audit::gc(&cli.global, &profiles, dataset, dry_run),
+        Command::Eeg(command) => commands::eeg::run(command),
+    };
+    match result {
+        Ok(code) => ExitCode::from(code),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(exit::ERROR)
+        }
+    }
+}

@@ -1,0 +1,92 @@
+//! Profiles: TOML files that say how big a reproduction is (`smoke`, `quick`, `paper`, or a
+//! user's own). Each section is the typed parameter struct of one stage family, so a typo is
+//! an error that names the file and the field, and defaults are filled in before hashing.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use serde::Deserialize;
+
+/// The shipped profiles, embedded so the binary works from any directory.
+pub const BUILT_IN: &[(&str, &str)] = &[
+    ("smoke", include_str!("../../profiles/smoke.toml")),
+    ("quick", include_str!("../../profiles/quick.toml")),
+    ("paper", include_str!("../../profiles/paper.toml")),
+];
+
+pub const DEFAULT_PROFILE: &str = "quick";
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Profile {
+    pub name: String,
+    pub description: String,
+    /// The built-in synthetic HRI-ErrP dataset (used unless `--dataset PATH` is given).
+    #[serde(default)]
+    pub synthetic: eeg::synthetic::SyntheticParams,
+    #[serde(default)]
+    pub preprocess: eeg::preprocess::PreprocessParams,
+}
+
+/// Where a profile came from, for messages and for `REPORT.md`.
+#[derive(Debug, Clone)]
+pub enum ProfileSource {
+    BuiltIn(&'static str),
+    File(PathBuf),
+}
+
+impl std::fmt::Display for ProfileSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ProfileSource::BuiltIn(name) => write!(f, "{name} (built in)"),
+            ProfileSource::File(path) => write!(f, "{}", path.display()),
+        }
+    }
+}
+
+/// Loads a profile by built-in name (`smoke`) or by path (`my.toml`, `./smoke.toml`).
+pub fn load(name_or_path: &str) -> Result<(Profile, ProfileSource)> {
+    if let Some((name, text)) = BUILT_IN.iter().find(|(n, _)| *n == name_or_path) {
+        let profile = parse(text, Path::new(&format!("pipeline/profiles/{name}.toml")))?;
+        return Ok((profile, ProfileSource::BuiltIn(name)));
+    }
+    let path = PathBuf::from(name_or_path);
+    if !path.exists() {
+        let names: Vec<&str> = BUILT_IN.iter().map(|(n, _)| *n).collect();
+        bail!("no profile `{name_or_path}`: not a built-in profile ({}) and no such file", names.join(", "));
+    }
+    let text = std::fs::read_to_string(&path).with_context(|| format!("reading profile {}", path.display()))?;
+    Ok((parse(&text, &path)?, ProfileSource::File(path)))
+}
+
+fn parse(text: &str, path: &Path) -> Result<Profile> {
+    toml::from_str(text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_built_in_profile_parses() {
+        for (name, _) in BUILT_IN {
+            let (profile, _) = load(name).unwrap();
+            assert_eq!(&profile.name, name);
+        }
+    }
+
+    #[test]
+    fn unknown_field_is_an_error_naming_file_and_field() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bad.toml");
+        std::fs::write(&path, "name = \"x\"\ndescription = \"\"\n[preprocess]\nl_freqq = 2.0\n").unwrap();
+        let err = load(path.to_str().unwrap()).unwrap_err().to_string();
+        assert!(err.contains("bad.toml") && err.contains("l_freqq"), "{err}");
+    }
+
+    #[test]
+    fn missing_profile_lists_the_built_in_ones() {
+        let err = load("nope").unwrap_err().to_string();
+        assert!(err.contains("smoke, quick, paper"), "{err}");
+    }
+}
