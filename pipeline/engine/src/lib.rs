@@ -5,20 +5,24 @@
 //! [`Stage`] trait, expands its configuration into a [`Graph`] of instances, and hands that to
 //! [`plan()`] and [`run_local`].
 
+pub mod diff;
 pub mod error;
 pub mod exec;
 pub mod graph;
 pub mod hash;
 pub mod manifest;
 pub mod plan;
+pub mod replay;
 pub mod stage;
 pub mod store;
 
+pub use diff::{DiffEntry, InstanceSet, diff, instances_of_graph, instances_of_store};
 pub use error::{EngineError, Result, StageFailure};
 pub use exec::{Outcome, RunOptions, RunReport, run_instance, run_local};
 pub use graph::{Graph, InstanceSpec, KeyParts, Node, NodeId, identity_of};
 pub use hash::{Digest, canonical_json, hash_file};
 pub use manifest::Manifest;
-pub use plan::{Change, Decision, PlanItem, compare, plan};
+pub use plan::{Change, Decision, PlanItem, compare, compare_parts, plan};
+pub use replay::{DifferingFile, FileDifference, ReplayResult, replay};
 pub use stage::{CodeVersion, InputArtifact, ProgressSink, RunContext, Stage};
 pub use store::{DEFAULT_STORE_DIR, Store};

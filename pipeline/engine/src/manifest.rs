@@ -83,6 +83,16 @@ impl Manifest {
         Ok(manifest)
     }
 
+    /// The parts the key was computed from, as recorded.
+    pub fn key_parts(&self) -> crate::graph::KeyParts {
+        crate::graph::KeyParts {
+            stage: self.stage.clone(),
+            code_version: self.code_version.clone(),
+            params: self.params.clone(),
+            inputs: self.inputs.iter().map(|i| (i.role.clone(), (i.identity.clone(), i.key))).collect(),
+        }
+    }
+
     pub fn to_json(&self) -> String {
         let mut text = serde_json::to_string_pretty(self).expect("a manifest always serialises");
         text.push('\n');

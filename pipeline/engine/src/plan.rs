@@ -63,25 +63,28 @@ fn code_label(source: &str, explicit: u32) -> String {
 
 /// What differs between the key parts of an instance now and a manifest of an earlier run.
 pub fn compare(now: &KeyParts, before: &Manifest) -> Vec<Change> {
+    compare_parts(&before.key_parts(), now)
+}
+
+/// What differs from `before` to `after`: code, each parameter down to the leaf, each input.
+pub fn compare_parts(before: &KeyParts, after: &KeyParts) -> Vec<Change> {
     let mut changes = Vec::new();
-    if now.code_version != before.code_version {
+    if after.code_version != before.code_version {
         changes.push(Change::Code {
             before: code_label(&before.code_version.source, before.code_version.explicit),
-            after: code_label(&now.code_version.source, now.code_version.explicit),
+            after: code_label(&after.code_version.source, after.code_version.explicit),
         });
     }
-    param_changes("", &before.params, &now.params, &mut changes);
-    let before_inputs: BTreeMap<&str, &crate::manifest::InputRecord> =
-        before.inputs.iter().map(|i| (i.role.as_str(), i)).collect();
-    for (role, (identity, key)) in &now.inputs {
-        match before_inputs.get(role.as_str()) {
+    param_changes("", &before.params, &after.params, &mut changes);
+    for (role, (identity, key)) in &after.inputs {
+        match before.inputs.get(role) {
             None => changes.push(Change::InputAdded { role: role.clone() }),
-            Some(old) if old.key != *key => changes.push(Change::Input { role: role.clone(), identity: identity.clone() }),
+            Some((_, old)) if old != key => changes.push(Change::Input { role: role.clone(), identity: identity.clone() }),
             Some(_) => {}
         }
     }
-    for role in before_inputs.keys().filter(|r| !now.inputs.contains_key(**r)) {
-        changes.push(Change::InputRemoved { role: role.to_string() });
+    for role in before.inputs.keys().filter(|r| !after.inputs.contains_key(*r)) {
+        changes.push(Change::InputRemoved { role: role.clone() });
     }
     changes
 }

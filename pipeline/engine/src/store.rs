@@ -323,6 +323,49 @@ impl Store {
     }
 }
 
+/// What the stat cache remembers of an external file: if none of it changed, neither did the
+/// content (the rule DVC and git use), and the file is not read again.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+struct StatEntry {
+    size: u64,
+    mtime_ns: i128,
+    inode: u64,
+    blake3: Digest,
+}
+
+fn stat_of(meta: &fs::Metadata) -> (u64, i128, u64) {
+    use std::os::unix::fs::MetadataExt;
+    (meta.len(), meta.mtime() as i128 * 1_000_000_000 + meta.mtime_nsec() as i128, meta.ino())
+}
+
+impl Store {
+    /// The blake3 of a file outside the store (a user's dataset), through a stat cache kept in
+    /// `STORE/statcache.json`, so gigabytes of unchanged recordings are not rehashed per run.
+    pub fn external_digest(&self, path: &Path) -> Result<Digest> {
+        let path = fs::canonicalize(path).at(path)?;
+        let meta = fs::metadata(&path).at(&path)?;
+        let (size, mtime_ns, inode) = stat_of(&meta);
+        let cache_path = self.root.join("statcache.json");
+        let mut cache: BTreeMap<String, StatEntry> = fs::read_to_string(&cache_path)
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok())
+            .unwrap_or_default();
+        let name = path.to_string_lossy().to_string();
+        if let Some(entry) = cache.get(&name) {
+            if (entry.size, entry.mtime_ns, entry.inode) == (size, mtime_ns, inode) {
+                return Ok(entry.blake3);
+            }
+        }
+        let (blake3, _) = hash_file(&path)?;
+        cache.insert(name, StatEntry { size, mtime_ns, inode, blake3 });
+        let tmp = self.root.join(format!("statcache.json.{}", std::process::id()));
+        let text = serde_json::to_string_pretty(&cache).unwrap_or_default();
+        fs::write(&tmp, text).at(&tmp)?;
+        fs::rename(&tmp, &cache_path).at(&cache_path)?;
+        Ok(blake3)
+    }
+}
+
 fn collect_files(base: &Path, dir: &Path, out: &mut Vec<String>) -> Result<()> {
     for entry in fs::read_dir(dir).at(dir)? {
         let entry = entry.at(dir)?;

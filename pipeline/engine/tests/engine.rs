@@ -331,3 +331,99 @@ fn manifests_validate_against_the_schema() {
         assert!(schemas.validate(&broken, index).is_err());
     }
 }
+
+#[test]
+fn external_digest_uses_the_stat_cache_and_notices_changes() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path().join("store")).unwrap();
+    let file = dir.path().join("rec.set");
+    std::fs::write(&file, b"first").unwrap();
+    let first = store.external_digest(&file).unwrap();
+    assert_eq!(first, engine::Digest::of_bytes(b"first"));
+    assert_eq!(store.external_digest(&file).unwrap(), first);
+    assert!(std::fs::read_to_string(store.root().join("statcache.json")).unwrap().contains("rec.set"));
+    std::thread::sleep(Duration::from_millis(20));
+    std::fs::write(&file, b"second, longer").unwrap();
+    assert_eq!(store.external_digest(&file).unwrap(), engine::Digest::of_bytes(b"second, longer"));
+}
+
+/// Writes the time of day: a stage that breaks the determinism promise, for replay to catch.
+struct Clock;
+impl Stage for Clock {
+    fn name(&self) -> &str {
+        "clock"
+    }
+    fn code_version(&self) -> engine::CodeVersion {
+        engine::CodeVersion::new("v1", 1)
+    }
+    fn run(&self, ctx: &engine::RunContext) -> Result<(), engine::StageFailure> {
+        let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH)?.as_nanos();
+        std::fs::write(ctx.out_dir().join("same.txt"), "constant")?;
+        std::fs::write(ctx.out_dir().join("now.txt"), now.to_string())?;
+        Ok(())
+    }
+}
+
+#[test]
+fn replay_finds_deterministic_stages_identical_and_catches_a_nondeterministic_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path().join("store")).unwrap();
+    let mut g = diamond(echo("src"), echo("a"), echo("b"), 1);
+    let clock: Arc<dyn Stage> = Arc::new(Clock);
+    g.add(spec(&clock, "", json!({}), vec![("in", engine::NodeId(3))])).unwrap();
+    run(&g, &store, 2);
+    for node in &g.nodes()[..4] {
+        let manifest = store.manifest(&node.key).unwrap();
+        let result = engine::replay(node.stage.as_ref(), &manifest, &store, &dir.path().join("scratch")).unwrap();
+        assert!(result.identical(), "{}: {:?}", node.identity, result.differences);
+        assert!(!result.code_changed);
+        assert_eq!(result.files_compared, 1);
+    }
+    let node = g.by_identity("clock").unwrap();
+    let manifest = store.manifest(&node.key).unwrap();
+    std::thread::sleep(Duration::from_millis(2));
+    let result = engine::replay(&Clock, &manifest, &store, &dir.path().join("scratch")).unwrap();
+    assert!(!result.identical());
+    assert_eq!(result.files_compared, 2);
+    assert_eq!(result.differences.len(), 1);
+    assert_eq!(result.differences[0].path, "now.txt");
+    assert_eq!(result.differences[0].difference, engine::FileDifference::Changed);
+    // A replay with edited code says so.
+    let edited = versioned("a", "v2");
+    let a = g.by_identity("a[x]").unwrap();
+    let result = engine::replay(edited.as_ref(), &store.manifest(&a.key).unwrap(), &store, &dir.path().join("s2")).unwrap();
+    assert!(result.code_changed && result.identical());
+}
+
+#[test]
+fn diff_of_two_stores_names_exactly_the_instances_downstream_of_a_changed_parameter() {
+    let dir = tempfile::tempdir().unwrap();
+    let store_a = Store::open(dir.path().join("a")).unwrap();
+    let store_b = Store::open(dir.path().join("b")).unwrap();
+    // Change a parameter of a[y] only: b reads it, a[x] and src do not.
+    let build = |which_y: &str| {
+        let (s, a, b) = (echo("src"), echo("a"), echo("b"));
+        let mut g = Graph::new();
+        let src = g.add(spec(&s, "", json!({"seed": 1}), vec![])).unwrap();
+        let x = g.add(spec(&a, "x", json!({"which": "x"}), vec![("src", src)])).unwrap();
+        let y = g.add(spec(&a, "y", json!({"which": which_y}), vec![("src", src)])).unwrap();
+        g.add(spec(&b, "", json!({}), vec![("left", x), ("right", y)])).unwrap();
+        g
+    };
+    run(&build("y"), &store_a, 2);
+    run(&build("y2"), &store_b, 2);
+    let entries = engine::diff(&engine::instances_of_store(&store_a).unwrap(), &engine::instances_of_store(&store_b).unwrap());
+    let named: Vec<&str> = entries.iter().map(|e| e.identity()).collect();
+    assert_eq!(named, vec!["a[y]", "b"]);
+    match &entries[0] {
+        engine::DiffEntry::Changed { parts, changes, .. } => {
+            assert_eq!(parts, &vec!["params"]);
+            assert_eq!(changes[0].to_string(), r#"parameter which: "y" -> "y2""#);
+        }
+        other => panic!("{other:?}"),
+    }
+    match &entries[1] {
+        engine::DiffEntry::Changed { parts, .. } => assert_eq!(parts, &vec!["inputs"]),
+        other => panic!("{other:?}"),
+    }
+}

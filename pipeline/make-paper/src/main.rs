@@ -5,6 +5,7 @@
 //! graph (`pipeline.rs`) and hands that to the engine or to a stage family's crate.
 
 mod commands;
+mod compare;
 mod pipeline;
 mod profile;
 mod render;
@@ -109,6 +110,31 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Run a cached instance again from its recorded inputs and compare every output byte for byte
+    /// (exit 1 on a difference).
+    Replay {
+        /// An identity in the profile, a key (prefix) in the store, or a path into the store.
+        target: String,
+        /// Replay everything in the store that depends on it, too.
+        #[arg(long)]
+        downstream: bool,
+        #[command(flatten)]
+        selection: Selection,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Compare two stores, or two profiles on one store: instances only on one side, and those
+    /// whose keys differ (in code, parameters or inputs).
+    Diff {
+        /// A store directory, or a profile (built-in name or TOML path) expanded on --store.
+        a: String,
+        /// Same as A.
+        b: String,
+        #[command(flatten)]
+        selection: Selection,
+        #[arg(long)]
+        json: bool,
+    },
     /// Rehash every artifact in the store; exit 1 and list those that no longer match.
     Verify {
         #[arg(long)]
@@ -139,6 +165,10 @@ fn main() -> ExitCode {
         Command::Status { selection, json } => commands::run::status(&cli.global, &selection, json),
         Command::Why { instance, selection, json } => commands::audit::why(&cli.global, &selection, &instance, json),
         Command::Inspect { target, selection, json } => commands::audit::inspect(&cli.global, &selection, &target, json),
+        Command::Replay { target, downstream, selection, json } => {
+            commands::replay::replay(&cli.global, &selection, &target, downstream, json)
+        }
+        Command::Diff { a, b, selection, json } => commands::replay::diff(&cli.global, &selection, &a, &b, json),
         Command::Verify { json } => commands::audit::verify(&cli.global, json),
         Command::Gc { profiles, dataset, dry_run } => commands::audit::gc(&cli.global, &profiles, dataset, dry_run),
         Command::Eeg(command) => commands::eeg::run(command),

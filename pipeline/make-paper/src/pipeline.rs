@@ -35,10 +35,9 @@ impl std::fmt::Display for DatasetSource {
     }
 }
 
-/// The expanded graph, with handles to the instances later stages and commands look up.
+/// The expanded graph of one profile.
 pub struct Pipeline {
     pub graph: Graph,
-    pub subjects: Vec<String>,
 }
 
 struct Stages {
@@ -58,7 +57,6 @@ pub fn build(profile: &Profile, source: &DatasetSource, store: &Store) -> Result
     };
     let datasets = dataset_params(profile, source, store)?;
     let mut graph = Graph::new();
-    let mut subjects = Vec::new();
     for params in datasets {
         let subject = params.subject().to_string();
         let seeds = match &params {
@@ -68,9 +66,8 @@ pub fn build(profile: &Profile, source: &DatasetSource, store: &Store) -> Result
         let raw = add(&mut graph, &stages.dataset, &subject, &params, vec![], seeds)?;
         let pre = PreprocessInstance { subject: subject.clone(), preprocess: profile.preprocess.clone() };
         add(&mut graph, &stages.preprocess, &subject, &pre, vec![("raw", raw)], BTreeMap::new())?;
-        subjects.push(subject);
     }
-    Ok(Pipeline { graph, subjects })
+    Ok(Pipeline { graph })
 }
 
 fn add(

@@ -70,7 +70,7 @@ fn render_why(r: &WhyReport, failure: Option<String>) -> String {
 
 /// Finds the manifest a user means: a path into the store, a key (prefix) in the store, or an
 /// identity in the profile's graph.
-fn resolve(store: &Store, target: &str, selection: &Selection, global: &Global) -> Result<Manifest> {
+pub(crate) fn resolve(store: &Store, target: &str, selection: &Selection, global: &Global) -> Result<Manifest> {
     let path = Path::new(target);
     if path.exists() {
         return manifest_at_path(path);

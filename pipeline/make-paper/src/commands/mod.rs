@@ -2,6 +2,7 @@
 
 pub mod audit;
 pub mod eeg;
+pub mod replay;
 pub mod run;
 
 use anyhow::{Context, Result};

@@ -15,7 +15,7 @@ pub fn reproduce(global: &Global, selection: &Selection, jobs: Option<usize>) ->
     if !global.quiet {
         eprintln!(
             "profile {} on {}: {} instances, {} cached, {to_run} to run (store {})",
-            s.profile.name,
+            s.profile_source,
             s.dataset,
             plan.len(),
             plan.len() - to_run,
@@ -81,6 +81,7 @@ pub fn status(global: &Global, selection: &Selection, json: bool) -> Result<u8> 
     if json {
         let value = serde_json::json!({
             "profile": s.profile.name,
+            "description": s.profile.description,
             "dataset": s.dataset.to_string(),
             "store": s.store.root().display().to_string(),
             "stages": stages,

@@ -1,0 +1,149 @@
+//! `replay` and `diff`: the audit of "each stage can be cached and replayed".
+
+use std::collections::{BTreeMap, HashSet};
+use std::path::Path;
+use std::sync::Arc;
+
+use anyhow::{Context, Result, bail};
+use engine::{DiffEntry, Digest, InstanceSet, Manifest, ReplayResult, Stage, Store};
+use serde::Serialize;
+
+use super::{Session, audit::resolve, session};
+use crate::{Global, Selection, compare, exit};
+
+/// The stages of the current binary, by name: replay runs today's code on yesterday's inputs.
+fn stages_by_name(s: &Session) -> BTreeMap<String, Arc<dyn Stage>> {
+    s.pipeline.graph.nodes().iter().map(|n| (n.parts.stage.clone(), n.stage.clone())).collect()
+}
+
+/// `key` and every committed instance that reads it, directly or not, in dependency order.
+fn with_downstream(store: &Store, first: Manifest) -> Result<Vec<Manifest>> {
+    let mut all = store.manifests()?;
+    all.sort_by(|a, b| a.finished_at.cmp(&b.finished_at));
+    let mut reached: HashSet<Digest> = HashSet::from([first.key]);
+    let mut order = vec![first];
+    // A manifest can only read instances that finished before it started, so one pass in
+    // finishing order reaches everything downstream.
+    for m in all {
+        if !reached.contains(&m.key) && m.inputs.iter().any(|i| reached.contains(&i.key)) {
+            reached.insert(m.key);
+            order.push(m);
+        }
+    }
+    Ok(order)
+}
+
+#[derive(Serialize)]
+struct ReplayReport {
+    identical: bool,
+    instances: Vec<ReplayEntry>,
+}
+
+#[derive(Serialize)]
+struct ReplayEntry {
+    #[serde(flatten)]
+    result: ReplayResult,
+    /// Format-aware detail per differing file (Parquet columns and rows, MCAP channels).
+    details: BTreeMap<String, String>,
+}
+
+pub fn replay(global: &Global, selection: &Selection, target: &str, downstream: bool, json: bool) -> Result<u8> {
+    let s = session(global, selection)?;
+    let first = resolve(&s.store, target, selection, global)?;
+    let manifests = if downstream { with_downstream(&s.store, first)? } else { vec![first] };
+    let stages = stages_by_name(&s);
+    let scratch = tempfile::Builder::new().prefix("replay-").tempdir_in(s.store.root()).context("creating a scratch directory in the store")?;
+    let mut entries = Vec::new();
+    for (i, manifest) in manifests.iter().enumerate() {
+        let Some(stage) = stages.get(&manifest.stage) else {
+            bail!("{}: this profile has no `{}` stage to replay it with (pass the --profile that made it)", manifest.identity, manifest.stage);
+        };
+        if stage.code_version() != manifest.code_version && !json {
+            eprintln!("note: {}: the code changed since it was made (v{}+{} then, v{}+{} now): differences may be expected",
+                manifest.identity, manifest.code_version.explicit, short(&manifest.code_version.source), stage.code_version().explicit, short(&stage.code_version().source));
+        }
+        if !json && !global.quiet {
+            eprintln!("[{}/{}] replaying {} ...", i + 1, manifests.len(), manifest.identity);
+        }
+        let result = engine::replay(stage.as_ref(), manifest, &s.store, &scratch.path().join(manifest.key.short()))?;
+        let details = result.differences.iter().map(|d| (d.path.clone(), compare::describe(d))).collect();
+        entries.push(ReplayEntry { result, details });
+    }
+    let identical = entries.iter().all(|e| e.result.identical());
+    if json {
+        println!("{}", serde_json::to_string_pretty(&ReplayReport { identical, instances: entries })?);
+    } else {
+        print!("{}", render_replay(&entries));
+    }
+    Ok(if identical { exit::OK } else { exit::FAILURE })
+}
+
+fn short(source: &str) -> &str {
+    &source[..source.len().min(12)]
+}
+
+fn render_replay(entries: &[ReplayEntry]) -> String {
+    let mut out = String::new();
+    for e in entries {
+        let r = &e.result;
+        if let Some(error) = &r.error {
+            out.push_str(&format!("FAILED     {}: {error}\n", r.identity));
+        } else if r.differences.is_empty() {
+            out.push_str(&format!("identical  {} ({} files)\n", r.identity, r.files_compared));
+        } else {
+            out.push_str(&format!("DIFFERS    {} ({} of {} files)\n", r.identity, r.differences.len(), r.files_compared));
+            for d in &r.differences {
+                out.push_str(&format!("  {}: {}\n", d.path, e.details.get(&d.path).map(String::as_str).unwrap_or("")));
+            }
+        }
+    }
+    let same = entries.iter().filter(|e| e.result.identical()).count();
+    out.push_str(&format!("{same} of {} instances replayed byte for byte\n", entries.len()));
+    out
+}
+
+/// A side of `diff`: a store directory, or a profile's graph on the `--store`.
+fn side(global: &Global, selection: &Selection, spec: &str) -> Result<(String, InstanceSet)> {
+    let path = Path::new(spec);
+    if path.join("objects").is_dir() {
+        let store = Store::open(path)?;
+        return Ok((format!("store {spec}"), engine::instances_of_store(&store)?));
+    }
+    let selection = Selection { profile: spec.to_string(), dataset: selection.dataset.clone() };
+    let s = session(global, &selection)?;
+    Ok((format!("profile {}", s.profile.name), engine::instances_of_graph(&s.pipeline.graph)))
+}
+
+pub fn diff(global: &Global, selection: &Selection, a: &str, b: &str, json: bool) -> Result<u8> {
+    let (label_a, set_a) = side(global, selection, a)?;
+    let (label_b, set_b) = side(global, selection, b)?;
+    let entries = engine::diff(&set_a, &set_b);
+    if json {
+        let value = serde_json::json!({ "a": label_a, "b": label_b, "differences": entries });
+        println!("{}", serde_json::to_string_pretty(&value)?);
+        return Ok(exit::OK);
+    }
+    print!("{}", render_diff(&label_a, set_a.len(), &label_b, set_b.len(), &entries));
+    Ok(exit::OK)
+}
+
+fn render_diff(label_a: &str, n_a: usize, label_b: &str, n_b: usize, entries: &[DiffEntry]) -> String {
+    let mut out = format!("A: {label_a} ({n_a} instances)\nB: {label_b} ({n_b} instances)\n");
+    if entries.is_empty() {
+        out.push_str("no differences: every instance has the same key on both sides\n");
+        return out;
+    }
+    for entry in entries {
+        match entry {
+            DiffEntry::OnlyInA { identity, key } => out.push_str(&format!("  only in A  {identity} {}\n", &key[..12])),
+            DiffEntry::OnlyInB { identity, key } => out.push_str(&format!("  only in B  {identity} {}\n", &key[..12])),
+            DiffEntry::Changed { identity, key_a, key_b, parts, changes } => {
+                out.push_str(&format!("  changed    {identity} {} -> {} ({})\n", &key_a[..12], &key_b[..12], parts.join(", ")));
+                for c in changes {
+                    out.push_str(&format!("             - {c}\n"));
+                }
+            }
+        }
+    }
+    out
+}

@@ -1,0 +1,243 @@
+//! The CLI as a user meets it: commands run against a fresh store, output snapshot-tested in
+//! `snapshots/` (keys, times and paths redacted, since they change with every code edit).
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const BIN: &str = env!("CARGO_BIN_EXE_make-paper");
+
+struct Sandbox {
+    dir: tempfile::TempDir,
+}
+
+impl Sandbox {
+    fn new() -> Sandbox {
+        Sandbox { dir: tempfile::tempdir().unwrap() }
+    }
+
+    fn store(&self) -> PathBuf {
+        self.dir.path().join("store")
+    }
+
+    fn run(&self, args: &[&str]) -> Output {
+        Command::new(BIN).args(args).arg("--store").arg(self.store()).current_dir(self.dir.path()).output().unwrap()
+    }
+
+    fn ok(&self, args: &[&str]) -> String {
+        let out = self.run(args);
+        assert!(out.status.success(), "{args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
+        String::from_utf8(out.stdout).unwrap()
+    }
+
+    /// The smoke profile with one preprocessing parameter changed, as a user's own file.
+    fn edited_profile(&self) -> PathBuf {
+        let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../profiles/smoke.toml")).unwrap();
+        let edited = text.replace("l_freq = 1.0", "l_freq = 0.5");
+        assert_ne!(text, edited);
+        let path = self.dir.path().join("edited.toml");
+        std::fs::write(&path, edited).unwrap();
+        path
+    }
+}
+
+fn redacted(text: &str, sandbox: &Sandbox) -> String {
+    text.replace(&sandbox.dir.path().display().to_string(), "[sandbox]")
+}
+
+macro_rules! snapshot {
+    ($name:expr, $value:expr) => {
+        insta::with_settings!({
+            snapshot_path => concat!(env!("CARGO_MANIFEST_DIR"), "/../../snapshots"),
+            prepend_module_to_snapshot => false,
+            filters => vec![
+                (r"\b[0-9a-f]{64}\b", "[key]"),
+                (r"\b[0-9a-f]{12}\b", "[key12.....]"),
+                (r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d(\.\d+)?Z", "[time]"),
+                (r"\(\d+\.\d s\)", "([secs])"),
+            ],
+        }, {
+            insta::assert_snapshot!($name, $value);
+        });
+    };
+}
+
+#[test]
+fn plan_status_and_why_tell_what_runs_and_why() {
+    let sb = Sandbox::new();
+    snapshot!("plan_smoke_fresh", sb.ok(&["plan", "--profile", "smoke"]));
+    let first = sb.run(&["reproduce", "--profile", "smoke"]);
+    assert!(first.status.success(), "{}", String::from_utf8_lossy(&first.stderr));
+    assert!(String::from_utf8_lossy(&first.stderr).contains("done: 6 ran, 0 cached"));
+    snapshot!("status_smoke_done", sb.ok(&["status", "--profile", "smoke"]));
+
+    // A second reproduce of a finished profile executes nothing.
+    let second = sb.run(&["reproduce", "--profile", "smoke"]);
+    assert!(String::from_utf8_lossy(&second.stderr).contains("done: 0 ran, 6 cached"));
+
+    // One parameter edited: the preprocessing reruns, the raw data does not, and plan says why.
+    let edited = sb.edited_profile();
+    let edited = edited.to_str().unwrap();
+    snapshot!("plan_smoke_edited", redacted(&sb.ok(&["plan", "--profile", edited]), &sb));
+    snapshot!("status_smoke_edited", redacted(&sb.ok(&["status", "--profile", edited]), &sb));
+    snapshot!("why_preprocess_edited", sb.ok(&["why", "preprocess[s03]", "--profile", edited]));
+}
+
+#[test]
+fn plan_json_lists_stage_key_status_and_reason() {
+    let sb = Sandbox::new();
+    let plan: serde_json::Value = serde_json::from_str(&sb.ok(&["plan", "--profile", "smoke", "--json"])).unwrap();
+    let items = plan.as_array().unwrap();
+    assert_eq!(items.len(), 6);
+    for item in items {
+        assert_eq!(item["status"], "run");
+        assert_eq!(item["key"].as_str().unwrap().len(), 64);
+        assert!(["dataset", "preprocess"].contains(&item["stage"].as_str().unwrap()));
+        assert_eq!(item["reason"], "new: never run in this store");
+    }
+}
+
+#[test]
+fn inspect_shows_lineage_and_json_manifest() {
+    let sb = Sandbox::new();
+    sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
+    let text = sb.ok(&["inspect", "preprocess[s02]", "--profile", "smoke"]);
+    assert!(text.contains("└── raw: dataset[s02]"), "{text}");
+    assert!(text.contains("epochs.parquet"));
+    let json: serde_json::Value = serde_json::from_str(&sb.ok(&["inspect", "preprocess[s02]", "--profile", "smoke", "--json"])).unwrap();
+    let key = json["manifest"]["key"].as_str().unwrap().to_string();
+    assert_eq!(json["lineage"]["inputs"][0]["identity"], "dataset[s02]");
+    // By key prefix and by path, the same manifest.
+    let by_key: serde_json::Value = serde_json::from_str(&sb.ok(&["inspect", &key[..10], "--json"])).unwrap();
+    assert_eq!(by_key["manifest"]["key"], key.as_str());
+    let path = sb.store().join("objects").join(&key).join("out/epochs.parquet");
+    let by_path: serde_json::Value = serde_json::from_str(&sb.ok(&["inspect", path.to_str().unwrap(), "--json"])).unwrap();
+    assert_eq!(by_path["manifest"]["key"], key.as_str());
+}
+
+fn flip_one_byte(path: &Path) {
+    let mut bytes = std::fs::read(path).unwrap();
+    let middle = bytes.len() / 2;
+    bytes[middle] ^= 0x40;
+    std::fs::write(path, bytes).unwrap();
+}
+
+#[test]
+fn verify_exits_1_and_names_the_corrupt_artifact() {
+    let sb = Sandbox::new();
+    sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
+    assert!(sb.ok(&["verify"]).contains("verified 6 instances"));
+    let json: serde_json::Value = serde_json::from_str(&sb.ok(&["inspect", "preprocess[s04]", "--profile", "smoke", "--json"])).unwrap();
+    let key = json["manifest"]["key"].as_str().unwrap();
+    flip_one_byte(&sb.store().join("objects").join(key).join("out/epochs.parquet"));
+    let out = sb.run(&["verify"]);
+    assert_eq!(out.status.code(), Some(1));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("1 problems") && text.contains("preprocess[s04]") && text.contains("epochs.parquet"), "{text}");
+}
+
+#[test]
+fn bad_input_exits_2_with_a_message_naming_it() {
+    let sb = Sandbox::new();
+    let out = sb.run(&["plan", "--profile", "no-such-profile"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no profile `no-such-profile`"));
+    let bad = sb.dir.path().join("bad.toml");
+    std::fs::write(&bad, "name = \"bad\"\ndescription = \"\"\n[synthetic]\nn_subjects = \"many\"\n").unwrap();
+    let out = sb.run(&["plan", "--profile", bad.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("bad.toml") && err.contains("n_subjects"), "{err}");
+    let out = sb.run(&["why", "preprocess[s99]", "--profile", "smoke"]);
+    assert_eq!(out.status.code(), Some(2));
+    let out = sb.run(&["eeg", "info", "missing.set"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("missing.set"));
+}
+
+#[test]
+fn gc_removes_only_what_no_profile_reaches() {
+    let sb = Sandbox::new();
+    sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
+    let edited = sb.edited_profile();
+    sb.ok(&["reproduce", "--profile", edited.to_str().unwrap(), "--quiet"]);
+    let dry = sb.ok(&["gc", "--profile", "smoke", "--dry-run"]);
+    assert!(dry.starts_with("would remove 3 instances"), "{dry}");
+    let done = sb.ok(&["gc", "--profile", "smoke"]);
+    assert!(done.starts_with("removed 3 instances"), "{done}");
+    let status = sb.ok(&["status", "--profile", "smoke"]);
+    assert!(status.contains("6/6 instances done"), "{status}");
+    assert!(sb.ok(&["verify"]).contains("verified 6 instances"));
+}
+
+#[test]
+fn eeg_info_reads_a_generated_recording() {
+    let sb = Sandbox::new();
+    sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
+    let json: serde_json::Value = serde_json::from_str(&sb.ok(&["inspect", "dataset[s02]", "--profile", "smoke", "--json"])).unwrap();
+    let key = json["manifest"]["key"].as_str().unwrap();
+    let set = sb.store().join("objects").join(key).join("out/s02_robot.set");
+    let info: serde_json::Value = serde_json::from_str(&sb.ok(&["eeg", "info", set.to_str().unwrap(), "--json"])).unwrap();
+    assert_eq!(info["channels"].as_array().unwrap().len(), 30);
+    assert_eq!(info["sfreq"], 256.0);
+    assert!(info["n_samples"].as_u64().unwrap() > 60 * 256);
+}
+
+#[test]
+fn replay_of_every_smoke_stage_family_is_identical() {
+    let sb = Sandbox::new();
+    sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
+    let out = sb.ok(&["replay", "dataset[s03]", "--profile", "smoke", "--downstream", "--quiet"]);
+    snapshot!("replay_dataset_downstream", out);
+    let json: serde_json::Value = serde_json::from_str(&sb.ok(&["replay", "preprocess[s04]", "--profile", "smoke", "--json"])).unwrap();
+    assert_eq!(json["identical"], true);
+    assert_eq!(json["instances"][0]["files_compared"], 2);
+}
+
+#[test]
+fn replay_reports_which_parquet_columns_differ_and_exits_1() {
+    let sb = Sandbox::new();
+    sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
+    let json: serde_json::Value = serde_json::from_str(&sb.ok(&["inspect", "preprocess[s02]", "--profile", "smoke", "--json"])).unwrap();
+    let key = json["manifest"]["key"].as_str().unwrap().to_string();
+    // Make the store hold a different (but self-consistent) artifact, as a non-deterministic
+    // stage would have: another subject's epochs, with the manifest updated to match them.
+    let other: serde_json::Value = serde_json::from_str(&sb.ok(&["inspect", "preprocess[s03]", "--profile", "smoke", "--json"])).unwrap();
+    let other_key = other["manifest"]["key"].as_str().unwrap();
+    let objects = sb.store().join("objects");
+    std::fs::copy(objects.join(other_key).join("out/epochs.parquet"), objects.join(&key).join("out/epochs.parquet")).unwrap();
+    let manifest_path = objects.join(&key).join("manifest.json");
+    let mut manifest: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&manifest_path).unwrap()).unwrap();
+    let other_outputs = other["manifest"]["outputs"].as_array().unwrap();
+    let epochs = other_outputs.iter().find(|o| o["path"] == "epochs.parquet").unwrap().clone();
+    for output in manifest["outputs"].as_array_mut().unwrap() {
+        if output["path"] == "epochs.parquet" {
+            *output = epochs.clone();
+        }
+    }
+    std::fs::write(&manifest_path, serde_json::to_string_pretty(&manifest).unwrap()).unwrap();
+    assert!(sb.ok(&["verify"]).contains("every output matches"));
+    let out = sb.run(&["replay", &key, "--profile", "smoke", "--quiet"]);
+    assert_eq!(out.status.code(), Some(1));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("DIFFERS    preprocess[s02] (1 of 2 files)"), "{text}");
+    assert!(text.contains("column data differs in"), "{text}");
+}
+
+#[test]
+fn diff_of_two_stores_and_of_two_profiles() {
+    let sb = Sandbox::new();
+    sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
+    let edited = sb.edited_profile();
+    let other_store = sb.dir.path().join("other");
+    let out = Command::new(BIN)
+        .args(["reproduce", "--quiet", "--profile", edited.to_str().unwrap(), "--store"])
+        .arg(&other_store)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let text = sb.ok(&["diff", sb.store().to_str().unwrap(), other_store.to_str().unwrap()]);
+    snapshot!("diff_stores_one_parameter", redacted(&text, &sb));
+    let json: serde_json::Value = serde_json::from_str(&sb.ok(&["diff", "smoke", edited.to_str().unwrap(), "--json"])).unwrap();
+    let changed: Vec<&str> = json["differences"].as_array().unwrap().iter().map(|d| d["identity"].as_str().unwrap()).collect();
+    assert_eq!(changed, vec!["preprocess[s02]", "preprocess[s03]", "preprocess[s04]"]);
+}
