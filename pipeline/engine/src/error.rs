@@ -21,6 +21,8 @@ pub enum EngineError {
     DuplicateIdentity { identity: String },
     #[error("no instance matches `{query}`{hint}")]
     NotFound { query: String, hint: String },
+    #[error("slurm: {message}")]
+    Slurm { message: String },
     #[error("`{query}` is ambiguous: it matches {candidates}")]
     Ambiguous { query: String, candidates: String },
 }

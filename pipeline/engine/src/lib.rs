@@ -13,6 +13,7 @@ pub mod hash;
 pub mod manifest;
 pub mod plan;
 pub mod replay;
+pub mod slurm;
 pub mod stage;
 pub mod store;
 
@@ -24,5 +25,6 @@ pub use hash::{Digest, canonical_json, hash_file};
 pub use manifest::Manifest;
 pub use plan::{Change, Decision, PlanItem, compare, compare_parts, plan};
 pub use replay::{DifferingFile, FileDifference, ReplayResult, replay};
-pub use stage::{CodeVersion, InputArtifact, ProgressSink, RunContext, Stage};
+pub use stage::{CodeVersion, InputArtifact, NoProgress, ProgressSink, RunContext, Stage};
+pub use slurm::{SlurmOptions, run_slurm};
 pub use store::{DEFAULT_STORE_DIR, Store};

@@ -63,7 +63,8 @@ pub trait ProgressSink: Send + Sync {
     fn message(&self, text: &str);
 }
 
-struct NoProgress;
+/// A sink that draws nothing (batch jobs, replays).
+pub struct NoProgress;
 impl ProgressSink for NoProgress {
     fn set(&self, _: u64, _: u64) {}
     fn message(&self, _: &str) {}

@@ -73,9 +73,18 @@ enum Command {
     Reproduce {
         #[command(flatten)]
         selection: Selection,
-        /// Instances run at once (default: the number of cores).
+        /// Instances run at once by the local executor (default: the number of cores).
         #[arg(long, short)]
         jobs: Option<usize>,
+        #[command(flatten)]
+        cluster: commands::run::ClusterArgs,
+    },
+    /// Run one instance by key and commit it (what each Slurm job runs).
+    #[command(hide = true)]
+    RunInstance {
+        key: String,
+        #[command(flatten)]
+        selection: Selection,
     },
     /// Dry run: list every instance, cached or to run, and why.
     Plan {
@@ -160,7 +169,8 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Reproduce { selection, jobs } => commands::run::reproduce(&cli.global, &selection, jobs),
+        Command::Reproduce { selection, jobs, cluster } => commands::run::reproduce(&cli.global, &selection, jobs, &cluster),
+        Command::RunInstance { key, selection } => commands::run::run_instance(&cli.global, &selection, &key),
         Command::Plan { selection, json } => commands::run::plan(&cli.global, &selection, json),
         Command::Status { selection, json } => commands::run::status(&cli.global, &selection, json),
         Command::Why { instance, selection, json } => commands::audit::why(&cli.global, &selection, &instance, json),

@@ -1,6 +1,6 @@
 //! `reproduce`, `plan` and `status`.
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use engine::{Decision, Outcome, RunOptions};
 use serde::Serialize;
 
@@ -8,10 +8,101 @@ use super::{Session, crate_versions, session};
 use crate::render;
 use crate::{Global, Selection, exit};
 
-pub fn reproduce(global: &Global, selection: &Selection, jobs: Option<usize>) -> Result<u8> {
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Executor {
+    /// Run instances on this machine, `--jobs` at a time.
+    Local,
+    /// Submit every instance as a task of a Slurm job array (store on a shared filesystem).
+    Slurm,
+}
+
+/// Options of `reproduce` for the Slurm executor.
+#[derive(clap::Args, Clone, Debug)]
+pub struct ClusterArgs {
+    /// Where instances run.
+    #[arg(long, value_enum, default_value = "local")]
+    pub executor: Executor,
+    /// With --executor slurm: print the sbatch scripts instead of submitting them.
+    #[arg(long)]
+    pub dry_run: bool,
+    #[arg(long, help_heading = "Slurm")]
+    pub partition: Option<String>,
+    /// Time limit per job, as sbatch takes it (`2:00:00`).
+    #[arg(long, help_heading = "Slurm")]
+    pub time: Option<String>,
+    /// Memory per job, as sbatch takes it (`8G`).
+    #[arg(long, help_heading = "Slurm")]
+    pub mem: Option<String>,
+    #[arg(long, help_heading = "Slurm")]
+    pub cpus_per_task: Option<u32>,
+    #[arg(long, help_heading = "Slurm")]
+    pub account: Option<String>,
+    /// At most this many tasks of one array at once.
+    #[arg(long, help_heading = "Slurm")]
+    pub max_parallel: Option<u32>,
+    /// Submit a failed instance again up to this many times.
+    #[arg(long, default_value_t = 1, help_heading = "Slurm")]
+    pub retries: u32,
+    /// Seconds between two squeue polls (at least 1).
+    #[arg(long, default_value_t = 2.0, help_heading = "Slurm")]
+    pub poll_interval: f64,
+}
+
+/// The command line a Slurm job runs for one instance: this same binary, store and profile.
+fn instance_command(global: &Global, selection: &Selection) -> Result<Vec<String>> {
+    let exe = std::env::current_exe().context("locating the make-paper binary")?;
+    let store = std::fs::canonicalize(&global.store).with_context(|| format!("{}", global.store.display()))?;
+    let profile = match std::fs::canonicalize(&selection.profile) {
+        Ok(path) => path.display().to_string(),
+        Err(_) => selection.profile.clone(),
+    };
+    let mut command = vec![exe.display().to_string(), "--quiet".into(), "--store".into(), store.display().to_string(), "run-instance".into(), "--profile".into(), profile];
+    if let Some(dir) = &selection.dataset {
+        command.push("--dataset".into());
+        command.push(std::fs::canonicalize(dir)?.display().to_string());
+    }
+    Ok(command)
+}
+
+fn slurm_options(global: &Global, selection: &Selection, c: &ClusterArgs) -> Result<engine::SlurmOptions> {
+    Ok(engine::SlurmOptions {
+        partition: c.partition.clone(),
+        time: c.time.clone(),
+        mem: c.mem.clone(),
+        cpus_per_task: c.cpus_per_task,
+        account: c.account.clone(),
+        max_parallel: c.max_parallel,
+        retries: c.retries,
+        poll_interval: std::time::Duration::from_secs_f64(c.poll_interval.max(1.0)),
+        command: instance_command(global, selection)?,
+    })
+}
+
+pub fn run_instance(global: &Global, selection: &Selection, key: &str) -> Result<u8> {
+    let s = session(global, selection)?;
+    let key = engine::slurm::parse_key(key)?;
+    let Some(node) = s.pipeline.graph.nodes().iter().find(|n| n.key == key) else {
+        anyhow::bail!("no instance of profile {} has key {key}: was the job submitted with another profile or binary?", s.profile.name);
+    };
+    let opts = RunOptions { jobs: 1, progress: false, crate_versions: crate_versions() };
+    match engine::run_instance(&s.pipeline.graph, node, &s.store, &opts, &engine::NoProgress) {
+        Outcome::Failed { error, log } => {
+            eprintln!("{} failed: {error}
+log: {}", node.identity, log.display());
+            Ok(exit::FAILURE)
+        }
+        _ => Ok(exit::OK),
+    }
+}
+
+pub fn reproduce(global: &Global, selection: &Selection, jobs: Option<usize>, cluster: &ClusterArgs) -> Result<u8> {
     let s = session(global, selection)?;
     let plan = engine::plan(&s.pipeline.graph, &s.store)?;
     let to_run = plan.iter().filter(|p| p.status == Decision::Run).count();
+    if cluster.executor == Executor::Slurm && cluster.dry_run {
+        print!("{}", engine::slurm::dry_run(&s.pipeline.graph, &plan, &s.store, &slurm_options(global, selection, cluster)?));
+        return Ok(exit::OK);
+    }
     if !global.quiet {
         eprintln!(
             "profile {} on {}: {} instances, {} cached, {to_run} to run (store {})",
@@ -27,7 +118,18 @@ pub fn reproduce(global: &Global, selection: &Selection, jobs: Option<usize>) ->
         progress: !global.quiet,
         crate_versions: crate_versions(),
     };
-    let report = engine::run_local(&s.pipeline.graph, &plan, &s.store, &opts)?;
+    let report = match cluster.executor {
+        Executor::Local => engine::run_local(&s.pipeline.graph, &plan, &s.store, &opts)?,
+        Executor::Slurm => {
+            let slurm = slurm_options(global, selection, cluster)?;
+            let quiet = global.quiet;
+            engine::run_slurm(&s.pipeline.graph, &plan, &s.store, &slurm, &mut |line| {
+                if !quiet {
+                    eprintln!("{line}")
+                }
+            })?
+        }
+    };
     let failures = report.failures();
     if failures.is_empty() {
         if !global.quiet {
