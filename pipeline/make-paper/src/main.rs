@@ -164,6 +164,9 @@ enum Command {
     /// EEG files: inspect recordings in EEGLAB, BrainVision or EDF/BDF format.
     #[command(subcommand)]
     Eeg(commands::eeg::EegCommand),
+    /// The robot task: record episodes to MCAP and print their metrics.
+    #[command(subcommand)]
+    Sim(commands::sim::SimCommand),
 }
 
 fn main() -> ExitCode {
@@ -182,6 +185,7 @@ fn main() -> ExitCode {
         Command::Verify { json } => commands::audit::verify(&cli.global, json),
         Command::Gc { profiles, dataset, dry_run } => commands::audit::gc(&cli.global, &profiles, dataset, dry_run),
         Command::Eeg(command) => commands::eeg::run(command),
+        Command::Sim(command) => commands::sim::run(command, cli.global.quiet),
     };
     match result {
         Ok(code) => ExitCode::from(code),

@@ -241,3 +241,21 @@ fn diff_of_two_stores_and_of_two_profiles() {
     let changed: Vec<&str> = json["differences"].as_array().unwrap().iter().map(|d| d["identity"].as_str().unwrap()).collect();
     assert_eq!(changed, vec!["preprocess[s02]", "preprocess[s03]", "preprocess[s04]"]);
 }
+
+#[test]
+fn sim_record_writes_mcap_and_prints_metrics() {
+    let sb = Sandbox::new();
+    let out = sb.dir.path().join("run.mcap");
+    let json: serde_json::Value = serde_json::from_str(&sb.ok(&[
+        "sim", "record", "--task", "reach", "--episodes", "3", "--policy", "scripted", "--horizon", "120", "--out", out.to_str().unwrap(), "--json",
+    ]))
+    .unwrap();
+    let rate = json["success_rate"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&rate));
+    assert_eq!(json["per_episode"].as_array().unwrap().len(), 3);
+    let bytes = std::fs::read(&out).unwrap();
+    assert_eq!(&bytes[..8], b"\x89MCAP0\r\n", "an MCAP file starts with its magic");
+    let bad = sb.run(&["sim", "record", "--task", "fly", "--out", out.to_str().unwrap()]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--task fly"));
+}

@@ -4,6 +4,7 @@ pub mod audit;
 pub mod eeg;
 pub mod replay;
 pub mod run;
+pub mod sim;
 
 use anyhow::{Context, Result};
 use engine::Store;

@@ -1,0 +1,80 @@
+//! `make-paper sim ...`: the manipulation environment outside the pipeline.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Subcommand;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+
+use crate::{exit, render};
+
+#[derive(Subcommand)]
+pub enum SimCommand {
+    /// Run episodes of the task with a random or scripted policy, record them to MCAP
+    /// (Foxglove-compatible: open the file in Foxglove to watch them) and print their metrics.
+    Record {
+        /// `lift-place` (the paper's task) or `reach`.
+        #[arg(long, default_value = "lift-place")]
+        task: String,
+        #[arg(long, default_value_t = 10)]
+        episodes: usize,
+        /// `random` or `scripted`.
+        #[arg(long, default_value = "scripted")]
+        policy: String,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Control steps (at 20 Hz) per episode.
+        #[arg(long, default_value_t = 500)]
+        horizon: usize,
+        /// A layout TOML replacing datasets/robot/layout.toml.
+        #[arg(long)]
+        layout: Option<PathBuf>,
+        #[arg(long, default_value = "run.mcap")]
+        out: PathBuf,
+        /// Print the summary as JSON (success_rate, means, per_episode).
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+pub fn run(command: SimCommand, quiet: bool) -> Result<u8> {
+    let SimCommand::Record { task, episodes, policy, seed, horizon, layout, out, json } = command;
+    let task: robot::Task = task.parse().map_err(|e| anyhow::anyhow!("--task {task}: {e}"))?;
+    let policy: robot::policy::PolicyKind = policy.parse().map_err(|e| anyhow::anyhow!("--policy {policy}: {e}"))?;
+    let mut opts = robot::record::RecordOptions::new(task, episodes, policy, seed, &out);
+    opts.horizon = horizon;
+    opts.layout = layout;
+    let bar = ProgressBar::with_draw_target(Some(episodes as u64), if quiet || json { ProgressDrawTarget::hidden() } else { ProgressDrawTarget::stderr() });
+    bar.set_style(ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} episodes").unwrap_or_else(|_| ProgressStyle::default_bar()));
+    let summary = robot::record::record(&opts, &mut |done| bar.set_position(done as u64)).with_context(|| format!("recording to {}", out.display()))?;
+    bar.finish_and_clear();
+    if json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+        return Ok(exit::OK);
+    }
+    let rows: Vec<Vec<String>> = summary
+        .per_episode
+        .iter()
+        .map(|e| {
+            vec![
+                e.episode.to_string(),
+                if e.metrics.success { "yes" } else { "no" }.to_string(),
+                format!("{:.3}", e.metrics.path_efficiency),
+                e.metrics.collisions.to_string(),
+                e.metrics.length.to_string(),
+            ]
+        })
+        .collect();
+    print!("{}", render::table(&["EPISODE", "SUCCESS", "PATH EFF.", "COLLISIONS", "LENGTH"], &rows));
+    println!(
+        "\n{task} with the {policy:?} policy: success rate {:.2}, path efficiency {:.3}, collisions {:.2}, length {:.1}\nrecorded {} steps ({} messages) to {}",
+        summary.success_rate,
+        summary.mean_path_efficiency,
+        summary.mean_collisions,
+        summary.mean_length,
+        summary.steps,
+        summary.messages,
+        out.display()
+    );
+    Ok(exit::OK)
+}

@@ -1,0 +1,583 @@
+//! The environment: a world you reset with a seed and step with 7-D actions at 20 Hz.
+
+use std::str::FromStr;
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rapier3d::na::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::arm::{self, DOF, IkSettings, INIT_Q};
+use crate::layout::Layout;
+use crate::obs;
+use crate::path::{self, Box3};
+use crate::scene::{FINGER_MAX, Pair, PhysicsSettings, RobotPose, Scene};
+use crate::RobotError;
+
+/// Which task the episode scores.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Task {
+    /// Bring the grip site to the cube (within `reach_tolerance`).
+    Reach,
+    /// The paper's task: grasp the cube, carry it over or around the obstacles, and put it
+    /// into the goal region.
+    LiftPlace,
+}
+
+impl Task {
+    /// The name used in configs and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Task::Reach => "reach",
+            Task::LiftPlace => "lift-place",
+        }
+    }
+}
+
+impl std::fmt::Display for Task {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Task {
+    type Err = RobotError;
+    fn from_str(s: &str) -> Result<Task, RobotError> {
+        match s {
+            "reach" => Ok(Task::Reach),
+            "lift-place" | "lift_place" => Ok(Task::LiftPlace),
+            other => Err(RobotError::UnknownTask(other.to_string())),
+        }
+    }
+}
+
+/// Everything that defines an environment; every field has a default.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EnvConfig {
+    pub task: Task,
+    pub layout: Layout,
+    /// Control steps per episode before truncation (robosuite benchmark: 500).
+    pub horizon: usize,
+    /// Sparse reward of the step that reaches success (which ends the episode).
+    pub success_reward: f32,
+    /// Reward added per collision onset (negative).
+    pub collision_penalty: f32,
+    /// The oracle calls a step erroneous when it moves away from the sub-goal by more than this (m).
+    pub oracle_tolerance: f64,
+    /// Reach succeeds when the grip site is this close to the cube centre (m).
+    pub reach_tolerance: f64,
+    /// Control period (s): 20 Hz.
+    pub control_dt: f64,
+    /// Physics substeps per control step: 25 gives robosuite's 500 Hz.
+    pub substeps: usize,
+    /// rapier's solver iterations per substep (only the cube is dynamic).
+    pub solver_iterations: usize,
+    /// OSC_POSE scaling of the action's position part (m per step).
+    pub max_translation: f64,
+    /// OSC_POSE scaling of the action's rotation part (rad per step).
+    pub max_rotation: f64,
+    /// Finger speed (m/s).
+    pub finger_speed: f64,
+}
+
+impl Default for EnvConfig {
+    fn default() -> Self {
+        EnvConfig {
+            task: Task::LiftPlace,
+            layout: Layout::default_layout(),
+            horizon: 500,
+            success_reward: 1.0,
+            collision_penalty: -0.1,
+            oracle_tolerance: 0.005,
+            reach_tolerance: 0.02,
+            control_dt: 0.05,
+            substeps: 25,
+            solver_iterations: 4,
+            max_translation: 0.05,
+            max_rotation: 0.5,
+            finger_speed: 0.2,
+        }
+    }
+}
+
+impl EnvConfig {
+    /// The default configuration for a task.
+    pub fn for_task(task: Task) -> EnvConfig {
+        EnvConfig { task, ..EnvConfig::default() }
+    }
+
+    fn validate(&self) -> Result<(), RobotError> {
+        let bad = |m: &str| Err(RobotError::Config(m.to_string()));
+        self.layout.validate().map_err(|m| RobotError::Config(format!("layout: {m}")))?;
+        if self.horizon == 0 {
+            return bad("horizon must be >= 1");
+        }
+        if self.substeps == 0 || self.solver_iterations == 0 {
+            return bad("substeps and solver_iterations must be >= 1");
+        }
+        if !(self.control_dt > 0.0 && self.control_dt.is_finite()) {
+            return bad("control_dt must be > 0");
+        }
+        for (name, v) in [
+            ("oracle_tolerance", self.oracle_tolerance),
+            ("reach_tolerance", self.reach_tolerance),
+            ("max_translation", self.max_translation),
+            ("max_rotation", self.max_rotation),
+            ("finger_speed", self.finger_speed),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(RobotError::Config(format!("{name} must be finite and >= 0, got {v}")));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What one control step returns.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Step {
+    pub obs: Vec<f32>,
+    /// Sparse reward: `success_reward` on success plus `collision_penalty` per collision onset.
+    pub reward: f32,
+    /// The episode ended in success.
+    pub done: bool,
+    /// The episode hit the horizon without success.
+    pub truncated: bool,
+    /// At least one new robot (or held cube) contact with an obstacle, or link with the table.
+    pub collision_onset: bool,
+    /// How many contact pairs started this step.
+    pub collisions: u32,
+    /// The error oracle for ErrP emulation: a collision onset, or moving away from the
+    /// current sub-goal (the cube before the grasp, the goal after) by more than the tolerance.
+    pub erroneous: bool,
+    pub success: bool,
+    /// Change of the distance to the sub-goal over the step (m; positive: away).
+    pub subgoal_delta: f64,
+    /// The cube is held by the gripper at the end of the step.
+    pub grasped: bool,
+}
+
+/// Per-episode metrics (Table I's columns plus what explains them).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeMetrics {
+    pub success: bool,
+    /// Progress along the reference path over the path the grip site travelled, in [0, 1]:
+    /// `(L(start) - L(end)) / travelled` where `L` is the remaining feasible path length
+    /// (`L(end)` = 0 on success); 0 when the grip site did not move.
+    pub path_efficiency: f64,
+    /// Collision onsets (contact pairs that started).
+    pub collisions: u32,
+    /// Control steps taken.
+    pub length: usize,
+    /// Sum of the sparse rewards.
+    pub sparse_return: f64,
+    /// Grip-site path length travelled (m).
+    pub travelled: f64,
+    /// Reference path length at the start (m).
+    pub reference_length: f64,
+    /// Steps the oracle flagged erroneous.
+    pub erroneous_steps: usize,
+}
+
+/// The environment.
+pub struct Env {
+    cfg: EnvConfig,
+    scene: Scene,
+    obstacles: Vec<Box3>,
+    ik: IkSettings,
+    q: [f64; DOF],
+    q_prev: [f64; DOF],
+    opening: f64,
+    opening_prev: f64,
+    /// The cube's pose in the grip-site frame while held, and the finger opening holding it.
+    grasp: Option<(Isometry3<f64>, f64)>,
+    contacts: Vec<Pair>,
+    t: usize,
+    ended: bool,
+    m: EpisodeMetrics,
+}
+
+/// Dimension of the action: position delta (3), rotation delta (3), gripper (1).
+pub const ACTION_DIM: usize = 7;
+
+impl Env {
+    /// Dimension of the action.
+    pub const ACTION_DIM: usize = ACTION_DIM;
+
+    /// Validates the config and builds an environment reset with seed 0.
+    pub fn new(cfg: EnvConfig) -> Result<Env, RobotError> {
+        cfg.validate()?;
+        let obstacles = cfg
+            .layout
+            .obstacles
+            .iter()
+            .map(|o| Box3 {
+                min: std::array::from_fn(|i| o.center[i] - o.half_extent[i]),
+                max: std::array::from_fn(|i| o.center[i] + o.half_extent[i]),
+            })
+            .collect();
+        let scene = Self::build_scene(&cfg, 0);
+        let mut env = Env {
+            cfg,
+            scene,
+            obstacles,
+            ik: IkSettings::default(),
+            q: INIT_Q,
+            q_prev: INIT_Q,
+            opening: FINGER_MAX,
+            opening_prev: FINGER_MAX,
+            grasp: None,
+            contacts: Vec::new(),
+            t: 0,
+            ended: false,
+            m: empty_metrics(),
+        };
+        env.reset(0);
+        Ok(env)
+    }
+
+    fn build_scene(cfg: &EnvConfig, seed: u64) -> Scene {
+        let settings = PhysicsSettings {
+            dt: cfg.control_dt / cfg.substeps as f64,
+            solver_iterations: cfg.solver_iterations,
+        };
+        let cube = cube_start_pose(&cfg.layout, seed);
+        Scene::build(&cfg.layout, settings, &INIT_Q, FINGER_MAX, &cube)
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &EnvConfig {
+        &self.cfg
+    }
+
+    /// Length of the observation vector (see [`crate::obs`]).
+    pub fn obs_dim(&self) -> usize {
+        obs::OBS_DIM
+    }
+
+    /// Starts an episode: the arm at robosuite's initial pose, the cube drawn from its start
+    /// area with `seed`. The world is rebuilt, so the episode depends on the seed alone.
+    pub fn reset(&mut self, seed: u64) -> Vec<f32> {
+        self.scene = Self::build_scene(&self.cfg, seed);
+        self.q = INIT_Q;
+        self.q_prev = INIT_Q;
+        self.opening = FINGER_MAX;
+        self.opening_prev = FINGER_MAX;
+        self.grasp = None;
+        self.contacts.clear();
+        self.t = 0;
+        self.ended = false;
+        self.m = empty_metrics();
+        self.m.reference_length = self.remaining_path();
+        self.observation()
+    }
+
+    /// The metrics of the current (or just ended) episode.
+    pub fn episode_metrics(&self) -> EpisodeMetrics {
+        let mut m = self.m.clone();
+        let remaining = if m.success { 0.0 } else { self.remaining_path() };
+        m.path_efficiency = if m.travelled > 1e-9 {
+            ((m.reference_length - remaining) / m.travelled).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        m
+    }
+
+    /// Control steps taken in this episode.
+    pub fn elapsed(&self) -> usize {
+        self.t
+    }
+
+    /// The current robot pose (for recording).
+    pub fn robot_pose(&self) -> RobotPose {
+        RobotPose::new(&self.scene.base, &self.q, self.opening)
+    }
+
+    /// The cube's pose.
+    pub fn cube_pose(&self) -> Isometry3<f64> {
+        self.scene.cube_pose()
+    }
+
+    /// The joint configuration.
+    pub fn joints(&self) -> [f64; DOF] {
+        self.q
+    }
+
+    /// Whether the gripper holds the cube.
+    pub fn grasped(&self) -> bool {
+        self.grasp.is_some()
+    }
+
+    /// The scene (bodies, parts, statics), for visualisation.
+    pub fn scene(&self) -> &Scene {
+        &self.scene
+    }
+
+    /// One control step of `control_dt`: the action is clipped to [-1, 1] (NaN reads as 0).
+    pub fn step(&mut self, action: &[f32; 7]) -> Step {
+        let a: [f64; 7] = std::array::from_fn(|i| {
+            let v = action[i] as f64;
+            if v.is_nan() { 0.0 } else { v.clamp(-1.0, 1.0) }
+        });
+        let held_at_start = self.grasp.is_some();
+        let d_before = self.subgoal_distance(held_at_start);
+        let tcp_before = self.robot_pose().frames.tcp.translation.vector;
+        let q_goal = self.joint_goal(&a);
+        let o_goal = self.finger_goal(a[6]);
+        let blocked = self.simulate(&q_goal, o_goal);
+        self.maybe_attach(a[6]);
+        let onsets = self.update_contacts(blocked);
+        let tcp_after = self.robot_pose().frames.tcp.translation.vector;
+        let d_after = self.subgoal_distance(held_at_start);
+        let success = self.is_success();
+        self.finish_step(success, onsets, d_after - d_before, (tcp_after - tcp_before).norm())
+    }
+
+    fn finish_step(&mut self, success: bool, onsets: u32, delta: f64, moved: f64) -> Step {
+        let collision_onset = onsets > 0;
+        let erroneous = collision_onset || delta > self.cfg.oracle_tolerance;
+        let mut reward = self.cfg.collision_penalty * onsets as f32;
+        if success {
+            reward += self.cfg.success_reward;
+        }
+        self.t += 1;
+        let truncated = !success && self.t >= self.cfg.horizon;
+        if !self.ended {
+            self.m.length = self.t;
+            self.m.collisions += onsets;
+            self.m.sparse_return += reward as f64;
+            self.m.travelled += moved;
+            self.m.erroneous_steps += erroneous as usize;
+            self.m.success = success;
+            self.ended = success || truncated;
+        }
+        Step {
+            obs: self.observation(),
+            reward,
+            done: success,
+            truncated,
+            collision_onset,
+            collisions: onsets,
+            erroneous,
+            success,
+            subgoal_delta: delta,
+            grasped: self.grasp.is_some(),
+        }
+    }
+
+    /// OSC_POSE-like: the action's pose delta applied to the grip site, then damped least
+    /// squares to joint targets within the limits, then the joint velocity limits.
+    fn joint_goal(&self, a: &[f64; 7]) -> [f64; DOF] {
+        let tcp = arm::forward(&self.scene.base, &self.q).tcp;
+        let dp = Vector3::new(a[0], a[1], a[2]) * self.cfg.max_translation;
+        let dr = Vector3::new(a[3], a[4], a[5]) * self.cfg.max_rotation;
+        let target = Isometry3::from_parts(
+            Translation3::from(tcp.translation.vector + dp),
+            UnitQuaternion::from_scaled_axis(dr) * tcp.rotation,
+        );
+        let q = arm::solve_ik(&self.scene.base, &self.q, &target, &INIT_Q, &self.ik);
+        arm::limit_velocity(&self.q, &q, self.cfg.control_dt)
+    }
+
+    /// The finger opening this step aims for: the command maps [-1, 1] to [open, closed],
+    /// limited by the finger speed and stopped by a cube between the jaws. Opening wider
+    /// than the holding width releases a held cube.
+    fn finger_goal(&mut self, g: f64) -> f64 {
+        let wanted = FINGER_MAX * 0.5 * (1.0 - g);
+        let step = self.cfg.finger_speed * self.cfg.control_dt;
+        let mut goal = wanted.clamp(self.opening - step, self.opening + step);
+        if let Some((_, hold)) = self.grasp {
+            if wanted > hold + 0.002 {
+                self.grasp = None;
+                self.scene.set_cube_held(false);
+            } else {
+                return hold;
+            }
+        }
+        if let Some(contact) = self.jaw_contact() {
+            goal = goal.max(contact);
+        }
+        goal
+    }
+
+    /// The opening at which the fingers touch a cube lying between the jaws, if one does.
+    /// The cube is between the jaws when its centre is within 1.5 cm of the pads' mid-plane,
+    /// within 1 cm of the jaw centre along the closing axis, and overlaps the pads' length
+    /// by at least 1 cm.
+    fn jaw_contact(&self) -> Option<f64> {
+        let tcp = arm::forward(&self.scene.base, &self.q).tcp;
+        let cube = self.scene.cube_pose();
+        let c = tcp.inverse_transform_point(&Point3::from(cube.translation.vector));
+        if c.x.abs() > 0.015 || c.y.abs() > 0.01 || c.z < -0.055 || c.z > 0.02 {
+            return None;
+        }
+        let axis = cube.rotation.inverse() * (tcp.rotation * Vector3::y());
+        let extent = self.cfg.layout.cube.half_size * (axis.x.abs() + axis.y.abs() + axis.z.abs());
+        let contact = extent + c.y.abs();
+        (self.opening >= contact - 1e-3).then_some(contact)
+    }
+
+    /// The attach rule: a closing command with both fingers on the cube (the opening stopped
+    /// at the jaw contact) grasps it; from then on the cube moves rigidly with the hand.
+    fn maybe_attach(&mut self, g: f64) {
+        if self.grasp.is_some() || g <= 0.0 {
+            return;
+        }
+        let Some(contact) = self.jaw_contact() else { return };
+        let wanted = FINGER_MAX * 0.5 * (1.0 - g);
+        if wanted < contact && self.opening <= contact + 1e-9 {
+            let tcp = arm::forward(&self.scene.base, &self.q).tcp;
+            self.grasp = Some((tcp.inverse() * self.scene.cube_pose(), self.opening));
+            self.scene.set_cube_held(true);
+        }
+    }
+
+    /// Runs the substeps towards the goal configuration; a substep whose pose would
+    /// penetrate the table or an obstacle is not taken and the arm stays where it was
+    /// (obstacles are rigid for the arm). Returns the pairs that blocked it.
+    fn simulate(&mut self, q_goal: &[f64; DOF], o_goal: f64) -> Vec<Pair> {
+        let (q0, o0) = (self.q, self.opening);
+        self.q_prev = q0;
+        self.opening_prev = o0;
+        let start = self.robot_pose();
+        let already = self.scene.touching(&start, self.held_pose(&start).as_ref(), 0.0);
+        let n = self.cfg.substeps;
+        let mut blocked: Vec<Pair> = Vec::new();
+        let mut pose = start;
+        for s in 1..=n {
+            if blocked.is_empty() {
+                let f = s as f64 / n as f64;
+                let q: [f64; DOF] = std::array::from_fn(|i| q0[i] + f * (q_goal[i] - q0[i]));
+                let o = o0 + f * (o_goal - o0);
+                let cand = RobotPose::new(&self.scene.base, &q, o);
+                let held = self.held_pose(&cand);
+                let hits: Vec<Pair> = self
+                    .scene
+                    .touching(&cand, held.as_ref(), 0.0)
+                    .into_iter()
+                    .filter(|p| !already.contains(p))
+                    .collect();
+                if hits.is_empty() {
+                    self.q = q;
+                    self.opening = o;
+                    pose = cand;
+                } else {
+                    blocked = hits;
+                }
+            }
+            self.scene.set_robot_targets(&pose);
+            if let Some(h) = self.held_pose(&pose) {
+                self.scene.set_cube_target(&h);
+            }
+            self.scene.step();
+        }
+        blocked
+    }
+
+    fn held_pose(&self, pose: &RobotPose) -> Option<Isometry3<f64>> {
+        self.grasp.map(|(g, _)| pose.frames.tcp * g)
+    }
+
+    /// Contact pairs now (within 2 mm, or blocking this step); returns how many of the
+    /// counted ones are new. A pair that stays in contact is counted once.
+    fn update_contacts(&mut self, blocked: Vec<Pair>) -> u32 {
+        let pose = self.robot_pose();
+        let mut now = self.scene.touching(&pose, self.held_pose(&pose).as_ref(), 0.002);
+        for p in blocked {
+            if !now.contains(&p) {
+                now.push(p);
+            }
+        }
+        now.retain(|p| self.scene.counts(*p));
+        let onsets = now.iter().filter(|p| !self.contacts.contains(p)).count() as u32;
+        self.contacts = now;
+        onsets
+    }
+
+    fn tcp_position(&self) -> Vector3<f64> {
+        arm::forward(&self.scene.base, &self.q).tcp.translation.vector
+    }
+
+    fn goal_vector(&self) -> Vector3<f64> {
+        Vector3::from(self.cfg.layout.goal_point())
+    }
+
+    /// Distance to the current sub-goal: the cube (reach, or before the grasp) or the goal.
+    fn subgoal_distance(&self, held: bool) -> f64 {
+        let cube = self.scene.cube_pose().translation.vector;
+        if self.cfg.task == Task::LiftPlace && held {
+            (self.goal_vector() - cube).norm()
+        } else {
+            (cube - self.tcp_position()).norm()
+        }
+    }
+
+    fn is_success(&self) -> bool {
+        let cube = self.scene.cube_pose().translation.vector;
+        match self.cfg.task {
+            Task::Reach => (cube - self.tcp_position()).norm() < self.cfg.reach_tolerance,
+            Task::LiftPlace => self.cfg.layout.in_goal([cube.x, cube.y, cube.z]),
+        }
+    }
+
+    /// Remaining reference path length from the current state (see [`crate::path`]).
+    fn remaining_path(&self) -> f64 {
+        let clearance = self.cfg.layout.cube.half_size;
+        let cube = self.scene.cube_pose().translation.vector;
+        let tcp = self.tcp_position();
+        let to_cube = path::feasible_length(&tcp, &cube, &self.obstacles, clearance);
+        match (self.cfg.task, self.grasp.is_some()) {
+            (Task::Reach, _) => to_cube,
+            (Task::LiftPlace, true) => path::feasible_length(&cube, &self.goal_vector(), &self.obstacles, clearance),
+            (Task::LiftPlace, false) => {
+                to_cube + path::feasible_length(&cube, &self.goal_vector(), &self.obstacles, clearance)
+            }
+        }
+    }
+
+    fn observation(&self) -> Vec<f32> {
+        let tcp = arm::forward(&self.scene.base, &self.q).tcp;
+        let state = obs::State {
+            q: &self.q,
+            q_prev: &self.q_prev,
+            dt: self.cfg.control_dt,
+            tcp: &tcp,
+            opening: self.opening,
+            opening_prev: self.opening_prev,
+            cube: &self.scene.cube_pose(),
+            goal: self.goal_vector(),
+            grasped: self.grasp.is_some(),
+        };
+        obs::build(&state)
+    }
+}
+
+fn empty_metrics() -> EpisodeMetrics {
+    EpisodeMetrics {
+        success: false,
+        path_efficiency: 0.0,
+        collisions: 0,
+        length: 0,
+        sparse_return: 0.0,
+        travelled: 0.0,
+        reference_length: 0.0,
+        erroneous_steps: 0,
+    }
+}
+
+/// The cube's start pose: uniform in the start area, uniform yaw, resting on the table.
+pub fn cube_start_pose(layout: &Layout, seed: u64) -> Isometry3<f64> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let c = &layout.cube;
+    let mut draw = |half: f64| if half > 0.0 { rng.random_range(-half..=half) } else { 0.0 };
+    let x = c.start_center[0] + draw(c.start_half_extent[0]);
+    let y = c.start_center[1] + draw(c.start_half_extent[1]);
+    let yaw = draw(c.yaw_range);
+    Isometry3::from_parts(
+        Translation3::new(x, y, layout.table.top_z + c.half_size),
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw),
+    )
+}

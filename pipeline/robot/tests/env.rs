@@ -1,0 +1,316 @@
+//! Behaviour of the environment: limits, policies, collisions, path efficiency, the oracle,
+//! determinism, and layout errors.
+
+use robot::arm::{DOF, Q_MAX, Q_MIN};
+use robot::{obs, policy, Env, EnvConfig, Layout, RobotError, Task};
+
+fn get(o: &[f32], name: &str) -> Vec<f64> {
+    o[obs::slice(name).unwrap()].iter().map(|&v| v as f64).collect()
+}
+
+/// Action towards a point (at most 5 cm per step), gripper open, no rotation.
+fn towards(o: &[f32], target: [f64; 3]) -> [f32; 7] {
+    let eef = get(o, "eef_pos");
+    let v: Vec<f64> = (0..3).map(|i| (target[i] - eef[i]) / 0.05).collect();
+    let m = v.iter().fold(1.0_f64, |m, x| m.max(x.abs()));
+    [(v[0] / m) as f32, (v[1] / m) as f32, (v[2] / m) as f32, 0.0, 0.0, 0.0, -1.0]
+}
+
+fn run_scripted(task: Task, seeds: std::ops::Range<u64>) -> Vec<robot::EpisodeMetrics> {
+    let cfg = EnvConfig::for_task(task);
+    let layout = cfg.layout.clone();
+    let mut env = Env::new(cfg).unwrap();
+    seeds
+        .map(|seed| {
+            let mut o = env.reset(seed);
+            let mut pi = policy::scripted(task, &layout);
+            loop {
+                let s = env.step(&pi(&o));
+                o = s.obs;
+                if s.done || s.truncated {
+                    break;
+                }
+            }
+            env.episode_metrics()
+        })
+        .collect()
+}
+
+#[test]
+fn observation_has_the_documented_size_and_content() {
+    let mut env = Env::new(EnvConfig::default()).unwrap();
+    let o = env.reset(3);
+    assert_eq!(o.len(), env.obs_dim());
+    assert_eq!(o.len(), obs::OBS_DIM);
+    let (eef, cube) = (get(&o, "eef_pos"), get(&o, "cube_pos"));
+    let g2c = get(&o, "gripper_to_cube");
+    for i in 0..3 {
+        assert!((g2c[i] - (cube[i] - eef[i])).abs() < 1e-6);
+    }
+    // The cube rests on the table inside its start area.
+    let l = Layout::default_layout();
+    assert!((cube[2] - (l.table.top_z + l.cube.half_size)).abs() < 1e-6);
+    assert!((cube[1] - l.cube.start_center[1]).abs() <= l.cube.start_half_extent[1] + 1e-9);
+    assert_eq!(get(&o, "grasped"), vec![0.0]);
+}
+
+#[test]
+fn joint_limits_hold_under_saturated_actions() {
+    let mut env = Env::new(EnvConfig::default()).unwrap();
+    let mut rng = policy::random(7);
+    for pattern in 0..3 {
+        env.reset(pattern);
+        for _ in 0..150 {
+            let a: [f32; 7] = match pattern {
+                0 => [1.0; 7],
+                1 => [-1.0; 7],
+                _ => rng(&[]).map(|v| v.signum()),
+            };
+            env.step(&a);
+            let q = env.joints();
+            for i in 0..DOF {
+                assert!(q[i] >= Q_MIN[i] && q[i] <= Q_MAX[i], "joint {i} = {} out of limits", q[i]);
+            }
+        }
+    }
+}
+
+#[test]
+fn scripted_policy_solves_reach() {
+    let m = run_scripted(Task::Reach, 0..10);
+    let wins = m.iter().filter(|m| m.success).count();
+    assert!(wins >= 9, "reach successes {wins}/10");
+    assert!(m.iter().all(|m| !m.success || m.length < 40));
+}
+
+#[test]
+fn scripted_policy_solves_lift_place_most_of_the_time() {
+    let m = run_scripted(Task::LiftPlace, 100..110);
+    let wins = m.iter().filter(|m| m.success).count();
+    assert!(wins >= 7, "lift-place successes {wins}/10");
+    assert!(m.iter().filter(|m| m.success).all(|m| m.collisions == 0));
+}
+
+#[test]
+fn random_policy_rarely_succeeds_at_lift_place() {
+    let cfg = EnvConfig { horizon: 100, ..EnvConfig::for_task(Task::LiftPlace) };
+    let mut env = Env::new(cfg).unwrap();
+    let mut wins = 0;
+    for seed in 0..3 {
+        let mut pi = policy::random(seed);
+        let mut o = env.reset(seed);
+        loop {
+            let s = env.step(&pi(&o));
+            o = s.obs;
+            if s.done || s.truncated {
+                break;
+            }
+        }
+        wins += env.episode_metrics().success as usize;
+        assert_eq!(env.episode_metrics().length, 100);
+    }
+    assert_eq!(wins, 0);
+}
+
+/// Pushing the hand into the top of the middle post for many steps is one collision; lifting
+/// off and pushing again is a second. The post also stops the hand.
+#[test]
+fn collision_onsets_are_counted_once_per_contact() {
+    let layout = Layout::default_layout();
+    let post = layout.obstacles[1].clone();
+    let top = post.center[2] + post.half_extent[2];
+    let mut env = Env::new(EnvConfig::for_task(Task::Reach)).unwrap();
+    let mut o = env.reset(0);
+    let inside = [post.center[0], post.center[1], top - 0.08];
+    let above = [post.center[0], post.center[1], top + 0.15];
+    let mut onsets = Vec::new();
+    for phase in [inside, above, inside] {
+        for _ in 0..25 {
+            let s = env.step(&towards(&o, phase));
+            onsets.push(s.collision_onset);
+            assert!(!s.collision_onset || s.erroneous, "a collision onset is an error");
+            if s.collision_onset {
+                assert!((s.reward - -0.1 * s.collisions as f32).abs() < 1e-6);
+            }
+            o = s.obs;
+            // The post stops the hand well short of the commanded point 8 cm inside it (the
+            // open fingers straddle the 4 cm post; the hand's underside lands on its top).
+            let eef = get(&o, "eef_pos");
+            assert!(eef[2] > inside[2] + 0.02, "grip site at {} went into the post", eef[2]);
+        }
+    }
+    let starts: Vec<usize> = onsets.iter().enumerate().filter(|(_, b)| **b).map(|(i, _)| i).collect();
+    assert_eq!(env.episode_metrics().collisions as usize, starts.len());
+    assert!(starts.len() >= 2, "onsets at {starts:?}");
+    assert!(starts[0] < 25 && *starts.last().unwrap() >= 50, "onsets at {starts:?}");
+    // Continuous pushing did not add onsets: at most one per pushing phase per touching part.
+    assert!(starts.iter().filter(|&&i| i < 25).count() <= 2, "onsets at {starts:?}");
+}
+
+fn reach_efficiency(detour: Option<[f64; 3]>) -> (bool, f64) {
+    let mut env = Env::new(EnvConfig::for_task(Task::Reach)).unwrap();
+    let mut pi = policy::scripted(Task::Reach, &Layout::default_layout());
+    let mut o = env.reset(5);
+    let mut via = detour;
+    loop {
+        let a = match via {
+            Some(w) => {
+                let e = get(&o, "eef_pos");
+                if (0..3).map(|i| (w[i] - e[i]).powi(2)).sum::<f64>().sqrt() < 0.01 {
+                    via = None;
+                }
+                towards(&o, w)
+            }
+            None => pi(&o),
+        };
+        let s = env.step(&a);
+        o = s.obs;
+        if s.done || s.truncated {
+            break;
+        }
+    }
+    let m = env.episode_metrics();
+    (m.success, m.path_efficiency)
+}
+
+#[test]
+fn path_efficiency_is_near_one_for_a_straight_reach_and_lower_for_a_detour() {
+    let (ok, straight) = reach_efficiency(None);
+    assert!(ok && straight > 0.95, "straight reach: success {ok}, efficiency {straight}");
+    let (ok, detour) = reach_efficiency(Some([0.25, -0.3, 1.05]));
+    assert!(ok && detour < 0.7, "detour reach: success {ok}, efficiency {detour}");
+}
+
+#[test]
+fn path_efficiency_of_a_failed_episode_counts_progress_only() {
+    let cfg = EnvConfig { horizon: 4, ..EnvConfig::for_task(Task::Reach) };
+    let mut env = Env::new(cfg).unwrap();
+    let mut o = env.reset(2);
+    // Moving straight away from the cube makes no progress.
+    for _ in 0..4 {
+        let e = get(&o, "eef_pos");
+        o = env.step(&towards(&o, [e[0] - 0.1, e[1] + 0.2, e[2] + 0.1])).obs;
+    }
+    let m = env.episode_metrics();
+    assert!(!m.success && m.travelled > 0.1);
+    assert_eq!(m.path_efficiency, 0.0);
+}
+
+#[test]
+fn oracle_flags_moving_away_from_the_subgoal() {
+    let mut env = Env::new(EnvConfig::for_task(Task::LiftPlace)).unwrap();
+    let o = env.reset(1);
+    let cube = get(&o, "cube_pos");
+    let toward = env.step(&towards(&o, [cube[0], cube[1], cube[2] + 0.05]));
+    assert!(!toward.erroneous && toward.subgoal_delta < 0.0);
+    let e = get(&toward.obs, "eef_pos");
+    let away = env.step(&towards(&toward.obs, [e[0], e[1], e[2] + 0.2]));
+    assert!(away.erroneous && away.subgoal_delta > 0.005);
+    // A tiny move away, under the 5 mm tolerance, is not an error.
+    let e = get(&away.obs, "eef_pos");
+    let tiny = env.step(&towards(&away.obs, [e[0], e[1], e[2] + 0.002]));
+    assert!(!tiny.erroneous, "delta {}", tiny.subgoal_delta);
+    assert_eq!(toward.reward, 0.0);
+}
+
+#[test]
+fn same_seed_and_actions_give_bit_identical_trajectories() {
+    let run = |seed: u64| -> Vec<Vec<u32>> {
+        let mut env = Env::new(EnvConfig::default()).unwrap();
+        let mut pi = policy::random(99);
+        let mut o = env.reset(seed);
+        let mut out = vec![o.iter().map(|v| v.to_bits()).collect()];
+        for _ in 0..300 {
+            o = env.step(&pi(&o)).obs;
+            out.push(o.iter().map(|v| v.to_bits()).collect());
+        }
+        out
+    };
+    let a = run(11);
+    assert_eq!(a, run(11));
+    assert_ne!(a[0], run(12)[0], "another seed moves the cube");
+    // A reused env gives the same trajectory as a fresh one.
+    let mut env = Env::new(EnvConfig::default()).unwrap();
+    let mut pi = policy::random(5);
+    let mut o = env.reset(3);
+    for _ in 0..50 {
+        o = env.step(&pi(&o)).obs;
+    }
+    let mut pi = policy::random(99);
+    let mut o = env.reset(11);
+    let mut again = vec![o.iter().map(|v| v.to_bits()).collect::<Vec<u32>>()];
+    for _ in 0..300 {
+        o = env.step(&pi(&o)).obs;
+        again.push(o.iter().map(|v| v.to_bits()).collect());
+    }
+    assert_eq!(a, again);
+}
+
+#[test]
+fn horizon_truncates() {
+    let cfg = EnvConfig { horizon: 5, ..EnvConfig::default() };
+    let mut env = Env::new(cfg).unwrap();
+    env.reset(0);
+    for t in 1..=5 {
+        let s = env.step(&[0.0; 7]);
+        assert_eq!(s.truncated, t == 5);
+        assert!(!s.done);
+        assert_eq!(s.reward, 0.0);
+    }
+    assert_eq!(env.episode_metrics().length, 5);
+}
+
+#[test]
+fn task_and_config_parse() {
+    assert_eq!("reach".parse::<Task>().unwrap(), Task::Reach);
+    assert_eq!("lift-place".parse::<Task>().unwrap(), Task::LiftPlace);
+    assert!(matches!("lift".parse::<Task>(), Err(RobotError::UnknownTask(_))));
+    assert_eq!(serde_json::to_string(&Task::LiftPlace).unwrap(), "\"lift-place\"");
+    let cfg: EnvConfig = serde_json::from_str(r#"{"task": "reach", "collision_penalty": -0.5}"#).unwrap();
+    assert_eq!(cfg.task, Task::Reach);
+    assert_eq!(cfg.horizon, 500);
+    assert_eq!(cfg.collision_penalty, -0.5);
+    assert_eq!(cfg.layout, Layout::default_layout());
+    let bad = EnvConfig { substeps: 0, ..EnvConfig::default() };
+    assert!(matches!(Env::new(bad), Err(RobotError::Config(_))));
+    let mut layout = Layout::default_layout();
+    layout.obstacles.truncate(2);
+    let bad = EnvConfig { layout, ..EnvConfig::default() };
+    assert!(matches!(Env::new(bad), Err(RobotError::Config(m)) if m.contains("obstacles")));
+}
+
+#[test]
+fn bad_layout_files_are_errors_naming_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let write = |name: &str, text: &str| {
+        let p = dir.path().join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    let good = robot::layout::DEFAULT_LAYOUT_TOML;
+    let ok = write("ok.toml", good);
+    assert_eq!(Layout::from_toml_path(&ok).unwrap(), Layout::default_layout());
+
+    let missing = write("missing.toml", &good.replace("top_z = 0.8", ""));
+    let e = Layout::from_toml_path(&missing).unwrap_err();
+    assert!(matches!(e, RobotError::LayoutParse { .. }), "{e}");
+    assert!(e.to_string().contains("missing.toml") && e.to_string().contains("top_z"), "{e}");
+
+    let wrong_type = write("type.toml", &good.replace("half_size = 0.02", "half_size = \"big\""));
+    assert!(matches!(Layout::from_toml_path(&wrong_type), Err(RobotError::LayoutParse { .. })));
+
+    let syntax = write("syntax.toml", "[table\nhalf_x = ");
+    assert!(matches!(Layout::from_toml_path(&syntax), Err(RobotError::LayoutParse { .. })));
+
+    let negative = write("neg.toml", &good.replace("half_size = 0.02", "half_size = -0.02"));
+    let e = Layout::from_toml_path(&negative).unwrap_err();
+    assert!(matches!(e, RobotError::LayoutInvalid { .. }) && e.to_string().contains("cube.half_size"), "{e}");
+
+    let cut = good.find("[[obstacles]]").unwrap();
+    let few = write("few.toml", &good[..cut]);
+    let e = Layout::from_toml_path(&few).unwrap_err();
+    assert!(e.to_string().contains("obstacles"), "{e}");
+
+    let absent = dir.path().join("absent.toml");
+    assert!(matches!(Layout::from_toml_path(&absent), Err(RobotError::LayoutRead { .. })));
+}
