@@ -13,6 +13,7 @@ use std::path::{Path, PathBuf};
 const FAMILIES: &[(&str, &[&str])] = &[
     ("DATASET", &["../eeg/src", "../eeg/Cargo.toml", "../../datasets/synthetic", "src/stages/dataset.rs"]),
     ("PREPROCESS", &["../eeg/src", "../eeg/Cargo.toml", "src/stages/preprocess.rs"]),
+    ("DECODER", &["../decoder/src", "../decoder/Cargo.toml", "src/stages/decoder.rs"]),
 ];
 
 /// Dependencies whose versions can change results: recorded in every manifest.

@@ -1,7 +1,7 @@
 //! The stage graph of the paper, expanded from a profile:
 //!
 //! ```text
-//! dataset[s] -> preprocess[s] -> ...
+//! dataset[s] -> preprocess[s] -> decoder[heldout = s] (trained on every other subject) -> ...
 //! ```
 //!
 //! This is the only place that knows how the stage families fit together.
@@ -15,6 +15,7 @@ use engine::{Graph, InstanceSpec, NodeId, Stage, Store};
 
 use crate::profile::Profile;
 use crate::stages::dataset::{Dataset, DatasetParams, ImportedFile};
+use crate::stages::decoder::{Decoder, DecoderInstance, HELDOUT_ROLE, TRAIN_ROLE_PREFIX};
 use crate::stages::preprocess::{Preprocess, PreprocessInstance};
 
 /// Where the raw EEG comes from.
@@ -43,6 +44,7 @@ pub struct Pipeline {
 struct Stages {
     dataset: Arc<dyn Stage>,
     preprocess: Arc<dyn Stage>,
+    decoder: Arc<dyn Stage>,
 }
 
 pub fn build(profile: &Profile, source: &DatasetSource, store: &Store) -> Result<Pipeline> {
@@ -54,9 +56,11 @@ pub fn build(profile: &Profile, source: &DatasetSource, store: &Store) -> Result
             },
         }),
         preprocess: Arc::new(Preprocess),
+        decoder: Arc::new(Decoder),
     };
     let datasets = dataset_params(profile, source, store)?;
     let mut graph = Graph::new();
+    let mut epochs: Vec<(String, NodeId)> = Vec::new();
     for params in datasets {
         let subject = params.subject().to_string();
         let seeds = match &params {
@@ -65,9 +69,30 @@ pub fn build(profile: &Profile, source: &DatasetSource, store: &Store) -> Result
         };
         let raw = add(&mut graph, &stages.dataset, &subject, &params, vec![], seeds)?;
         let pre = PreprocessInstance { subject: subject.clone(), preprocess: profile.preprocess.clone() };
-        add(&mut graph, &stages.preprocess, &subject, &pre, vec![("raw", raw)], BTreeMap::new())?;
+        let node = add(&mut graph, &stages.preprocess, &subject, &pre, vec![("raw", raw)], BTreeMap::new())?;
+        epochs.push((subject, node));
     }
+    add_decoders(&mut graph, &stages, profile, &epochs)?;
     Ok(Pipeline { graph })
+}
+
+/// decoder[s] for each subject s: held out s, trained on all the others.
+fn add_decoders(graph: &mut Graph, stages: &Stages, profile: &Profile, epochs: &[(String, NodeId)]) -> Result<Vec<NodeId>> {
+    if epochs.len() < 2 {
+        bail!("leave-one-subject-out needs at least 2 subjects, the dataset has {}", epochs.len());
+    }
+    let mut decoders = Vec::new();
+    for (heldout, heldout_node) in epochs {
+        let mut inputs = vec![(HELDOUT_ROLE.to_string(), *heldout_node)];
+        for (other, node) in epochs.iter().filter(|(s, _)| s != heldout) {
+            inputs.push((format!("{TRAIN_ROLE_PREFIX}{other}"), *node));
+        }
+        let params = DecoderInstance { heldout: heldout.clone(), decoder: profile.decoder.clone() };
+        let seeds = BTreeMap::from([("decoder".to_string(), profile.decoder.seed)]);
+        let inputs = inputs.iter().map(|(r, n)| (r.as_str(), *n)).collect();
+        decoders.push(add(graph, &stages.decoder, heldout, &params, inputs, seeds)?);
+    }
+    Ok(decoders)
 }
 
 fn add(

@@ -26,6 +26,9 @@ pub struct Profile {
     pub synthetic: eeg::synthetic::SyntheticParams,
     #[serde(default)]
     pub preprocess: eeg::preprocess::PreprocessParams,
+    /// EEGNet's training, for every leave-one-subject-out fold.
+    #[serde(default)]
+    pub decoder: decoder::DecoderParams,
 }
 
 /// Where a profile came from, for messages and for `REPORT.md`.

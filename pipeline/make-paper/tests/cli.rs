@@ -67,12 +67,12 @@ fn plan_status_and_why_tell_what_runs_and_why() {
     snapshot!("plan_smoke_fresh", sb.ok(&["plan", "--profile", "smoke"]));
     let first = sb.run(&["reproduce", "--profile", "smoke"]);
     assert!(first.status.success(), "{}", String::from_utf8_lossy(&first.stderr));
-    assert!(String::from_utf8_lossy(&first.stderr).contains("done: 6 ran, 0 cached"));
+    assert!(String::from_utf8_lossy(&first.stderr).contains("done: 9 ran, 0 cached"));
     snapshot!("status_smoke_done", sb.ok(&["status", "--profile", "smoke"]));
 
     // A second reproduce of a finished profile executes nothing.
     let second = sb.run(&["reproduce", "--profile", "smoke"]);
-    assert!(String::from_utf8_lossy(&second.stderr).contains("done: 0 ran, 6 cached"));
+    assert!(String::from_utf8_lossy(&second.stderr).contains("done: 0 ran, 9 cached"));
 
     // One parameter edited: the preprocessing reruns, the raw data does not, and plan says why.
     let edited = sb.edited_profile();
@@ -87,11 +87,11 @@ fn plan_json_lists_stage_key_status_and_reason() {
     let sb = Sandbox::new();
     let plan: serde_json::Value = serde_json::from_str(&sb.ok(&["plan", "--profile", "smoke", "--json"])).unwrap();
     let items = plan.as_array().unwrap();
-    assert_eq!(items.len(), 6);
+    assert_eq!(items.len(), 9);
     for item in items {
         assert_eq!(item["status"], "run");
         assert_eq!(item["key"].as_str().unwrap().len(), 64);
-        assert!(["dataset", "preprocess"].contains(&item["stage"].as_str().unwrap()));
+        assert!(["dataset", "preprocess", "decoder"].contains(&item["stage"].as_str().unwrap()));
         assert_eq!(item["reason"], "new: never run in this store");
     }
 }
@@ -125,7 +125,7 @@ fn flip_one_byte(path: &Path) {
 fn verify_exits_1_and_names_the_corrupt_artifact() {
     let sb = Sandbox::new();
     sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
-    assert!(sb.ok(&["verify"]).contains("verified 6 instances"));
+    assert!(sb.ok(&["verify"]).contains("verified 9 instances"));
     let json: serde_json::Value = serde_json::from_str(&sb.ok(&["inspect", "preprocess[s04]", "--profile", "smoke", "--json"])).unwrap();
     let key = json["manifest"]["key"].as_str().unwrap();
     flip_one_byte(&sb.store().join("objects").join(key).join("out/epochs.parquet"));
@@ -161,12 +161,12 @@ fn gc_removes_only_what_no_profile_reaches() {
     let edited = sb.edited_profile();
     sb.ok(&["reproduce", "--profile", edited.to_str().unwrap(), "--quiet"]);
     let dry = sb.ok(&["gc", "--profile", "smoke", "--dry-run"]);
-    assert!(dry.starts_with("would remove 3 instances"), "{dry}");
+    assert!(dry.starts_with("would remove 6 instances"), "{dry}");
     let done = sb.ok(&["gc", "--profile", "smoke"]);
-    assert!(done.starts_with("removed 3 instances"), "{done}");
+    assert!(done.starts_with("removed 6 instances"), "{done}");
     let status = sb.ok(&["status", "--profile", "smoke"]);
-    assert!(status.contains("6/6 instances done"), "{status}");
-    assert!(sb.ok(&["verify"]).contains("verified 6 instances"));
+    assert!(status.contains("9/9 instances done"), "{status}");
+    assert!(sb.ok(&["verify"]).contains("verified 9 instances"));
 }
 
 #[test]
@@ -186,6 +186,7 @@ fn eeg_info_reads_a_generated_recording() {
 fn replay_of_every_smoke_stage_family_is_identical() {
     let sb = Sandbox::new();
     sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
+    // Every stage family: dataset[s03], preprocess[s03], and the decoders that read it.
     let out = sb.ok(&["replay", "dataset[s03]", "--profile", "smoke", "--downstream", "--quiet"]);
     snapshot!("replay_dataset_downstream", out);
     let json: serde_json::Value = serde_json::from_str(&sb.ok(&["replay", "preprocess[s04]", "--profile", "smoke", "--json"])).unwrap();
@@ -239,7 +240,10 @@ fn diff_of_two_stores_and_of_two_profiles() {
     snapshot!("diff_stores_one_parameter", redacted(&text, &sb));
     let json: serde_json::Value = serde_json::from_str(&sb.ok(&["diff", "smoke", edited.to_str().unwrap(), "--json"])).unwrap();
     let changed: Vec<&str> = json["differences"].as_array().unwrap().iter().map(|d| d["identity"].as_str().unwrap()).collect();
-    assert_eq!(changed, vec!["preprocess[s02]", "preprocess[s03]", "preprocess[s04]"]);
+    assert_eq!(
+        changed,
+        vec!["decoder[s02]", "decoder[s03]", "decoder[s04]", "preprocess[s02]", "preprocess[s03]", "preprocess[s04]"]
+    );
 }
 
 #[test]

@@ -1,6 +1,6 @@
 //! `replay` and `diff`: the audit of "each stage can be cached and replayed".
 
-use std::collections::{BTreeMap, HashSet};
+use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 use std::sync::Arc;
 
@@ -16,21 +16,30 @@ fn stages_by_name(s: &Session) -> BTreeMap<String, Arc<dyn Stage>> {
     s.pipeline.graph.nodes().iter().map(|n| (n.parts.stage.clone(), n.stage.clone())).collect()
 }
 
-/// `key` and every committed instance that reads it, directly or not, in dependency order.
+/// `first` and every committed instance that reads it, directly or not, in dependency order
+/// (by depth below `first`, then identity, so the order does not depend on run timing).
 fn with_downstream(store: &Store, first: Manifest) -> Result<Vec<Manifest>> {
     let mut all = store.manifests()?;
     all.sort_by(|a, b| a.finished_at.cmp(&b.finished_at));
-    let mut reached: HashSet<Digest> = HashSet::from([first.key]);
-    let mut order = vec![first];
-    // A manifest can only read instances that finished before it started, so one pass in
-    // finishing order reaches everything downstream.
-    for m in all {
-        if !reached.contains(&m.key) && m.inputs.iter().any(|i| reached.contains(&i.key)) {
-            reached.insert(m.key);
-            order.push(m);
+    let mut depth: HashMap<Digest, usize> = HashMap::from([(first.key, 0)]);
+    let mut reached = vec![first];
+    // A manifest reads instances that finished before it, so passes in finishing order reach
+    // everything downstream in one pass, or a second when two finished in the same millisecond.
+    loop {
+        let before = reached.len();
+        for m in &all {
+            let below = m.inputs.iter().filter_map(|i| depth.get(&i.key)).max().copied();
+            if let (Some(d), false) = (below, depth.contains_key(&m.key)) {
+                depth.insert(m.key, d + 1);
+                reached.push(m.clone());
+            }
+        }
+        if reached.len() == before {
+            break;
         }
     }
-    Ok(order)
+    reached.sort_by(|a, b| (depth[&a.key], &a.identity).cmp(&(depth[&b.key], &b.identity)));
+    Ok(reached)
 }
 
 #[derive(Serialize)]

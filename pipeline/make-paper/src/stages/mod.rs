@@ -2,6 +2,7 @@
 //! version is the digest of its family's sources, computed by `build.rs`.
 
 pub mod dataset;
+pub mod decoder;
 pub mod preprocess;
 
 use engine::StageFailure;

@@ -1,0 +1,61 @@
+//! `decoder[sXX]`: EEGNet trained leave-one-subject-out. Inputs: the held-out subject's epochs
+//! (`heldout`) and every other subject's (`train/sYY`). Outputs: the weights, the training
+//! curve, the held-out metrics and the feedback bank (p_error of every held-out epoch), which
+//! the RLIHF rollouts draw their human feedback from.
+
+use engine::{CodeVersion, RunContext, Stage, StageFailure};
+use serde::{Deserialize, Serialize};
+
+use super::preprocess::EPOCHS_FILE;
+use super::{explicit_version, fail};
+
+pub const NAME: &str = "decoder";
+pub const HELDOUT_ROLE: &str = "heldout";
+pub const TRAIN_ROLE_PREFIX: &str = "train/";
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DecoderInstance {
+    pub heldout: String,
+    pub decoder: decoder::DecoderParams,
+}
+
+pub struct Decoder;
+
+impl Stage for Decoder {
+    fn name(&self) -> &str {
+        NAME
+    }
+
+    fn code_version(&self) -> CodeVersion {
+        CodeVersion::new(env!("MP_SRC_DECODER"), explicit_version(1))
+    }
+
+    fn run(&self, ctx: &RunContext) -> Result<(), StageFailure> {
+        let p: DecoderInstance = ctx.params()?;
+        let read = |path: std::path::PathBuf| eeg::preprocess::read_epochs_parquet(&path).map_err(|e| fail(path.display(), e));
+        let heldout = read(ctx.input(HELDOUT_ROLE)?.file(EPOCHS_FILE))?;
+        let train = ctx
+            .inputs_with_prefix(TRAIN_ROLE_PREFIX)
+            .map(|(_, input)| read(input.file(EPOCHS_FILE)))
+            .collect::<Result<Vec<_>, _>>()?;
+        ctx.log(format!(
+            "held out {} ({} epochs); training on {} subjects ({} epochs)",
+            p.heldout,
+            heldout.labels.len(),
+            train.len(),
+            train.iter().map(|e| e.labels.len()).sum::<usize>()
+        ));
+        let output = decoder::train_fold(&train, &heldout, &p.decoder, &mut |epoch, max| {
+            ctx.progress(epoch as u64, max as u64);
+        })
+        .map_err(|e| fail(format!("decoder[{}]", p.heldout), e))?;
+        for (i, row) in output.curve.iter().enumerate() {
+            ctx.log(format!("epoch {:>3}: {row:?} ({:.2} s)", i + 1, output.epoch_seconds.get(i).copied().unwrap_or(0.0)));
+        }
+        let m = output.metrics();
+        ctx.log(format!("held-out balanced accuracy {:?}, AUC {:?}, best epoch {}", m.balanced_accuracy, m.auc, m.best_epoch));
+        output.write(ctx.out_dir()).map_err(|e| fail(format!("decoder[{}]", p.heldout), e))?;
+        Ok(())
+    }
+}
