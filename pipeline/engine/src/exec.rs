@@ -239,9 +239,21 @@ struct Bars {
 
 struct InstanceBar(Option<ProgressBar>);
 
+/// A spinner until the stage reports a length, then a bar.
+fn spinner_style() -> ProgressStyle {
+    ProgressStyle::with_template("  {spinner} {prefix:32} {msg}").unwrap_or_else(|_| ProgressStyle::default_spinner())
+}
+
+fn bar_style() -> ProgressStyle {
+    ProgressStyle::with_template("  {spinner} {prefix:32} [{bar:20}] {pos}/{len} {msg}").unwrap_or_else(|_| ProgressStyle::default_bar())
+}
+
 impl ProgressSink for InstanceBar {
     fn set(&self, position: u64, length: u64) {
         if let Some(bar) = &self.0 {
+            if bar.length().is_none_or(|l| l == 0) && length > 0 {
+                bar.set_style(bar_style());
+            }
             bar.set_length(length);
             bar.set_position(position);
         }
@@ -267,6 +279,7 @@ impl Bars {
             ProgressStyle::with_template("{elapsed_precise} [{bar:30.cyan/blue}] {pos}/{len} instances {msg}")
                 .unwrap_or_else(|_| ProgressStyle::default_bar()),
         );
+        overall.enable_steady_tick(std::time::Duration::from_millis(500));
         Bars { multi: Some(multi), overall: Some(overall), lines: false }
     }
 
@@ -276,10 +289,7 @@ impl Bars {
         }
         let Some(multi) = &self.multi else { return InstanceBar(None) };
         let bar = multi.add(ProgressBar::new(0));
-        bar.set_style(
-            ProgressStyle::with_template("  {spinner} {prefix:32} [{bar:20}] {pos}/{len} {msg}")
-                .unwrap_or_else(|_| ProgressStyle::default_bar()),
-        );
+        bar.set_style(spinner_style());
         bar.set_prefix(identity.to_string());
         bar.enable_steady_tick(std::time::Duration::from_millis(200));
         InstanceBar(Some(bar))

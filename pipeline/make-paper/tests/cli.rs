@@ -263,3 +263,31 @@ fn sim_record_writes_mcap_and_prints_metrics() {
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--task fly"));
 }
+
+/// "done: N ran, M cached" -> N
+fn ran_count(stderr: &[u8]) -> usize {
+    let text = String::from_utf8_lossy(stderr);
+    let line = text.lines().find(|l| l.starts_with("done: ")).unwrap_or_else(|| panic!("no summary in {text}"));
+    line["done: ".len()..].split(' ').next().unwrap().parse().unwrap()
+}
+
+#[test]
+fn two_concurrent_reproduce_runs_compute_each_instance_once() {
+    let sb = Sandbox::new();
+    let spawn = || {
+        Command::new(BIN)
+            .args(["reproduce", "--profile", "smoke", "--jobs", "2", "--store"])
+            .arg(sb.store())
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let (a, b) = (spawn(), spawn());
+    let (a, b) = (a.wait_with_output().unwrap(), b.wait_with_output().unwrap());
+    assert!(a.status.success() && b.status.success());
+    assert_eq!(ran_count(&a.stderr) + ran_count(&b.stderr), 9, "each of the 9 instances is computed by exactly one run");
+    assert_eq!(std::fs::read_dir(sb.store().join("objects")).unwrap().count(), 9);
+    assert_eq!(std::fs::read_dir(sb.store().join("staging")).unwrap().count(), 0);
+    assert!(sb.ok(&["verify"]).contains("every output matches"));
+}
