@@ -140,7 +140,7 @@ impl Default for SyntheticParams {
 }
 
 impl SyntheticParams {
-    fn validate(&self) -> Result<(), EegError> {
+    pub fn validate(&self) -> Result<(), EegError> {
         let bad = |m: String| Err(EegError::Params(m));
         if self.n_subjects > 12 || self.n_subjects > self.subjects.len() {
             return bad(format!("n_subjects = {} but at most min(12, {}) subjects are defined", self.n_subjects, self.subjects.len()));

@@ -63,7 +63,10 @@ pub fn load(name_or_path: &str) -> Result<(Profile, ProfileSource)> {
 }
 
 fn parse(text: &str, path: &Path) -> Result<Profile> {
-    toml::from_str(text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+    let profile: Profile = toml::from_str(text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    profile.synthetic.validate().map_err(|e| anyhow::anyhow!("{}: [synthetic] {e}", path.display()))?;
+    profile.decoder.validate().map_err(|e| anyhow::anyhow!("{}: [decoder] {e}", path.display()))?;
+    Ok(profile)
 }
 
 #[cfg(test)]
@@ -85,6 +88,15 @@ mod tests {
         std::fs::write(&path, "name = \"x\"\ndescription = \"\"\n[preprocess]\nl_freqq = 2.0\n").unwrap();
         let err = load(path.to_str().unwrap()).unwrap_err().to_string();
         assert!(err.contains("bad.toml") && err.contains("l_freqq"), "{err}");
+    }
+
+    #[test]
+    fn out_of_range_values_are_errors_naming_the_section() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("big.toml");
+        std::fs::write(&path, "name = \"x\"\ndescription = \"\"\n[decoder]\nbatch_size = 0\n").unwrap();
+        let err = load(path.to_str().unwrap()).unwrap_err().to_string();
+        assert!(err.contains("big.toml") && err.contains("[decoder]") && err.contains("batch_size"), "{err}");
     }
 
     #[test]
