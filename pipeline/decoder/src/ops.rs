@@ -56,6 +56,17 @@ fn tensor(v: Vec<f32>, dims: &[usize]) -> Result<Tensor> {
     Tensor::from_vec(v, dims, &candle_core::Device::Cpu)
 }
 
+fn has_avx512() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        has_fma() && std::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
 fn has_fma() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
@@ -352,6 +363,129 @@ mod avx {
         }
     }
 
+    /// `corr_row2` with 512-bit vectors where the CPU has them and the row is long enough.
+    /// Caller: as `corr_row2`, with AVX2 + FMA present.
+    pub unsafe fn corr_row2_any(
+        xpad: &[f32],
+        wa: &[f32],
+        wb: &[f32],
+        oa: &mut [f32],
+        ob: &mut [f32],
+    ) {
+        unsafe {
+            if oa.len() >= 64 && super::has_avx512() {
+                corr_row2_512(xpad, wa, wb, oa, ob)
+            } else {
+                corr_row2(xpad, wa, wb, oa, ob)
+            }
+        }
+    }
+
+    /// `wgrad_row2` with 512-bit vectors where the CPU has them and K is a multiple of 64.
+    pub unsafe fn wgrad_row2_any<const K: usize>(
+        ga: &[f32],
+        gb: &[f32],
+        xpad: &[f32],
+        dwa: &mut [f32],
+        dwb: &mut [f32],
+    ) {
+        unsafe {
+            if K.is_multiple_of(64) && super::has_avx512() {
+                wgrad_row2_512::<K>(ga, gb, xpad, dwa, dwb)
+            } else {
+                wgrad_row2::<K>(ga, gb, xpad, dwa, dwb)
+            }
+        }
+    }
+
+    /// `corr_row2` with 512-bit vectors (64 outputs per block); the tail the 256-bit way.
+    /// Same fused multiply-adds per output in the same order, so the same bits.
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    pub unsafe fn corr_row2_512(
+        xpad: &[f32],
+        wa: &[f32],
+        wb: &[f32],
+        oa: &mut [f32],
+        ob: &mut [f32],
+    ) {
+        let (k, n) = (wa.len().min(wb.len()), oa.len().min(ob.len()));
+        let (xp, pa, pb) = (xpad.as_ptr(), oa.as_mut_ptr(), ob.as_mut_ptr());
+        let mut t0 = 0;
+        unsafe {
+            while t0 + 64 <= n {
+                let mut a = [_mm512_setzero_ps(); 4];
+                let mut b = [_mm512_setzero_ps(); 4];
+                for q in 0..4 {
+                    a[q] = _mm512_loadu_ps(pa.add(t0 + 16 * q));
+                    b[q] = _mm512_loadu_ps(pb.add(t0 + 16 * q));
+                }
+                for j in 0..k {
+                    let wva = _mm512_set1_ps(*wa.get_unchecked(j));
+                    let wvb = _mm512_set1_ps(*wb.get_unchecked(j));
+                    let p = xp.add(t0 + j);
+                    for q in 0..4 {
+                        let x = _mm512_loadu_ps(p.add(16 * q));
+                        a[q] = _mm512_fmadd_ps(wva, x, a[q]);
+                        b[q] = _mm512_fmadd_ps(wvb, x, b[q]);
+                    }
+                }
+                for q in 0..4 {
+                    _mm512_storeu_ps(pa.add(t0 + 16 * q), a[q]);
+                    _mm512_storeu_ps(pb.add(t0 + 16 * q), b[q]);
+                }
+                t0 += 64;
+            }
+        }
+        if t0 < n {
+            unsafe {
+                corr_row2(
+                    &xpad[t0..],
+                    &wa[..k],
+                    &wb[..k],
+                    &mut oa[t0..n],
+                    &mut ob[t0..n],
+                )
+            };
+        }
+    }
+
+    /// `wgrad_row2` with 512-bit vectors, K a multiple of 64 (taps in groups of 64).
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    pub unsafe fn wgrad_row2_512<const K: usize>(
+        ga: &[f32],
+        gb: &[f32],
+        xpad: &[f32],
+        dwa: &mut [f32],
+        dwb: &mut [f32],
+    ) {
+        let n = ga.len().min(gb.len());
+        let (xp, pa, pb) = (xpad.as_ptr(), dwa.as_mut_ptr(), dwb.as_mut_ptr());
+        unsafe {
+            for h0 in (0..K).step_by(64) {
+                let mut a = [_mm512_setzero_ps(); 4];
+                let mut b = [_mm512_setzero_ps(); 4];
+                for q in 0..4 {
+                    a[q] = _mm512_loadu_ps(pa.add(h0 + 16 * q));
+                    b[q] = _mm512_loadu_ps(pb.add(h0 + 16 * q));
+                }
+                for t in 0..n {
+                    let gva = _mm512_set1_ps(*ga.get_unchecked(t));
+                    let gvb = _mm512_set1_ps(*gb.get_unchecked(t));
+                    let p = xp.add(t + h0);
+                    for q in 0..4 {
+                        let x = _mm512_loadu_ps(p.add(16 * q));
+                        a[q] = _mm512_fmadd_ps(gva, x, a[q]);
+                        b[q] = _mm512_fmadd_ps(gvb, x, b[q]);
+                    }
+                }
+                for q in 0..4 {
+                    _mm512_storeu_ps(pa.add(h0 + 16 * q), a[q]);
+                    _mm512_storeu_ps(pb.add(h0 + 16 * q), b[q]);
+                }
+            }
+        }
+    }
+
     /// See `corr_wgrad_row`, for K = 8 * Q. Caller: `xpad.len() >= g.len() + 8 Q - 1`,
     /// `dw.len() == 8 Q`.
     #[target_feature(enable = "avx2,fma")]
@@ -470,7 +604,7 @@ fn tc_fwd_sample_impl<const K: usize>(x: &[f32], w: &[f32], out: &mut [f32], d: 
                     let rb = &mut b[hi * t..][..t];
                     // SAFETY: features checked; xpad is t + k - 1 long, rows t long, w rows k long.
                     unsafe {
-                        avx::corr_row2(
+                        avx::corr_row2_any(
                             &xpad,
                             &w[o * k..(o + 1) * k],
                             &w[(o + 1) * k..(o + 2) * k],
@@ -510,7 +644,7 @@ fn tc_wgrad_sample_impl<const K: usize>(x: &[f32], g: &[f32], dw: &mut [f32], d:
                     let (a, b) = dw.split_at_mut((o + 1) * k);
                     // SAFETY: features checked; xpad is t + K - 1 long, g rows t long, dw rows K long.
                     unsafe {
-                        avx::wgrad_row2::<K>(
+                        avx::wgrad_row2_any::<K>(
                             &g[(o * d.h + hi) * t..][..t],
                             &g[((o + 1) * d.h + hi) * t..][..t],
                             &xpad,

@@ -212,13 +212,18 @@ pub fn run_slurm(graph: &Graph, plan: &[PlanItem], store: &Store, opts: &SlurmOp
             .filter(|j| queue.contains_key(&j.job_id) && !blocked_cancelled.contains(&j.job_id))
             .flat_map(|j| j.keys.iter().cloned())
             .collect();
-        let attempts = attempts_by_key(&state);
+        let attempts = attempts_by_key(&state, &slurm_dir.join("logs"));
+        let submissions = submissions_by_key(&state);
         let pending: Vec<&Node> = wanted
             .iter()
             .map(|id| graph.node(*id))
             .filter(|n| !store.is_committed(&n.key) && !in_flight.contains(&n.key.to_hex()))
             .collect();
-        let exhausted = |n: &Node| attempts.get(&n.key.to_hex()).copied().unwrap_or(0) > opts.retries;
+        let exhausted = |n: &Node| {
+            let key = n.key.to_hex();
+            attempts.get(&key).copied().unwrap_or(0) > opts.retries
+                || submissions.get(&key).copied().unwrap_or(0) > 4 * (opts.retries + 1)
+        };
         let submittable: Vec<&Node> = pending
             .iter()
             .copied()
@@ -236,14 +241,26 @@ pub fn run_slurm(graph: &Graph, plan: &[PlanItem], store: &Store, opts: &SlurmOp
     Ok(report(graph, plan, store, &state))
 }
 
-fn attempts_by_key(state: &State) -> HashMap<String, u32> {
+/// How often each key was really attempted: a task that started has a log file; one that Slurm
+/// cancelled before it started (its upstream failed) has none and does not use up a retry.
+fn attempts_by_key(state: &State, logs: &Path) -> HashMap<String, u32> {
     let mut attempts = HashMap::new();
     for job in &state.jobs {
-        for key in &job.keys {
-            *attempts.entry(key.clone()).or_insert(0) += 1;
+        for (task, key) in job.keys.iter().enumerate() {
+            let started = logs.join(format!("{}-{}_{task}.out", job.stage, job.job_id)).exists();
+            *attempts.entry(key.clone()).or_insert(0) += u32::from(started);
         }
     }
     attempts
+}
+
+/// How often each key was submitted at all; bounds resubmission of tasks that never start.
+fn submissions_by_key(state: &State) -> HashMap<String, u32> {
+    let mut submissions = HashMap::new();
+    for key in state.jobs.iter().flat_map(|j| &j.keys) {
+        *submissions.entry(key.clone()).or_insert(0) += 1;
+    }
+    submissions
 }
 
 /// An instance can be submitted when each input is committed, queued, or itself submittable.
@@ -318,6 +335,8 @@ fn report(graph: &Graph, plan: &[PlanItem], store: &Store, state: &State) -> Run
                 Outcome::Cached
             } else if store.is_committed(&node.key) {
                 Outcome::Ran { seconds: store.manifest(&node.key).map(|m| m.duration_s).unwrap_or(0.0) }
+            } else if let Some(input) = node.inputs.values().map(|i| graph.node(*i)).find(|i| !store.is_committed(&i.key)) {
+                Outcome::Skipped { failed_input: input.identity.clone() }
             } else {
                 failure(node, store, last_job.get(&node.key.to_hex()), &logs)
             };

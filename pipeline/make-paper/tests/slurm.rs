@@ -91,3 +91,47 @@ fn dry_run_prints_arrays_with_afterok_dependencies() {
     assert!(text.contains("run-instance --profile smoke \"$KEY\""), "{text}");
     assert!(!dir.path().join("store/slurm/state.json").exists(), "a dry run submits nothing");
 }
+
+#[test]
+fn a_failing_instance_is_retried_then_reported_with_its_job_and_log() {
+    if !slurm_available() {
+        assert!(std::env::var_os("CI").is_none(), "Slurm is absent in CI: .ci/run must install and start it (.ci/slurm-up.sh)");
+        eprintln!("skipped: no Slurm cluster (see smoke_through_slurm_survives_a_killed_orchestrator)");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    // A "real" dataset directory: one good recording (from the synthetic generator) and one
+    // that is not a MAT file, so its preprocessing fails every time.
+    let synthetic = dir.path().join("synthetic");
+    assert!(reproduce(&synthetic, &[]).status().unwrap().success());
+    let data = dir.path().join("data");
+    std::fs::create_dir_all(&data).unwrap();
+    for entry in std::fs::read_dir(synthetic.join("objects")).unwrap().flatten() {
+        for name in ["s02_robot.set", "s02_robot.fdt"] {
+            let file = entry.path().join("out").join(name);
+            if file.exists() {
+                std::fs::copy(&file, data.join(name)).unwrap();
+            }
+        }
+    }
+    std::fs::write(data.join("s03_robot.set"), b"this is not an EEGLAB file").unwrap();
+    let store = dir.path().join("cluster");
+    let out = reproduce(&store, &["--executor", "slurm", "--poll-interval", "1", "--retries", "1", "--dataset", data.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1), "{}", String::from_utf8_lossy(&out.stderr));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let failed_line = stderr.lines().find(|l| l.contains("FAILED  preprocess[s03]")).unwrap_or_else(|| panic!("{stderr}"));
+    assert!(failed_line.contains("Slurm job "), "{failed_line}");
+    let log_line = stderr.lines().skip_while(|l| !l.contains("FAILED  preprocess[s03]")).nth(1).unwrap();
+    let log = log_line.trim().trim_start_matches("log: ");
+    assert!(Path::new(log).exists(), "the reported log {log} exists");
+    assert!(stderr.contains("skipped decoder[s02]: its input preprocess[s03] failed"), "{stderr}");
+    // Submitted twice (one retry), and the good subject's instances are committed.
+    let state: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(store.join("slurm/state.json")).unwrap()).unwrap();
+    let preprocess_jobs = state["jobs"].as_array().unwrap().iter().filter(|j| j["stage"] == "preprocess").count();
+    assert_eq!(preprocess_jobs, 2, "{state}");
+    let status = Command::new(BIN).args(["status", "--profile", "smoke", "--dataset", data.to_str().unwrap(), "--store"]).arg(&store).output().unwrap();
+    let status = String::from_utf8_lossy(&status.stdout);
+    assert!(status.contains("dataset     2/2") && status.contains("preprocess  1/2"), "{status}");
+}
