@@ -291,3 +291,23 @@ fn two_concurrent_reproduce_runs_compute_each_instance_once() {
     assert_eq!(std::fs::read_dir(sb.store().join("staging")).unwrap().count(), 0);
     assert!(sb.ok(&["verify"]).contains("every output matches"));
 }
+
+#[test]
+fn eeg_preprocess_of_one_file_equals_the_pipeline_stage_byte_for_byte() {
+    let sb = Sandbox::new();
+    sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
+    let key_of = |identity: &str| -> String {
+        let json: serde_json::Value = serde_json::from_str(&sb.ok(&["inspect", identity, "--profile", "smoke", "--json"])).unwrap();
+        json["manifest"]["key"].as_str().unwrap().to_string()
+    };
+    let objects = sb.store().join("objects");
+    let set = objects.join(key_of("dataset[s03]")).join("out/s03_robot.set");
+    let out = sb.dir.path().join("s03.parquet");
+    let text = sb.ok(&["eeg", "preprocess", set.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(text.contains("27 channels x 128 samples at 128 Hz"), "{text}");
+    let stage_output = std::fs::read(objects.join(key_of("preprocess[s03]")).join("out/epochs.parquet")).unwrap();
+    assert_eq!(std::fs::read(&out).unwrap(), stage_output);
+    let bad = sb.run(&["eeg", "preprocess", set.to_str().unwrap(), "--eog", "NoSuchChannel"]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--eog NoSuchChannel"));
+}
