@@ -6,6 +6,8 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 pub struct Confusion {
     pub tp: usize,
+    /// Error epochs predicted correct (`fn` in JSON).
+    #[serde(rename = "fn")]
     pub fn_: usize,
     pub tn: usize,
     pub fp: usize,

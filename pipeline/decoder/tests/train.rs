@@ -76,6 +76,7 @@ fn fold_outputs_and_determinism() {
     let json: serde_json::Value =
         serde_json::from_slice(&std::fs::read(&files[2]).unwrap()).unwrap();
     assert_eq!(json["confusion"]["tp"], c.tp);
+    assert_eq!(json["confusion"]["fn"], c.fn_);
     assert!(json["balanced_accuracy"].is_number());
 
     // Same parameters, same data: byte-identical files; also with two threads.

@@ -164,6 +164,9 @@ enum Command {
     /// EEG files: inspect recordings in EEGLAB, BrainVision or EDF/BDF format.
     #[command(subcommand)]
     Eeg(commands::eeg::EegCommand),
+    /// Throughput on this machine: the robot environment, the store's hashing.
+    #[command(subcommand)]
+    Bench(commands::bench::BenchCommand),
     /// The robot task: record episodes to MCAP and print their metrics.
     #[command(subcommand)]
     Sim(commands::sim::SimCommand),
@@ -185,6 +188,7 @@ fn main() -> ExitCode {
         Command::Verify { json } => commands::audit::verify(&cli.global, json),
         Command::Gc { profiles, dataset, dry_run } => commands::audit::gc(&cli.global, &profiles, dataset, dry_run),
         Command::Eeg(command) => commands::eeg::run(command),
+        Command::Bench(command) => commands::bench::run(command),
         Command::Sim(command) => commands::sim::run(command, cli.global.quiet),
     };
     match result {

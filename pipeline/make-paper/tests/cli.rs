@@ -311,3 +311,13 @@ fn eeg_preprocess_of_one_file_equals_the_pipeline_stage_byte_for_byte() {
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--eog NoSuchChannel"));
 }
+
+#[test]
+fn bench_env_json_reports_steps_per_second() {
+    let sb = Sandbox::new();
+    let json: serde_json::Value = serde_json::from_str(&sb.ok(&["bench", "env", "--steps", "600", "--json"])).unwrap();
+    assert_eq!(json["steps"], 600);
+    // Random actions never solve lift-place, so the 500-step horizon ends the first episode.
+    assert_eq!(json["episodes"], 2);
+    assert!(json["steps_per_s"].as_f64().unwrap() > 0.0);
+}

@@ -1,6 +1,7 @@
 //! One module per group of subcommands. Each returns the process exit code.
 
 pub mod audit;
+pub mod bench;
 pub mod eeg;
 pub mod replay;
 pub mod run;

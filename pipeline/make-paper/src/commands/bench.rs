@@ -1,0 +1,100 @@
+//! `make-paper bench ...`: throughput figures on this machine, for the notes and for comparing
+//! against the tools users would otherwise pick (robosuite, DVC).
+
+use std::io::Write;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use clap::Subcommand;
+use serde::Serialize;
+
+use crate::exit;
+
+#[derive(Subcommand)]
+pub enum BenchCommand {
+    /// Control steps per second of the robot environment with random actions, on one thread
+    /// (robosuite's Lift with OSC_POSE: 137 steps/s here).
+    Env {
+        #[arg(long, default_value = "lift-place")]
+        task: String,
+        #[arg(long, default_value_t = 20_000)]
+        steps: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long)]
+        json: bool,
+    },
+    /// blake3 throughput of the store's file hashing (mmap + rayon) on a scratch file.
+    Hash {
+        /// Size of the scratch file in MiB.
+        #[arg(long, default_value_t = 1024)]
+        size_mib: usize,
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Serialize)]
+struct EnvBench {
+    task: String,
+    steps: usize,
+    episodes: usize,
+    seconds: f64,
+    steps_per_s: f64,
+}
+
+#[derive(Serialize)]
+struct HashBench {
+    bytes: u64,
+    seconds: f64,
+    gb_per_s: f64,
+}
+
+pub fn run(command: BenchCommand) -> Result<u8> {
+    match command {
+        BenchCommand::Env { task, steps, seed, json } => {
+            let task: robot::Task = task.parse().map_err(|e| anyhow::anyhow!("--task {task}: {e}"))?;
+            let mut env = robot::Env::new(robot::EnvConfig::for_task(task))?;
+            let mut policy = robot::policy::random(seed);
+            let mut obs = env.reset(seed);
+            let mut episodes = 1;
+            let clock = Instant::now();
+            for _ in 0..steps {
+                let step = env.step(&policy(&obs));
+                obs = step.obs;
+                if step.done || step.truncated {
+                    obs = env.reset(seed.wrapping_add(episodes as u64));
+                    episodes += 1;
+                }
+            }
+            let seconds = clock.elapsed().as_secs_f64();
+            let result = EnvBench { task: task.to_string(), steps, episodes, seconds, steps_per_s: steps as f64 / seconds };
+            if json {
+                println!("{}", serde_json::to_string_pretty(&result)?);
+            } else {
+                println!("{}: {steps} control steps ({episodes} episodes) in {seconds:.2} s: {:.0} steps/s", result.task, result.steps_per_s);
+            }
+        }
+        BenchCommand::Hash { size_mib, json } => {
+            let dir = tempfile::tempdir().context("creating a scratch directory")?;
+            let path = dir.path().join("scratch.bin");
+            let mut file = std::fs::File::create(&path).with_context(|| format!("{}", path.display()))?;
+            let block: Vec<u8> = (0..1u32 << 20).map(|i| (i.wrapping_mul(2_654_435_761) >> 24) as u8).collect();
+            for _ in 0..size_mib {
+                file.write_all(&block)?;
+            }
+            file.sync_all()?;
+            engine::hash_file(&path)?; // warm the page cache, as for an artifact just written
+            let clock = Instant::now();
+            let (_, bytes) = engine::hash_file(&path)?;
+            let seconds = clock.elapsed().as_secs_f64();
+            let result = HashBench { bytes, seconds, gb_per_s: bytes as f64 / seconds / 1e9 };
+            if json {
+                println!("{}", serde_json::to_string_pretty(&result)?);
+            } else {
+                println!("blake3 (mmap + rayon) of {bytes} bytes in {seconds:.3} s: {:.2} GB/s", result.gb_per_s);
+            }
+        }
+    }
+    Ok(exit::OK)
+}
