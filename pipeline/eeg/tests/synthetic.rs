@@ -114,12 +114,13 @@ fn difference_at(rec: &eeg::Recording, channel: &str, ms: f64) -> f64 {
 
 #[test]
 fn error_trials_carry_a_frontocentral_errp() {
-    // s02 (gain 1.1, no latency shift) with the background, alpha and blinks switched off
+    // s02 (no latency shift) at unit gain with the background, alpha and blinks switched off
     // and no latency jitter, so the class average shows the model's components: N250 about
-    // -7 and P320 about +10 uV at Cz (times the gain; amplitude jitter averages out).
+    // -7 and P320 about +10 uV at Cz (amplitude jitter averages out).
     let mut p = SyntheticParams::default();
     let s = &mut p.subjects[0];
     (s.background_uv, s.alpha_uv, s.blink_uv) = (0.0, 0.0, 0.0);
+    s.errp_gain = 1.0;
     s.latency_jitter = 0.0;
     let rec = generate_subject(&p, "s02").unwrap();
     let p320 = difference_at(&rec, "Cz", 320.0);
