@@ -122,7 +122,8 @@ enum Command {
     /// Run a cached instance again from its recorded inputs and compare every output byte for byte
     /// (exit 1 on a difference).
     Replay {
-        /// An identity in the profile, a key (prefix) in the store, or a path into the store.
+        /// An identity in the profile, a key (prefix) in the store, a path into the store, or a
+        /// stage name (all its instances: `replay dataset --downstream` replays everything).
         target: String,
         /// Replay everything in the store that depends on it, too.
         #[arg(long)]

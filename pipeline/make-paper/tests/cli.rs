@@ -186,8 +186,8 @@ fn eeg_info_reads_a_generated_recording() {
 fn replay_of_every_smoke_stage_family_is_identical() {
     let sb = Sandbox::new();
     sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
-    // Every stage family: dataset[s03], preprocess[s03], and the decoders that read it.
-    let out = sb.ok(&["replay", "dataset[s03]", "--profile", "smoke", "--downstream", "--quiet"]);
+    // The whole profile: every instance of the first stage and everything downstream of it.
+    let out = sb.ok(&["replay", "dataset", "--profile", "smoke", "--downstream", "--quiet"]);
     snapshot!("replay_dataset_downstream", out);
     let json: serde_json::Value = serde_json::from_str(&sb.ok(&["replay", "preprocess[s04]", "--profile", "smoke", "--json"])).unwrap();
     assert_eq!(json["identical"], true);

@@ -16,13 +16,13 @@ fn stages_by_name(s: &Session) -> BTreeMap<String, Arc<dyn Stage>> {
     s.pipeline.graph.nodes().iter().map(|n| (n.parts.stage.clone(), n.stage.clone())).collect()
 }
 
-/// `first` and every committed instance that reads it, directly or not, in dependency order
+/// `firsts` and every committed instance that reads them, directly or not, in dependency order
 /// (by depth below `first`, then identity, so the order does not depend on run timing).
-fn with_downstream(store: &Store, first: Manifest) -> Result<Vec<Manifest>> {
+fn with_downstream(store: &Store, firsts: Vec<Manifest>) -> Result<Vec<Manifest>> {
     let mut all = store.manifests()?;
     all.sort_by(|a, b| a.finished_at.cmp(&b.finished_at));
-    let mut depth: HashMap<Digest, usize> = HashMap::from([(first.key, 0)]);
-    let mut reached = vec![first];
+    let mut depth: HashMap<Digest, usize> = firsts.iter().map(|m| (m.key, 0)).collect();
+    let mut reached = firsts;
     // A manifest reads instances that finished before it, so passes in finishing order reach
     // everything downstream in one pass, or a second when two finished in the same millisecond.
     loop {
@@ -42,6 +42,20 @@ fn with_downstream(store: &Store, first: Manifest) -> Result<Vec<Manifest>> {
     Ok(reached)
 }
 
+/// A stage name means every committed instance of it (`replay dataset --downstream` replays
+/// the whole profile); anything else is one instance, as `inspect` takes it.
+fn targets(s: &Session, target: &str, selection: &Selection, global: &Global) -> Result<Vec<Manifest>> {
+    let of_stage: Vec<&engine::Node> = s.pipeline.graph.nodes().iter().filter(|n| n.parts.stage == target).collect();
+    if of_stage.len() > 1 {
+        let missing: Vec<&str> = of_stage.iter().filter(|n| !s.store.is_committed(&n.key)).map(|n| n.identity.as_str()).collect();
+        if !missing.is_empty() {
+            bail!("not in the store yet: {} (run `make-paper reproduce` first)", missing.join(", "));
+        }
+        return of_stage.iter().map(|n| Ok(s.store.manifest(&n.key)?)).collect();
+    }
+    Ok(vec![resolve(&s.store, target, selection, global)?])
+}
+
 #[derive(Serialize)]
 struct ReplayReport {
     identical: bool,
@@ -58,8 +72,8 @@ struct ReplayEntry {
 
 pub fn replay(global: &Global, selection: &Selection, target: &str, downstream: bool, json: bool) -> Result<u8> {
     let s = session(global, selection)?;
-    let first = resolve(&s.store, target, selection, global)?;
-    let manifests = if downstream { with_downstream(&s.store, first)? } else { vec![first] };
+    let firsts = targets(&s, target, selection, global)?;
+    let manifests = if downstream { with_downstream(&s.store, firsts)? } else { firsts };
     let stages = stages_by_name(&s);
     let scratch = tempfile::Builder::new().prefix("replay-").tempdir_in(s.store.root()).context("creating a scratch directory in the store")?;
     let mut entries = Vec::new();
