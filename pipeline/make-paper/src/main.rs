@@ -174,6 +174,12 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    // candle runs elementwise ops on its own pool, sized to every core and spinning while it
+    // waits; the executor already runs one decoder fold per core, so each gets one thread.
+    // Results do not depend on it. Set before any thread exists, as `set_var` requires.
+    if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
+        unsafe { std::env::set_var("CANDLE_NUM_THREADS", "1") };
+    }
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Reproduce { selection, jobs, cluster } => commands::run::reproduce(&cli.global, &selection, jobs, &cluster),
