@@ -9,8 +9,10 @@ use std::path::PathBuf;
 use engine::{CodeVersion, RunContext, Stage, StageFailure};
 use serde::{Deserialize, Serialize};
 
-use super::{explicit_version, fail};
+use super::fail;
 
+/// Bumped by hand when results change for a reason the sources do not show.
+const EXPLICIT_VERSION: u32 = 1;
 pub const NAME: &str = "dataset";
 
 /// Parameters of one `dataset[sXX]` instance.
@@ -51,7 +53,7 @@ impl Stage for Dataset {
     }
 
     fn code_version(&self) -> CodeVersion {
-        CodeVersion::new(env!("MP_SRC_DATASET"), explicit_version(1))
+        CodeVersion::new(env!("MP_SRC_DATASET"), EXPLICIT_VERSION)
     }
 
     fn run(&self, ctx: &RunContext) -> Result<(), StageFailure> {

@@ -7,8 +7,10 @@ use engine::{CodeVersion, RunContext, Stage, StageFailure};
 use serde::{Deserialize, Serialize};
 
 use super::preprocess::EPOCHS_FILE;
-use super::{explicit_version, fail};
+use super::fail;
 
+/// Bumped by hand when results change for a reason the sources do not show.
+const EXPLICIT_VERSION: u32 = 1;
 pub const NAME: &str = "decoder";
 pub const HELDOUT_ROLE: &str = "heldout";
 pub const TRAIN_ROLE_PREFIX: &str = "train/";
@@ -28,7 +30,7 @@ impl Stage for Decoder {
     }
 
     fn code_version(&self) -> CodeVersion {
-        CodeVersion::new(env!("MP_SRC_DECODER"), explicit_version(1))
+        CodeVersion::new(env!("MP_SRC_DECODER"), EXPLICIT_VERSION)
     }
 
     fn run(&self, ctx: &RunContext) -> Result<(), StageFailure> {

@@ -4,8 +4,10 @@
 use engine::{CodeVersion, RunContext, Stage, StageFailure};
 use serde::{Deserialize, Serialize};
 
-use super::{explicit_version, fail};
+use super::fail;
 
+/// Bumped by hand when results change for a reason the sources do not show.
+const EXPLICIT_VERSION: u32 = 1;
 pub const NAME: &str = "preprocess";
 /// The epochs table every decoder reads; its schema is `schemas/epochs.arrow.json`.
 pub const EPOCHS_FILE: &str = "epochs.parquet";
@@ -27,7 +29,7 @@ impl Stage for Preprocess {
     }
 
     fn code_version(&self) -> CodeVersion {
-        CodeVersion::new(env!("MP_SRC_PREPROCESS"), explicit_version(1))
+        CodeVersion::new(env!("MP_SRC_PREPROCESS"), EXPLICIT_VERSION)
     }
 
     fn run(&self, ctx: &RunContext) -> Result<(), StageFailure> {
