@@ -92,7 +92,7 @@ pub(crate) fn resolve(store: &Store, target: &str, selection: &Selection, global
 }
 
 fn manifest_at_path(path: &Path) -> Result<Manifest> {
-    let mut dir: PathBuf = std::fs::canonicalize(path)?;
+    let mut dir: PathBuf = std::fs::canonicalize(path).with_context(|| format!("{}", path.display()))?;
     loop {
         let candidate = if dir.is_file() && dir.file_name().is_some_and(|n| n == "manifest.json") { dir.clone() } else { dir.join("manifest.json") };
         if candidate.is_file() {
