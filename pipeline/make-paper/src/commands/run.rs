@@ -85,6 +85,8 @@ pub fn run_instance(global: &Global, selection: &Selection, key: &str) -> Result
         anyhow::bail!("no instance of profile {} has key {key}: was the job submitted with another profile or binary?", s.profile.name);
     };
     let opts = RunOptions { jobs: 1, progress: false, crate_versions: crate_versions() };
+    // As a local run does: `gc` waits for this job instead of deleting its inputs under it.
+    let _shared = s.store.lock_shared()?;
     match engine::run_instance(&s.pipeline.graph, node, &s.store, &opts, &engine::NoProgress) {
         Outcome::Failed { error, log } => {
             eprintln!("{} failed: {error}
