@@ -124,24 +124,28 @@ fn dataset_params(profile: &Profile, source: &DatasetSource, store: &Store) -> R
     }
 }
 
-/// Finds `sXX_robot.set` (and its `.fdt`) for each subject in `dir`, hashing by content (with
-/// the store's stat cache, so unchanged files are not reread).
+/// The recordings of the HRI-ErrP dataset, one per subject.
+const HRI_ERRP_SUBJECTS: [&str; 12] = ["s02", "s03", "s04", "s05", "s06", "s07", "s08", "s09", "s10", "s11", "s12", "s13"];
+
+/// Finds `sXX_robot.set` (and its `.fdt`) for each subject in `dir`, names the subjects whose
+/// files are missing and refuses files that are not MAT v5 (the format EEGLAB's `.set` is),
+/// then hashes by content (with the store's stat cache, so unchanged files are not reread).
 fn import_params(dir: &Path, store: &Store) -> Result<Vec<DatasetParams>> {
-    let entries = std::fs::read_dir(dir).with_context(|| format!("reading dataset directory {}", dir.display()))?;
-    let mut sets: Vec<String> = entries
-        .flatten()
-        .map(|e| e.file_name().to_string_lossy().to_string())
-        .filter(|n| n.len() == "s02_robot.set".len() && n.starts_with('s') && n.ends_with("_robot.set"))
-        .collect();
-    sets.sort();
-    if sets.is_empty() {
+    std::fs::read_dir(dir).with_context(|| format!("reading dataset directory {}", dir.display()))?;
+    let present: Vec<&str> = HRI_ERRP_SUBJECTS.iter().copied().filter(|s| dir.join(format!("{s}_robot.set")).is_file()).collect();
+    if present.is_empty() {
         bail!("{}: no sXX_robot.set files (the HRI-ErrP layout: s02_robot.set .. s13_robot.set, each with its .fdt)", dir.display());
     }
+    let missing: Vec<String> = HRI_ERRP_SUBJECTS.iter().filter(|s| !present.contains(s)).map(|s| format!("{s}_robot.set")).collect();
+    if !missing.is_empty() {
+        eprintln!("note: {}: {} of 12 recordings missing ({}); using the {} present", dir.display(), missing.len(), missing.join(", "), present.len());
+    }
     let mut params = Vec::new();
-    for set in sets {
-        let subject = set[..3].to_string();
-        let mut files = vec![set.clone()];
-        let fdt = set.replace(".set", ".fdt");
+    for subject in present {
+        let set = format!("{subject}_robot.set");
+        check_mat_header(&dir.join(&set))?;
+        let mut files = vec![set];
+        let fdt = format!("{subject}_robot.fdt");
         if dir.join(&fdt).exists() {
             files.push(fdt);
         }
@@ -152,7 +156,19 @@ fn import_params(dir: &Path, store: &Store) -> Result<Vec<DatasetParams>> {
                 Ok(ImportedFile { name, blake3: digest.to_hex() })
             })
             .collect::<Result<Vec<_>>>()?;
-        params.push(DatasetParams::Import { subject, files });
+        params.push(DatasetParams::Import { subject: subject.to_string(), files });
     }
     Ok(params)
+}
+
+/// A `.set` is a MAT file: its 128-byte header starts with `MATLAB`. Checked before anything
+/// runs, so a wrong file is named at once instead of failing its stage later.
+fn check_mat_header(path: &Path) -> Result<()> {
+    use std::io::Read;
+    let mut head = [0u8; 6];
+    let mut file = std::fs::File::open(path).with_context(|| format!("{}", path.display()))?;
+    if file.read_exact(&mut head).is_err() || &head != b"MATLAB" {
+        bail!("{}: not an EEGLAB .set (a MAT file starts with `MATLAB`); is the dataset directory right?", path.display());
+    }
+    Ok(())
 }

@@ -321,3 +321,42 @@ fn bench_env_json_reports_steps_per_second() {
     assert_eq!(json["episodes"], 2);
     assert!(json["steps_per_s"].as_f64().unwrap() > 0.0);
 }
+
+#[test]
+fn real_dataset_directory_is_checked_named_and_hashed_by_content() {
+    let sb = Sandbox::new();
+    sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
+    let objects = sb.store().join("objects");
+    let data = sb.dir.path().join("hri-errp");
+    std::fs::create_dir_all(&data).unwrap();
+    for subject in ["s02", "s03"] {
+        let json: serde_json::Value =
+            serde_json::from_str(&sb.ok(&["inspect", &format!("dataset[{subject}]"), "--profile", "smoke", "--json"])).unwrap();
+        let out = objects.join(json["manifest"]["key"].as_str().unwrap()).join("out");
+        for ext in ["set", "fdt"] {
+            std::fs::copy(out.join(format!("{subject}_robot.{ext}")), data.join(format!("{subject}_robot.{ext}"))).unwrap();
+        }
+    }
+    let plan = sb.run(&["plan", "--profile", "smoke", "--json", "--dataset", data.to_str().unwrap()]);
+    assert!(plan.status.success());
+    let stderr = String::from_utf8_lossy(&plan.stderr);
+    assert!(stderr.contains("10 of 12 recordings missing (s04_robot.set, s05_robot.set"), "{stderr}");
+    let items: serde_json::Value = serde_json::from_slice(&plan.stdout).unwrap();
+    let identities: Vec<&str> = items.as_array().unwrap().iter().map(|i| i["identity"].as_str().unwrap()).collect();
+    assert_eq!(identities, ["dataset[s02]", "preprocess[s02]", "dataset[s03]", "preprocess[s03]", "decoder[s02]", "decoder[s03]"]);
+    // Moving the directory does not change any key: the files' digests are hashed, not their path.
+    let moved = sb.dir.path().join("moved");
+    std::fs::rename(&data, &moved).unwrap();
+    let again: serde_json::Value = serde_json::from_str(&sb.ok(&["plan", "--profile", "smoke", "--json", "--dataset", moved.to_str().unwrap()])).unwrap();
+    assert_eq!(items.as_array().unwrap().iter().map(|i| &i["key"]).collect::<Vec<_>>(), again.as_array().unwrap().iter().map(|i| &i["key"]).collect::<Vec<_>>());
+    // A file that is not a MAT file is named before anything runs.
+    std::fs::write(moved.join("s04_robot.set"), "not a recording").unwrap();
+    let bad = sb.run(&["plan", "--profile", "smoke", "--dataset", moved.to_str().unwrap()]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("s04_robot.set: not an EEGLAB .set"));
+    // And the imported subjects run end to end, reading the copies in the store.
+    std::fs::remove_file(moved.join("s04_robot.set")).unwrap();
+    sb.ok(&["reproduce", "--profile", "smoke", "--quiet", "--dataset", moved.to_str().unwrap()]);
+    let status = sb.ok(&["status", "--profile", "smoke", "--dataset", moved.to_str().unwrap()]);
+    assert!(status.contains("6/6 instances done"), "{status}");
+}

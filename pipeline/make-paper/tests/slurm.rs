@@ -101,7 +101,7 @@ fn a_failing_instance_is_retried_then_reported_with_its_job_and_log() {
     }
     let dir = tempfile::tempdir().unwrap();
     // A "real" dataset directory: one good recording (from the synthetic generator) and one
-    // that is not a MAT file, so its preprocessing fails every time.
+    // cut short after its MAT header, so the plan accepts it and its preprocessing fails.
     let synthetic = dir.path().join("synthetic");
     assert!(reproduce(&synthetic, &[]).status().unwrap().success());
     let data = dir.path().join("data");
@@ -114,7 +114,8 @@ fn a_failing_instance_is_retried_then_reported_with_its_job_and_log() {
             }
         }
     }
-    std::fs::write(data.join("s03_robot.set"), b"this is not an EEGLAB file").unwrap();
+    let good = std::fs::read(data.join("s02_robot.set")).unwrap();
+    std::fs::write(data.join("s03_robot.set"), &good[..300]).unwrap();
     let store = dir.path().join("cluster");
     let out = reproduce(&store, &["--executor", "slurm", "--poll-interval", "1", "--retries", "1", "--dataset", data.to_str().unwrap()])
         .output()
