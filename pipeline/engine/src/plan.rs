@@ -57,10 +57,6 @@ impl std::fmt::Display for Change {
     }
 }
 
-fn code_label(source: &str, explicit: u32) -> String {
-    format!("v{explicit}+{}", &source[..source.len().min(12)])
-}
-
 /// What differs between the key parts of an instance now and a manifest of an earlier run.
 pub fn compare(now: &KeyParts, before: &Manifest) -> Vec<Change> {
     compare_parts(&before.key_parts(), now)
@@ -71,8 +67,8 @@ pub fn compare_parts(before: &KeyParts, after: &KeyParts) -> Vec<Change> {
     let mut changes = Vec::new();
     if after.code_version != before.code_version {
         changes.push(Change::Code {
-            before: code_label(&before.code_version.source, before.code_version.explicit),
-            after: code_label(&after.code_version.source, after.code_version.explicit),
+            before: before.code_version.label(),
+            after: after.code_version.label(),
         });
     }
     param_changes("", &before.params, &after.params, &mut changes);

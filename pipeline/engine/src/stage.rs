@@ -29,6 +29,11 @@ impl CodeVersion {
     pub fn new(source: &str, explicit: u32) -> CodeVersion {
         CodeVersion { source: source.to_string(), explicit }
     }
+
+    /// `v1+3f2a1b2c3d4e`: the explicit version and the start of the source digest.
+    pub fn label(&self) -> String {
+        format!("v{}+{}", self.explicit, &self.source[..self.source.len().min(12)])
+    }
 }
 
 /// One kind of step in the pipeline (`preprocess`, `decoder`, ...). An instance of it is the stage

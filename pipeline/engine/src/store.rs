@@ -289,9 +289,10 @@ impl Store {
                 Ok(_) => {}
             }
         }
-        if let Ok(actual) = Self::hash_outputs(&out) {
-            for extra in actual.iter().filter(|o| !recorded.contains(o.path.as_str())) {
-                problems.push(problem(id, &extra.path, "file not in the manifest".to_string()));
+        let mut present = Vec::new();
+        if collect_files(&out, &out, &mut present).is_ok() {
+            for extra in present.iter().filter(|p| !recorded.contains(p.as_str())) {
+                problems.push(problem(id, extra, "file not in the manifest".to_string()));
             }
         }
         problems

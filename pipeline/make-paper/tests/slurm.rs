@@ -15,6 +15,16 @@ fn slurm_available() -> bool {
     Command::new("sinfo").arg("-h").output().map(|o| o.status.success() && !o.stdout.is_empty()).unwrap_or(false)
 }
 
+/// True when a cluster answers. Without one, fails in CI and otherwise says how to get one.
+fn have_slurm() -> bool {
+    if slurm_available() {
+        return true;
+    }
+    assert!(std::env::var_os("CI").is_none(), "Slurm is absent in CI: .ci/run must install and start it (.ci/slurm-up.sh)");
+    eprintln!("skipped: no Slurm cluster. Start one with `sudo .ci/slurm-up.sh` (Debian: apt-get install slurmctld slurmd slurm-client munge), then rerun this test.");
+    false
+}
+
 /// key -> outputs (path, blake3) of every committed instance.
 fn contents(store: &Path) -> BTreeMap<String, Vec<(String, String)>> {
     let mut out = BTreeMap::new();
@@ -40,9 +50,7 @@ fn reproduce(store: &Path, extra: &[&str]) -> Command {
 
 #[test]
 fn smoke_through_slurm_survives_a_killed_orchestrator() {
-    if !slurm_available() {
-        assert!(std::env::var_os("CI").is_none(), "Slurm is absent in CI: .ci/run must install and start it (.ci/slurm-up.sh)");
-        eprintln!("skipped: no Slurm cluster. Start one with `sudo .ci/slurm-up.sh` (Debian: apt-get install slurmctld slurmd slurm-client munge), then rerun this test.");
+    if !have_slurm() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
@@ -94,9 +102,7 @@ fn dry_run_prints_arrays_with_afterok_dependencies() {
 
 #[test]
 fn a_failing_instance_is_retried_then_reported_with_its_job_and_log() {
-    if !slurm_available() {
-        assert!(std::env::var_os("CI").is_none(), "Slurm is absent in CI: .ci/run must install and start it (.ci/slurm-up.sh)");
-        eprintln!("skipped: no Slurm cluster (see smoke_through_slurm_survives_a_killed_orchestrator)");
+    if !have_slurm() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();

@@ -146,7 +146,7 @@ pub fn inspect(global: &Global, selection: &Selection, target: &str, json: bool)
     let mut out = format!("{}  key {}\n", m.identity, m.key);
     out.push_str(&format!("  path      {}\n", store.instance_dir(&m.key).display()));
     out.push_str(&format!("  status    {:?}, {:.2} s, finished {} on {}\n", m.status, m.duration_s, m.finished_at, m.host));
-    out.push_str(&format!("  code      v{} + sources {}\n", m.code_version.explicit, &m.code_version.source[..12.min(m.code_version.source.len())]));
+    out.push_str(&format!("  code      {} (explicit version + source digest)\n", m.code_version.label()));
     out.push_str(&format!("  params    {}\n", engine::canonical_json(&m.params)));
     if !m.seeds.is_empty() {
         out.push_str(&format!("  seeds     {}\n", m.seeds.iter().map(|(k, v)| format!("{k}={v}")).collect::<Vec<_>>().join(" ")));

@@ -82,8 +82,12 @@ pub fn replay(global: &Global, selection: &Selection, target: &str, downstream: 
             bail!("{}: this profile has no `{}` stage to replay it with (pass the --profile that made it)", manifest.identity, manifest.stage);
         };
         if stage.code_version() != manifest.code_version && !json {
-            eprintln!("note: {}: the code changed since it was made (v{}+{} then, v{}+{} now): differences may be expected",
-                manifest.identity, manifest.code_version.explicit, short(&manifest.code_version.source), stage.code_version().explicit, short(&stage.code_version().source));
+            eprintln!(
+                "note: {}: the code changed since it was made ({} then, {} now): differences may be expected",
+                manifest.identity,
+                manifest.code_version.label(),
+                stage.code_version().label()
+            );
         }
         if !json && !global.quiet {
             eprintln!("[{}/{}] replaying {} ...", i + 1, manifests.len(), manifest.identity);
@@ -99,10 +103,6 @@ pub fn replay(global: &Global, selection: &Selection, target: &str, downstream: 
         print!("{}", render_replay(&entries));
     }
     Ok(if identical { exit::OK } else { exit::FAILURE })
-}
-
-fn short(source: &str) -> &str {
-    &source[..source.len().min(12)]
 }
 
 fn render_replay(entries: &[ReplayEntry]) -> String {
