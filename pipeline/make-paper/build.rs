@@ -14,6 +14,9 @@ const FAMILIES: &[(&str, &[&str])] = &[
     ("DATASET", &["../eeg/src", "../eeg/Cargo.toml", "../../datasets/synthetic", "src/stages/dataset.rs"]),
     ("PREPROCESS", &["../eeg/src", "../eeg/Cargo.toml", "src/stages/preprocess.rs"]),
     ("DECODER", &["../decoder/src", "../decoder/Cargo.toml", "src/stages/decoder.rs"]),
+    ("ROLLOUT", &["../agent/src", "../agent/Cargo.toml", "../robot/src", "../robot/Cargo.toml", "../../datasets/robot", "src/stages/rollout.rs"]),
+    ("METRICS", &["../report/src", "../report/Cargo.toml", "src/stages/metrics.rs"]),
+    ("REPORT", &["../report/src", "../report/assets", "../report/Cargo.toml", "src/stages/report.rs"]),
 ];
 
 /// Dependencies whose versions can change results: recorded in every manifest.

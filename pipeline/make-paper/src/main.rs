@@ -78,6 +78,9 @@ enum Command {
         jobs: Option<usize>,
         #[command(flatten)]
         cluster: commands::run::ClusterArgs,
+        /// Where Table I, the figures and REPORT.md are copied (default: reports/<profile>).
+        #[arg(long, value_name = "DIR")]
+        reports: Option<PathBuf>,
     },
     /// Run one instance by key and commit it (what each Slurm job runs).
     #[command(hide = true)]
@@ -165,7 +168,7 @@ enum Command {
     /// EEG files: inspect recordings in EEGLAB, BrainVision or EDF/BDF format.
     #[command(subcommand)]
     Eeg(commands::eeg::EegCommand),
-    /// Throughput on this machine: the robot environment, the store's hashing.
+    /// Throughput on this machine: the robot environment, SAC training, the store's hashing.
     #[command(subcommand)]
     Bench(commands::bench::BenchCommand),
     /// The robot task: record episodes to MCAP and print their metrics.
@@ -182,7 +185,9 @@ fn main() -> ExitCode {
     }
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Reproduce { selection, jobs, cluster } => commands::run::reproduce(&cli.global, &selection, jobs, &cluster),
+        Command::Reproduce { selection, jobs, cluster, reports } => {
+            commands::run::reproduce(&cli.global, &selection, jobs, &cluster, reports.as_deref())
+        }
         Command::RunInstance { key, selection } => commands::run::run_instance(&cli.global, &selection, &key),
         Command::Plan { selection, json } => commands::run::plan(&cli.global, &selection, json),
         Command::Status { selection, json } => commands::run::status(&cli.global, &selection, json),

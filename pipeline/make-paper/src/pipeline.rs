@@ -1,7 +1,9 @@
 //! The stage graph of the paper, expanded from a profile:
 //!
 //! ```text
-//! dataset[s] -> preprocess[s] -> decoder[heldout = s] (trained on every other subject) -> ...
+//! dataset[s] -> preprocess[s] -> decoder[heldout = s] (trained on every other subject)
+//!     -> rollout[alpha, s, seed] -> metrics[alpha, s, seed] -> report
+//!        rollout[sparse, seed]   -> metrics[sparse, seed]   --^
 //! ```
 //!
 //! This is the only place that knows how the stage families fit together.
@@ -16,7 +18,10 @@ use engine::{Graph, InstanceSpec, NodeId, Stage, Store};
 use crate::profile::Profile;
 use crate::stages::dataset::{Dataset, DatasetParams, ImportedFile};
 use crate::stages::decoder::{Decoder, DecoderInstance, HELDOUT_ROLE, TRAIN_ROLE_PREFIX};
+use crate::stages::metrics::{Metrics, MetricsInstance, ROLLOUT_ROLE};
 use crate::stages::preprocess::{Preprocess, PreprocessInstance};
+use crate::stages::report::{DECODER_ROLE_PREFIX, RUN_ROLE_PREFIX, Report, ReportInstance};
+use crate::stages::rollout::{DECODER_ROLE, Rollout, RolloutInstance};
 
 /// Where the raw EEG comes from.
 #[derive(Debug, Clone)]
@@ -39,12 +44,17 @@ impl std::fmt::Display for DatasetSource {
 /// The expanded graph of one profile.
 pub struct Pipeline {
     pub graph: Graph,
+    /// The report instance, whose outputs `reproduce` copies to the reports directory.
+    pub report: NodeId,
 }
 
 struct Stages {
     dataset: Arc<dyn Stage>,
     preprocess: Arc<dyn Stage>,
     decoder: Arc<dyn Stage>,
+    rollout: Arc<dyn Stage>,
+    metrics: Arc<dyn Stage>,
+    report: Arc<dyn Stage>,
 }
 
 pub fn build(profile: &Profile, source: &DatasetSource, store: &Store) -> Result<Pipeline> {
@@ -57,6 +67,9 @@ pub fn build(profile: &Profile, source: &DatasetSource, store: &Store) -> Result
         }),
         preprocess: Arc::new(Preprocess),
         decoder: Arc::new(Decoder),
+        rollout: Arc::new(Rollout),
+        metrics: Arc::new(Metrics),
+        report: Arc::new(Report),
     };
     let datasets = dataset_params(profile, source, store)?;
     let mut graph = Graph::new();
@@ -72,8 +85,72 @@ pub fn build(profile: &Profile, source: &DatasetSource, store: &Store) -> Result
         let node = add(&mut graph, &stages.preprocess, &subject, &pre, vec![("raw", raw)], BTreeMap::new())?;
         epochs.push((subject, node));
     }
-    add_decoders(&mut graph, &stages, profile, &epochs)?;
-    Ok(Pipeline { graph })
+    let decoders = add_decoders(&mut graph, &stages, profile, &epochs)?;
+    let subjects: Vec<(String, NodeId)> = epochs.iter().map(|(s, _)| s.clone()).zip(decoders).collect();
+    let runs = add_rollouts(&mut graph, &stages, profile, &subjects)?;
+    let report = add_report(&mut graph, &stages, profile, source, &runs, &subjects)?;
+    Ok(Pipeline { graph, report })
+}
+
+/// rollout[sparse/seedN] once per seed (no subject, no decoder in its key), and
+/// rollout[aA/sXX/seedN] for each weight, subject and seed, each followed by its metrics.
+fn add_rollouts(graph: &mut Graph, stages: &Stages, profile: &Profile, decoders: &[(String, NodeId)]) -> Result<Vec<(String, NodeId)>> {
+    let grid = &profile.grid;
+    let chosen: Vec<&(String, NodeId)> = match &grid.subjects {
+        None => decoders.iter().collect(),
+        Some(list) => list
+            .iter()
+            .map(|s| decoders.iter().find(|(d, _)| d == s).with_context(|| format!("[grid] subject {s} is not in the dataset")))
+            .collect::<Result<_>>()?,
+    };
+    let mut runs = Vec::new();
+    for &seed in &grid.seeds {
+        let sparse = RolloutInstance { alpha: None, subject: None, seed, rollout: profile.rollout.clone() };
+        runs.push(add_run(graph, stages, &sparse, None)?);
+    }
+    for &alpha in &grid.alphas {
+        for (subject, decoder) in &chosen {
+            for &seed in &grid.seeds {
+                let run = RolloutInstance { alpha: Some(alpha), subject: Some(subject.clone()), seed, rollout: profile.rollout.clone() };
+                runs.push(add_run(graph, stages, &run, Some(*decoder))?);
+            }
+        }
+    }
+    Ok(runs)
+}
+
+fn add_run(graph: &mut Graph, stages: &Stages, run: &RolloutInstance, decoder: Option<NodeId>) -> Result<(String, NodeId)> {
+    let label = run.label();
+    let inputs = decoder.map(|d| vec![(DECODER_ROLE, d)]).unwrap_or_default();
+    let seeds = BTreeMap::from([("rollout".to_string(), run.seed)]);
+    let rollout = add(graph, &stages.rollout, &label, run, inputs, seeds)?;
+    let metrics = MetricsInstance { run: label.clone() };
+    let node = add(graph, &stages.metrics, &label, &metrics, vec![(ROLLOUT_ROLE, rollout)], BTreeMap::new())?;
+    Ok((label, node))
+}
+
+fn add_report(
+    graph: &mut Graph,
+    stages: &Stages,
+    profile: &Profile,
+    source: &DatasetSource,
+    runs: &[(String, NodeId)],
+    decoders: &[(String, NodeId)],
+) -> Result<NodeId> {
+    let params = ReportInstance {
+        profile: profile.name.clone(),
+        description: profile.description.clone(),
+        dataset: source.to_string(),
+        task: profile.rollout.task.to_string(),
+        report: profile.report.clone(),
+    };
+    let roles: Vec<(String, NodeId)> = runs
+        .iter()
+        .map(|(label, node)| (format!("{RUN_ROLE_PREFIX}{label}"), *node))
+        .chain(decoders.iter().map(|(s, node)| (format!("{DECODER_ROLE_PREFIX}{s}"), *node)))
+        .collect();
+    let inputs = roles.iter().map(|(r, n)| (r.as_str(), *n)).collect();
+    add(graph, &stages.report, &profile.name, &params, inputs, BTreeMap::new())
 }
 
 /// decoder[s] for each subject s: held out s, trained on all the others.

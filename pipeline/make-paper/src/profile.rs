@@ -29,6 +29,48 @@ pub struct Profile {
     /// EEGNet's training, for every leave-one-subject-out fold.
     #[serde(default)]
     pub decoder: decoder::DecoderParams,
+    /// One SAC run: task, steps, evaluation, feedback timing and `[rollout.sac]`.
+    #[serde(default)]
+    pub rollout: agent::rollout::RolloutConfig,
+    /// Which runs: RLIHF weights, seeds and subjects (the sparse runs are one per seed).
+    #[serde(default)]
+    pub grid: Grid,
+    #[serde(default)]
+    pub report: crate::stages::report::ReportParams,
+}
+
+/// The experiment grid: rollout[sparse, seed] for each seed and rollout[alpha, subject, seed]
+/// for each weight, subject and seed.
+#[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Grid {
+    /// RLIHF weights (the paper: 0.1 to 0.5).
+    pub alphas: Vec<f64>,
+    pub seeds: Vec<u64>,
+    /// Subjects whose decoders give feedback; absent: every subject of the dataset.
+    pub subjects: Option<Vec<String>>,
+}
+
+impl Default for Grid {
+    fn default() -> Self {
+        Grid { alphas: vec![0.1, 0.2, 0.3, 0.4, 0.5], seeds: vec![1, 2, 3, 4, 5], subjects: None }
+    }
+}
+
+impl Grid {
+    fn validate(&self) -> Result<(), String> {
+        if self.seeds.is_empty() {
+            return Err("seeds must not be empty".into());
+        }
+        if let Some(a) = self.alphas.iter().find(|a| !(a.is_finite() && **a > 0.0)) {
+            return Err(format!("alphas must be finite and > 0, got {a}"));
+        }
+        let mut seen = std::collections::BTreeSet::new();
+        if let Some(s) = self.seeds.iter().find(|s| !seen.insert(**s)) {
+            return Err(format!("seed {s} is listed twice"));
+        }
+        Ok(())
+    }
 }
 
 /// Where a profile came from, for messages and for `REPORT.md`.
@@ -66,6 +108,8 @@ fn parse(text: &str, path: &Path) -> Result<Profile> {
     let profile: Profile = toml::from_str(text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     profile.synthetic.validate().map_err(|e| anyhow::anyhow!("{}: [synthetic] {e}", path.display()))?;
     profile.decoder.validate().map_err(|e| anyhow::anyhow!("{}: [decoder] {e}", path.display()))?;
+    profile.rollout.validate().map_err(|e| anyhow::anyhow!("{}: [rollout] {e}", path.display()))?;
+    profile.grid.validate().map_err(|e| anyhow::anyhow!("{}: [grid] {e}", path.display()))?;
     Ok(profile)
 }
 

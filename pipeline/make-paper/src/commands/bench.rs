@@ -24,6 +24,27 @@ pub enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// SAC training steps per second (one environment step + its updates each), on one
+    /// thread after warm-up (stable-baselines3 on Pendulum, [256, 256], batch 256: 75 steps/s
+    /// with 2 threads, 63 with 1).
+    Sac {
+        /// `pendulum` (gymnasium's Pendulum-v1) or `lift-place` (the robot task).
+        #[arg(long, default_value = "pendulum")]
+        env: String,
+        #[arg(long, default_value_t = 2_000)]
+        steps: usize,
+        /// Hidden layer sizes, comma separated.
+        #[arg(long, default_value = "256,256", value_delimiter = ',')]
+        hidden: Vec<usize>,
+        #[arg(long, default_value_t = 256)]
+        batch_size: usize,
+        #[arg(long, default_value_t = 1.0)]
+        updates_per_step: f64,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long)]
+        json: bool,
+    },
     /// blake3 throughput of the store's file hashing (mmap + rayon) on a scratch file.
     Hash {
         /// Size of the scratch file in MiB.
@@ -73,6 +94,19 @@ pub fn run(command: BenchCommand) -> Result<u8> {
                 println!("{}", serde_json::to_string_pretty(&result)?);
             } else {
                 println!("{}: {steps} control steps ({episodes} episodes) in {seconds:.2} s: {:.0} steps/s", result.task, result.steps_per_s);
+            }
+        }
+        BenchCommand::Sac { env, steps, hidden, batch_size, updates_per_step, seed, json } => {
+            let cfg = agent::SacConfig { hidden, batch_size, updates_per_step, ..agent::SacConfig::default() };
+            cfg.validate()?;
+            let result = agent::bench::bench_training(&env, &cfg, steps, seed)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&result)?);
+            } else {
+                println!(
+                    "SAC on {} ({:?}, batch {}): {} training steps in {:.2} s: {:.1} steps/s",
+                    result.env, result.hidden, result.batch_size, result.steps, result.seconds, result.steps_per_s
+                );
             }
         }
         BenchCommand::Hash { size_mib, json } => {

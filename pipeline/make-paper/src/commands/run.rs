@@ -1,10 +1,13 @@
 //! `reproduce`, `plan` and `status`.
 
+use std::path::Path;
+
 use anyhow::{Context, Result};
 use engine::{Decision, Outcome, RunOptions};
 use serde::Serialize;
 
 use super::{Session, crate_versions, session};
+use crate::stages::report::{ReportInstance, ReportSource, assemble};
 use crate::render;
 use crate::{Global, Selection, exit};
 
@@ -97,7 +100,7 @@ log: {}", node.identity, log.display());
     }
 }
 
-pub fn reproduce(global: &Global, selection: &Selection, jobs: Option<usize>, cluster: &ClusterArgs) -> Result<u8> {
+pub fn reproduce(global: &Global, selection: &Selection, jobs: Option<usize>, cluster: &ClusterArgs, reports: Option<&Path>) -> Result<u8> {
     let s = session(global, selection)?;
     let plan = engine::plan(&s.pipeline.graph, &s.store)?;
     let to_run = plan.iter().filter(|p| p.status == Decision::Run).count();
@@ -133,9 +136,11 @@ pub fn reproduce(global: &Global, selection: &Selection, jobs: Option<usize>, cl
         }
     };
     let failures = report.failures();
+    let reports_dir = reports.map(Path::to_path_buf).unwrap_or_else(|| Path::new("reports").join(&s.profile.name));
+    let written = publish_report(&s, &reports_dir)?;
     if failures.is_empty() {
         if !global.quiet {
-            eprintln!("done: {} ran, {} cached", report.ran(), plan.len() - to_run);
+            eprintln!("done: {} ran, {} cached; report in {}", report.ran(), plan.len() - to_run, reports_dir.display());
         }
         return Ok(exit::OK);
     }
@@ -147,8 +152,53 @@ pub fn reproduce(global: &Global, selection: &Selection, jobs: Option<usize>, cl
             _ => {}
         }
     }
+    if let Published::Partial { missing } = written {
+        eprintln!("A partial report with {missing} missing inputs is in {} (REPORT.md names them).", reports_dir.display());
+    }
     eprintln!("What completed is cached; fix the cause and run `make-paper reproduce` again to resume.");
     Ok(exit::FAILURE)
+}
+
+enum Published {
+    Complete,
+    Partial { missing: usize },
+}
+
+/// Copies the report instance's outputs to `dir`; when it could not run (a run in the grid
+/// failed), builds a partial report there from whatever completed, outside the store, so a
+/// gap is never cached as a result.
+fn publish_report(s: &Session, dir: &Path) -> Result<Published> {
+    let node = s.pipeline.graph.node(s.pipeline.report);
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    if s.store.is_committed(&node.key) {
+        copy_dir_files(&s.store.out_dir(&node.key), dir)?;
+        return Ok(Published::Complete);
+    }
+    let params: ReportInstance = serde_json::from_value(node.parts.params.clone()).context("the report's parameters")?;
+    let sources: Vec<ReportSource> = node
+        .inputs
+        .iter()
+        .map(|(role, id)| {
+            let input = s.pipeline.graph.node(*id);
+            let dir = s.store.is_committed(&input.key).then(|| s.store.out_dir(&input.key));
+            ReportSource { role: role.clone(), identity: input.identity.clone(), key: input.key.to_hex(), dir }
+        })
+        .collect();
+    let missing = sources.iter().filter(|x| x.dir.is_none()).count();
+    let inputs = assemble(&params, &sources).map_err(|e| anyhow::anyhow!("{e}"))?;
+    report::build(&inputs, dir).with_context(|| format!("writing the partial report to {}", dir.display()))?;
+    Ok(Published::Partial { missing })
+}
+
+fn copy_dir_files(from: &Path, to: &Path) -> Result<()> {
+    for entry in std::fs::read_dir(from).with_context(|| format!("{}", from.display()))? {
+        let entry = entry?;
+        if entry.file_type()?.is_file() {
+            let target = to.join(entry.file_name());
+            std::fs::copy(entry.path(), &target).with_context(|| format!("copying to {}", target.display()))?;
+        }
+    }
+    Ok(())
 }
 
 pub fn plan(global: &Global, selection: &Selection, json: bool) -> Result<u8> {

@@ -5,7 +5,10 @@
 
 pub mod dataset;
 pub mod decoder;
+pub mod metrics;
 pub mod preprocess;
+pub mod report;
+pub mod rollout;
 
 use engine::StageFailure;
 

@@ -1,0 +1,295 @@
+//! One SAC training run in the robot environment, with periodic evaluations, logged to MCAP.
+//!
+//! The run is a function of its configuration, identity and feedback bank alone: training
+//! episode `i` resets with `episode_seed(seed, i)`, every evaluation uses the same fixed set
+//! of starts (so all conditions and seeds are scored on identical cubes), SAC and the
+//! feedback draws have their own seeded generators.
+
+use std::collections::VecDeque;
+use std::path::Path;
+
+use robot::env::{Env, EnvConfig, Task};
+use robot::foxglove;
+use robot::record::episode_seed;
+use serde::{Deserialize, Serialize};
+
+use crate::feedback::{FeedbackBank, FeedbackSampler, shaping};
+use crate::log::{EpisodeMsg, EpisodeScore, EvalMsg, RolloutLog, RunMsg, StepMsg};
+use crate::{AgentError, Sac, SacConfig};
+
+/// Evaluation starts are drawn from this base seed, the same for every run.
+const EVAL_SEED_BASE: u64 = 0x5EED_E7A1;
+
+/// What a run does, apart from who it is.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RolloutConfig {
+    pub task: Task,
+    /// Environment steps of training.
+    pub total_steps: usize,
+    /// Control steps per episode before truncation.
+    pub horizon: usize,
+    /// Evaluate the deterministic policy every this many steps (and at step 0).
+    pub eval_every: usize,
+    /// Episodes per periodic evaluation.
+    pub eval_episodes: usize,
+    /// Episodes of the final evaluation (Table I).
+    pub final_episodes: usize,
+    /// Human feedback on every k-th step of an episode (1: every step).
+    pub feedback_interval: usize,
+    /// Steps between an action and the arrival of its feedback; the transition enters the
+    /// replay buffer when its feedback has arrived (or at the episode's end).
+    pub feedback_delay: usize,
+    /// Render (Foxglove `/eval/tf`) every k-th step of the first episode of each evaluation;
+    /// 0 renders nothing.
+    pub render_stride: usize,
+    pub sac: SacConfig,
+}
+
+impl Default for RolloutConfig {
+    fn default() -> Self {
+        RolloutConfig {
+            task: Task::LiftPlace,
+            total_steps: 250_000,
+            horizon: 500,
+            eval_every: 10_000,
+            eval_episodes: 5,
+            final_episodes: 20,
+            feedback_interval: 1,
+            feedback_delay: 0,
+            render_stride: 5,
+            sac: SacConfig::default(),
+        }
+    }
+}
+
+impl RolloutConfig {
+    pub fn validate(&self) -> Result<(), AgentError> {
+        let bad = |m: &str| Err(AgentError::Config(format!("rollout: {m}")));
+        if self.total_steps == 0 || self.horizon == 0 {
+            return bad("total_steps and horizon must be >= 1");
+        }
+        if self.eval_every == 0 || self.eval_episodes == 0 || self.final_episodes == 0 {
+            return bad("eval_every, eval_episodes and final_episodes must be >= 1");
+        }
+        if self.feedback_interval == 0 {
+            return bad("feedback_interval must be >= 1");
+        }
+        self.sac.validate()
+    }
+}
+
+/// Which reward the agent learns from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Condition {
+    /// The environment's sparse reward alone.
+    Sparse,
+    /// Sparse reward plus `alpha * (0.5 - p_t)` from the feedback bank.
+    Rlihf { alpha: f64 },
+}
+
+/// Who a run is: its condition, the subject whose decoder gives the feedback, its seed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunIdentity {
+    pub condition: Condition,
+    pub subject: Option<String>,
+    pub seed: u64,
+}
+
+/// What a finished run reports.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RolloutSummary {
+    pub steps: u64,
+    pub updates: u64,
+    pub episodes: u64,
+    pub final_success_rate: f64,
+    pub final_mean_env_return: f64,
+    pub evaluations: Vec<(u64, f64)>,
+    pub messages: u64,
+}
+
+/// A transition waiting for its feedback.
+struct Pending {
+    obs: Vec<f32>,
+    action: [f32; 7],
+    r_env: f32,
+    r_hf: f32,
+    next_obs: Vec<f32>,
+    terminal: bool,
+}
+
+/// Trains one run and writes its log to `out` (an MCAP file).
+pub fn run(
+    cfg: &RolloutConfig,
+    id: &RunIdentity,
+    bank: Option<&FeedbackBank>,
+    out: &Path,
+    progress: &mut dyn FnMut(u64, u64),
+) -> Result<RolloutSummary, AgentError> {
+    cfg.validate()?;
+    let mut feedback = match (id.condition, bank) {
+        (Condition::Sparse, _) => None,
+        (Condition::Rlihf { alpha }, Some(bank)) => Some((alpha, FeedbackSampler::new(bank, id.seed)?)),
+        (Condition::Rlihf { .. }, None) => return Err(AgentError::Config("an RLIHF run needs a feedback bank".into())),
+    };
+    let env_cfg = EnvConfig { task: cfg.task, horizon: cfg.horizon, ..EnvConfig::default() };
+    let mut env = Env::new(env_cfg.clone()).map_err(AgentError::from)?;
+    let mut eval_env = Env::new(env_cfg.clone()).map_err(AgentError::from)?;
+    let mut sac = Sac::new(env.obs_dim(), Env::ACTION_DIM, cfg.sac.clone(), id.seed)?;
+    let mut log = RolloutLog::create(out, env_cfg.control_dt)?;
+    log.run(&run_message(cfg, id))?;
+
+    let total = cfg.total_steps as u64;
+    let mut evaluations = Vec::new();
+    let mut evaluate = |sac: &Sac, log: &mut RolloutLog, t: u64, is_final: bool| -> Result<EvalMsg, AgentError> {
+        let n = if is_final { cfg.final_episodes } else { cfg.eval_episodes };
+        let msg = evaluation(sac, &mut eval_env, log, cfg.render_stride, t, is_final, n)?;
+        log.eval(&msg)?;
+        Ok(msg)
+    };
+    evaluations.push((0, evaluate(&sac, &mut log, 0, total == 0)?.mean_env_return));
+
+    let mut episode = 0u64;
+    let mut obs = env.reset(episode_seed(id.seed, 0));
+    let mut pending: VecDeque<Pending> = VecDeque::new();
+    let (mut env_return, mut total_return) = (0.0f64, 0.0f64);
+    let mut final_eval = None;
+    for t in 1..=total {
+        let action: [f32; 7] = to_action(&sac.explore(&obs));
+        let step = env.step(&action);
+        let step_in_episode = env.elapsed();
+        let p_t = match &mut feedback {
+            Some((_, sampler)) if (step_in_episode - 1) % cfg.feedback_interval == 0 => Some(sampler.draw(step.erroneous)),
+            _ => None,
+        };
+        let r_hf = match (&feedback, p_t) {
+            (Some((alpha, _)), Some(p)) => shaping(*alpha, p),
+            _ => 0.0,
+        };
+        env_return += step.reward as f64;
+        total_return += (step.reward + r_hf) as f64;
+        log.step(&StepMsg {
+            timestep: t,
+            episode,
+            action,
+            r_env: step.reward,
+            r_hf,
+            reward: step.reward + r_hf,
+            p_t,
+            erroneous: step.erroneous,
+            collision: step.collision_onset,
+        })?;
+        let ended = step.done || step.truncated;
+        pending.push_back(Pending { obs: std::mem::take(&mut obs), action, r_env: step.reward, r_hf, next_obs: step.obs.clone(), terminal: step.done });
+        let keep = if ended { 0 } else { cfg.feedback_delay };
+        while pending.len() > keep {
+            let p = pending.pop_front().expect("pending is longer than keep");
+            sac.observe(&p.obs, &p.action, p.r_env + p.r_hf, &p.next_obs, p.terminal)?;
+        }
+        obs = step.obs;
+        if ended {
+            let m = env.episode_metrics();
+            log.episode(&EpisodeMsg { episode, timestep: t, score: score(&m, env_return), total_return })?;
+            episode += 1;
+            obs = env.reset(episode_seed(id.seed, episode as usize));
+            env_return = 0.0;
+            total_return = 0.0;
+        }
+        if t == total {
+            let msg = evaluate(&sac, &mut log, t, true)?;
+            evaluations.push((t, msg.mean_env_return));
+            final_eval = Some(msg);
+        } else if t % cfg.eval_every as u64 == 0 {
+            evaluations.push((t, evaluate(&sac, &mut log, t, false)?.mean_env_return));
+        }
+        if t % 256 == 0 || t == total {
+            progress(t, total);
+        }
+    }
+    let final_eval = final_eval.expect("the loop ends with the final evaluation");
+    let summary = RolloutSummary {
+        steps: sac.steps(),
+        updates: sac.updates(),
+        episodes: episode,
+        final_success_rate: final_eval.success_rate,
+        final_mean_env_return: final_eval.mean_env_return,
+        evaluations,
+        messages: log.messages(),
+    };
+    log.finish()?;
+    Ok(summary)
+}
+
+fn run_message(cfg: &RolloutConfig, id: &RunIdentity) -> RunMsg {
+    let (condition, alpha) = match id.condition {
+        Condition::Sparse => ("sparse", 0.0),
+        Condition::Rlihf { alpha } => ("rlihf", alpha),
+    };
+    RunMsg {
+        condition: condition.to_string(),
+        alpha,
+        subject: id.subject.clone(),
+        seed: id.seed,
+        task: cfg.task.name().to_string(),
+        total_steps: cfg.total_steps as u64,
+        eval_every: cfg.eval_every as u64,
+        eval_episodes: cfg.eval_episodes as u64,
+        horizon: cfg.horizon as u64,
+        feedback_interval: cfg.feedback_interval as u64,
+        feedback_delay: cfg.feedback_delay as u64,
+    }
+}
+
+fn to_action(a: &[f32]) -> [f32; 7] {
+    std::array::from_fn(|i| a.get(i).copied().unwrap_or(0.0))
+}
+
+fn score(m: &robot::env::EpisodeMetrics, env_return: f64) -> EpisodeScore {
+    EpisodeScore {
+        success: m.success,
+        path_efficiency: m.path_efficiency,
+        collisions: m.collisions,
+        length: m.length as u64,
+        env_return,
+    }
+}
+
+/// `n` episodes of the deterministic policy from the fixed evaluation starts; the first is
+/// rendered to the Foxglove channels when `render_stride` > 0.
+fn evaluation(
+    sac: &Sac,
+    env: &mut Env,
+    log: &mut RolloutLog,
+    render_stride: usize,
+    t: u64,
+    is_final: bool,
+    n: usize,
+) -> Result<EvalMsg, AgentError> {
+    let mut episodes = Vec::with_capacity(n);
+    let t0 = log.time_of(t);
+    let dt_ns = log.time_of(1);
+    for k in 0..n {
+        let render = render_stride > 0 && k == 0;
+        let mut obs = env.reset(episode_seed(EVAL_SEED_BASE, k));
+        if render {
+            log.scene(t0, &foxglove::scene_update(t0, &env.config().layout, env.scene()))?;
+            log.frame(t0, &foxglove::frame_transforms(t0, &env.robot_pose(), &env.cube_pose()))?;
+        }
+        let mut env_return = 0.0;
+        loop {
+            let step = env.step(&to_action(&sac.act_deterministic(&obs)));
+            env_return += step.reward as f64;
+            let i = env.elapsed();
+            if render && (i % render_stride == 0 || step.done || step.truncated) {
+                let ti = t0 + i as u64 * dt_ns;
+                log.frame(ti, &foxglove::frame_transforms(ti, &env.robot_pose(), &env.cube_pose()))?;
+            }
+            if step.done || step.truncated {
+                break;
+            }
+            obs = step.obs;
+        }
+        episodes.push(score(&env.episode_metrics(), env_return));
+    }
+    Ok(EvalMsg::new(t, is_final, episodes))
+}

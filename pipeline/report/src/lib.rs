@@ -1,0 +1,128 @@
+//! Metrics tables, Table I, the figures and REPORT.md.
+//!
+//! Two stages of make-paper live here:
+//! - `metrics[run]` ([`metrics::from_mcap`], [`metrics::RunMetrics::write`]): one rollout's
+//!   MCAP log to Parquet tables, so the report never has to reread the (large) logs;
+//! - `report` ([`build`]): every run's metrics and every decoder's held-out scores to Table I
+//!   (Markdown, LaTeX, CSV), Fig. 2, Fig. 3, the decoder figure, the learning-speed table and
+//!   REPORT.md, which sets our numbers beside the paper's. Missing runs shrink the report and
+//!   are named in it; they never stop it.
+//!
+//! All outputs are deterministic: the same inputs give byte-identical files.
+
+pub mod data;
+mod error;
+pub mod figures;
+pub mod fixture;
+pub mod log;
+mod markdown;
+pub mod metrics;
+mod parquet_io;
+pub mod schema;
+pub mod speed;
+pub mod stats;
+pub mod table1;
+
+use std::path::{Path, PathBuf};
+
+pub use error::ReportError;
+pub use metrics::{RunInfo, RunMetrics};
+
+/// Everything the report is built from.
+#[derive(Debug, Clone)]
+pub struct ReportInputs {
+    pub runs: Vec<RunMetrics>,
+    /// Labels of runs in the grid that failed or have no metrics (`sparse/seed1`,
+    /// `a0.3/s02/seed1`, ...): the report names them and the Table I cells they leave out.
+    pub missing_runs: Vec<String>,
+    pub decoders: Vec<DecoderSummary>,
+    pub provenance: Provenance,
+    pub options: ReportOptions,
+}
+
+/// One LOSO decoder's held-out scores (from the decoder stage's `metrics.json`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DecoderSummary {
+    pub subject: String,
+    pub balanced_accuracy: Option<f64>,
+    pub auc: Option<f64>,
+    pub tpr: Option<f64>,
+    pub tnr: Option<f64>,
+    pub n_epochs: usize,
+    pub n_error: usize,
+}
+
+/// Where the numbers come from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Provenance {
+    pub profile: String,
+    pub profile_description: String,
+    pub dataset: String,
+    pub task: String,
+    /// Instance label -> store key.
+    pub keys: Vec<(String, String)>,
+}
+
+/// Report settings (the profile's `[report]` section).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReportOptions {
+    /// Learning speed: the first timestep whose evaluation return reaches this.
+    pub return_threshold: f64,
+    /// The alpha Fig. 3 sets against sparse RL per subject (the paper: 0.3).
+    pub fig3_alpha: f64,
+}
+
+/// What [`build`] wrote.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReportOutputs {
+    pub dir: PathBuf,
+    /// File names inside `dir`, in writing order.
+    pub files: Vec<String>,
+    pub table1_rows: usize,
+    pub runs: usize,
+    pub missing_runs: usize,
+}
+
+/// Writes every report output into `out` (created if needed).
+pub fn build(inputs: &ReportInputs, out: &Path) -> Result<ReportOutputs, ReportError> {
+    std::fs::create_dir_all(out).map_err(|e| ReportError::io(out, e))?;
+    let runs = inputs.runs.iter().map(data::RunView::new).collect::<Result<Vec<_>, _>>()?;
+    let mut w = Writer { dir: out.to_path_buf(), files: Vec::new() };
+    let table = table1::Table1::new(&runs, &inputs.missing_runs);
+    w.text("table1.md", &table.markdown())?;
+    w.text("table1.tex", &table.latex())?;
+    w.text("table1.csv", &table.csv())?;
+    let speed = speed::LearningSpeed::new(&runs, inputs.options.return_threshold);
+    w.text("learning_speed.csv", &speed.csv())?;
+    let decoders = markdown::sorted_decoders(&inputs.decoders);
+    w.text("decoders.md", &markdown::decoders_markdown(&decoders))?;
+    w.text("decoders.csv", &markdown::decoders_csv(&decoders))?;
+    let figs = figures::Figures::new(&runs, &decoders, inputs.options.fig3_alpha);
+    for name in figs.write_all(out)? {
+        w.files.push(name);
+    }
+    let tests = speed::paired_tests(&runs);
+    let report = markdown::report(inputs, &runs, &table, &speed, &tests, &decoders);
+    w.text("REPORT.md", &report)?;
+    Ok(ReportOutputs {
+        dir: out.to_path_buf(),
+        files: w.files,
+        table1_rows: table.rows.len(),
+        runs: runs.len(),
+        missing_runs: inputs.missing_runs.len(),
+    })
+}
+
+struct Writer {
+    dir: PathBuf,
+    files: Vec<String>,
+}
+
+impl Writer {
+    fn text(&mut self, name: &str, text: &str) -> Result<(), ReportError> {
+        let path = self.dir.join(name);
+        std::fs::write(&path, text).map_err(|e| ReportError::io(&path, e))?;
+        self.files.push(name.to_string());
+        Ok(())
+    }
+}

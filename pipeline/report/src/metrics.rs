@@ -1,0 +1,261 @@
+//! `metrics[run]`: one rollout's MCAP log -> three polars tables and `run.json`.
+//!
+//! - `episodes`: one row per training episode (`/rl/episode`).
+//! - `curve`: one row per evaluation timestep (periodic and final `/rl/eval`), with the mean
+//!   returns of the training episodes that ended since the previous evaluation, so the learning
+//!   curve can be drawn from evaluation returns (what Fig. 2 and 3 show) or training returns.
+//! - `final_eval`: the final evaluation's episodes, what Table I pools.
+//!
+//! Every table repeats the run's identity (condition, alpha, subject, seed) so tables of many
+//! runs can simply be concatenated.
+
+use std::path::Path;
+
+use polars::prelude::{Column, DataFrame, IntoColumn, NamedFrom, Series};
+use serde::{Deserialize, Serialize};
+
+use crate::ReportError;
+use crate::log::{Condition, EpisodeMessage, EvalMessage, RunLog, StepSummary, read_log};
+use crate::parquet_io::{read_table, write_table};
+use crate::schema::Table;
+
+/// The run's identity and settings (the `/rl/run` message) plus the step summary; `run.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunInfo {
+    pub condition: Condition,
+    pub alpha: f64,
+    pub subject: Option<String>,
+    pub seed: u64,
+    pub task: String,
+    pub total_steps: u64,
+    pub eval_every: u64,
+    pub eval_episodes: u64,
+    pub horizon: u64,
+    pub feedback_interval: u64,
+    pub feedback_delay: u64,
+    pub steps: StepSummary,
+}
+
+impl RunInfo {
+    /// The instance label make-paper uses: `sparse/seed1`, `a0.3/s02/seed1`.
+    pub fn label(&self) -> String {
+        match (self.condition, &self.subject) {
+            (Condition::Rlihf, Some(s)) => format!("a{}/{s}/seed{}", self.alpha, self.seed),
+            (Condition::Rlihf, None) => format!("a{}/seed{}", self.alpha, self.seed),
+            (Condition::Sparse, _) => format!("sparse/seed{}", self.seed),
+        }
+    }
+
+    fn from_log(log: &RunLog) -> RunInfo {
+        let r = &log.run;
+        RunInfo {
+            condition: r.condition,
+            alpha: r.alpha,
+            subject: r.subject.clone(),
+            seed: r.seed,
+            task: r.task.clone(),
+            total_steps: r.total_steps,
+            eval_every: r.eval_every,
+            eval_episodes: r.eval_episodes,
+            horizon: r.horizon,
+            feedback_interval: r.feedback_interval,
+            feedback_delay: r.feedback_delay,
+            steps: log.steps.clone(),
+        }
+    }
+}
+
+/// One run's metrics: its identity and the three tables (schemas in `schemas/metrics_*`).
+#[derive(Debug, Clone)]
+pub struct RunMetrics {
+    pub run: RunInfo,
+    pub episodes: DataFrame,
+    pub curve: DataFrame,
+    pub final_eval: DataFrame,
+}
+
+/// File name of the run's identity inside a metrics directory.
+pub const RUN_FILE: &str = "run.json";
+
+/// Reads a rollout log and builds its metrics tables.
+pub fn from_mcap(path: &Path) -> Result<RunMetrics, ReportError> {
+    let log = read_log(path)?;
+    let run = RunInfo::from_log(&log);
+    let p = |e| ReportError::polars(path, e);
+    Ok(RunMetrics {
+        episodes: episodes_frame(&run, &log.episodes).map_err(p)?,
+        curve: curve_frame(&run, &curve_rows(&log)).map_err(p)?,
+        final_eval: final_frame(&run, final_evaluation(&log)).map_err(p)?,
+        run,
+    })
+}
+
+impl RunMetrics {
+    /// Writes `episodes.parquet`, `curve.parquet`, `final.parquet` and `run.json` into `dir`.
+    pub fn write(&self, dir: &Path) -> Result<(), ReportError> {
+        std::fs::create_dir_all(dir).map_err(|e| ReportError::io(dir, e))?;
+        write_table(&self.episodes, Table::Episodes, &dir.join(Table::Episodes.file_name()))?;
+        write_table(&self.curve, Table::Curve, &dir.join(Table::Curve.file_name()))?;
+        write_table(&self.final_eval, Table::Final, &dir.join(Table::Final.file_name()))?;
+        let path = dir.join(RUN_FILE);
+        let mut json = serde_json::to_string_pretty(&self.run).map_err(|source| ReportError::RunJson { path: path.clone(), source })?;
+        json.push('\n');
+        std::fs::write(&path, json).map_err(|e| ReportError::io(&path, e))
+    }
+}
+
+/// Reads a metrics directory written by [`RunMetrics::write`].
+pub fn read(dir: &Path) -> Result<RunMetrics, ReportError> {
+    let path = dir.join(RUN_FILE);
+    let text = std::fs::read_to_string(&path).map_err(|e| ReportError::io(&path, e))?;
+    let run: RunInfo = serde_json::from_str(&text).map_err(|source| ReportError::RunJson { path, source })?;
+    Ok(RunMetrics {
+        run,
+        episodes: read_table(Table::Episodes, &dir.join(Table::Episodes.file_name()))?,
+        curve: read_table(Table::Curve, &dir.join(Table::Curve.file_name()))?,
+        final_eval: read_table(Table::Final, &dir.join(Table::Final.file_name()))?,
+    })
+}
+
+/// The identity columns every table starts with, repeated `n` times.
+fn run_columns(run: &RunInfo, n: usize) -> Vec<Column> {
+    let subject: Vec<Option<&str>> = vec![run.subject.as_deref(); n];
+    vec![
+        Series::new("condition".into(), vec![run.condition.as_str(); n]).into_column(),
+        Series::new("alpha".into(), vec![run.alpha; n]).into_column(),
+        Series::new("subject".into(), subject).into_column(),
+        Series::new("seed".into(), vec![run.seed; n]).into_column(),
+    ]
+}
+
+fn frame(run: &RunInfo, n: usize, rest: Vec<Column>) -> polars::error::PolarsResult<DataFrame> {
+    let mut columns = run_columns(run, n);
+    columns.extend(rest);
+    DataFrame::new(n, columns)
+}
+
+fn col<T, P: ?Sized>(name: &str, values: T) -> Column
+where
+    Series: NamedFrom<T, P>,
+{
+    Series::new(name.into(), values).into_column()
+}
+
+fn episodes_frame(run: &RunInfo, eps: &[EpisodeMessage]) -> polars::error::PolarsResult<DataFrame> {
+    let rest = vec![
+        col("episode", eps.iter().map(|e| e.episode).collect::<Vec<u32>>()),
+        col("timestep", eps.iter().map(|e| e.timestep).collect::<Vec<u64>>()),
+        col("success", eps.iter().map(|e| e.success).collect::<Vec<bool>>()),
+        col("path_efficiency", eps.iter().map(|e| e.path_efficiency).collect::<Vec<f64>>()),
+        col("collisions", eps.iter().map(|e| e.collisions).collect::<Vec<u32>>()),
+        col("length", eps.iter().map(|e| e.length).collect::<Vec<u32>>()),
+        col("env_return", eps.iter().map(|e| e.env_return).collect::<Vec<f64>>()),
+        col("total_return", eps.iter().map(|e| e.total_return).collect::<Vec<f64>>()),
+    ];
+    frame(run, eps.len(), rest)
+}
+
+/// One point of the learning curve.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CurveRow {
+    pub timestep: u64,
+    pub is_final: bool,
+    pub eval_episodes: u32,
+    pub eval_env_return: f64,
+    pub eval_success_rate: f64,
+    pub eval_path_efficiency: f64,
+    pub eval_collisions: f64,
+    pub train_episodes: u32,
+    pub train_env_return: Option<f64>,
+    pub train_total_return: Option<f64>,
+}
+
+fn mean(values: impl Iterator<Item = f64>) -> Option<f64> {
+    let (sum, n) = values.fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
+    (n > 0).then(|| sum / n as f64)
+}
+
+/// The evaluation grid, one evaluation per timestep: where a periodic evaluation and the final
+/// one share a timestep, the final one stands for it.
+fn grid(evaluations: &[EvalMessage]) -> Vec<&EvalMessage> {
+    let mut out: Vec<&EvalMessage> = Vec::with_capacity(evaluations.len());
+    for e in evaluations {
+        match out.last_mut() {
+            Some(last) if last.timestep == e.timestep => {
+                if e.is_final {
+                    *last = e;
+                }
+            }
+            _ => out.push(e),
+        }
+    }
+    out
+}
+
+/// Curve rows: each evaluation with the training episodes that ended in
+/// (previous grid timestep, this timestep].
+pub fn curve_rows(log: &RunLog) -> Vec<CurveRow> {
+    let mut prev: Option<u64> = None;
+    let mut rows = Vec::new();
+    for e in grid(&log.evaluations) {
+        let window: Vec<&EpisodeMessage> = log
+            .episodes
+            .iter()
+            .filter(|ep| ep.timestep <= e.timestep && prev.is_none_or(|p| ep.timestep > p))
+            .collect();
+        rows.push(curve_row(e, &window));
+        prev = Some(e.timestep);
+    }
+    rows
+}
+
+fn curve_row(e: &EvalMessage, window: &[&EpisodeMessage]) -> CurveRow {
+    CurveRow {
+        timestep: e.timestep,
+        is_final: e.is_final,
+        eval_episodes: e.episodes.len() as u32,
+        eval_env_return: e.mean_env_return,
+        eval_success_rate: e.success_rate,
+        eval_path_efficiency: mean(e.episodes.iter().map(|x| x.path_efficiency)).unwrap_or(f64::NAN),
+        eval_collisions: mean(e.episodes.iter().map(|x| f64::from(x.collisions))).unwrap_or(f64::NAN),
+        train_episodes: window.len() as u32,
+        train_env_return: mean(window.iter().map(|x| x.env_return)),
+        train_total_return: mean(window.iter().map(|x| x.total_return)),
+    }
+}
+
+fn curve_frame(run: &RunInfo, rows: &[CurveRow]) -> polars::error::PolarsResult<DataFrame> {
+    let rest = vec![
+        col("timestep", rows.iter().map(|r| r.timestep).collect::<Vec<u64>>()),
+        col("final", rows.iter().map(|r| r.is_final).collect::<Vec<bool>>()),
+        col("eval_episodes", rows.iter().map(|r| r.eval_episodes).collect::<Vec<u32>>()),
+        col("eval_env_return", rows.iter().map(|r| r.eval_env_return).collect::<Vec<f64>>()),
+        col("eval_success_rate", rows.iter().map(|r| r.eval_success_rate).collect::<Vec<f64>>()),
+        col("eval_path_efficiency", rows.iter().map(|r| r.eval_path_efficiency).collect::<Vec<f64>>()),
+        col("eval_collisions", rows.iter().map(|r| r.eval_collisions).collect::<Vec<f64>>()),
+        col("train_episodes", rows.iter().map(|r| r.train_episodes).collect::<Vec<u32>>()),
+        col("train_env_return", rows.iter().map(|r| r.train_env_return).collect::<Vec<Option<f64>>>()),
+        col("train_total_return", rows.iter().map(|r| r.train_total_return).collect::<Vec<Option<f64>>>()),
+    ];
+    frame(run, rows.len(), rest)
+}
+
+/// The one final evaluation ([`read_log`] has checked there is exactly one).
+fn final_evaluation(log: &RunLog) -> &EvalMessage {
+    log.evaluations.iter().find(|e| e.is_final).unwrap_or(&log.evaluations[log.evaluations.len() - 1])
+}
+
+fn final_frame(run: &RunInfo, e: &EvalMessage) -> polars::error::PolarsResult<DataFrame> {
+    let eps = &e.episodes;
+    let rest = vec![
+        col("timestep", vec![e.timestep; eps.len()]),
+        col("eval_episode", (0..eps.len() as u32).collect::<Vec<u32>>()),
+        col("success", eps.iter().map(|x| x.success).collect::<Vec<bool>>()),
+        col("path_efficiency", eps.iter().map(|x| x.path_efficiency).collect::<Vec<f64>>()),
+        col("collisions", eps.iter().map(|x| x.collisions).collect::<Vec<u32>>()),
+        col("length", eps.iter().map(|x| x.length).collect::<Vec<u32>>()),
+        col("env_return", eps.iter().map(|x| x.env_return).collect::<Vec<f64>>()),
+    ];
+    frame(run, eps.len(), rest)
+}

@@ -1,0 +1,215 @@
+//! Learning speed (how soon and how much evaluation return a run collects) and the paired
+//! comparison of each alpha with sparse RL across subjects, the paper's Fig. 3 claim made
+//! testable.
+//!
+//! Per run: the first evaluation timestep whose mean evaluation env return reaches the
+//! threshold (or "never"), and the area under the evaluation-return curve (trapezoids over the
+//! evaluation grid) divided by the run's total steps: the time-averaged evaluation return,
+//! larger for a run that learns sooner.
+
+use std::collections::{BTreeMap, BTreeSet};
+
+use crate::data::{CondKey, RunView, by_condition, fmt_alpha};
+use crate::stats::{PairedT, Wilcoxon, mean, paired_t, trapezoid, wilcoxon_exact};
+
+/// One run's learning speed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunSpeed {
+    pub key: CondKey,
+    pub label: String,
+    pub subject: Option<String>,
+    pub seed: u64,
+    /// First evaluation timestep with return >= threshold; `None`: never reached.
+    pub first_reach: Option<u64>,
+    /// Area under the evaluation-return curve / total steps.
+    pub auc_normalised: f64,
+    /// Evaluation return at the last grid point (the final evaluation).
+    pub final_return: f64,
+}
+
+/// Learning speed of every run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LearningSpeed {
+    pub threshold: f64,
+    /// By condition, then subject, then seed.
+    pub runs: Vec<RunSpeed>,
+}
+
+fn run_speed(r: &RunView, threshold: f64) -> RunSpeed {
+    let t: Vec<f64> = r.curve.iter().map(|p| p.0).collect();
+    let y: Vec<f64> = r.curve.iter().map(|p| p.1).collect();
+    let total = (r.info.total_steps as f64).max(t.last().copied().unwrap_or(0.0)).max(1.0);
+    RunSpeed {
+        key: r.key,
+        label: r.label(),
+        subject: r.info.subject.clone(),
+        seed: r.info.seed,
+        first_reach: r.curve.iter().find(|p| p.1 >= threshold).map(|p| p.0 as u64),
+        auc_normalised: trapezoid(&t, &y) / total,
+        final_return: y.last().copied().unwrap_or(f64::NAN),
+    }
+}
+
+impl LearningSpeed {
+    pub fn new(runs: &[RunView], threshold: f64) -> LearningSpeed {
+        let runs = by_condition(runs).values().flatten().map(|r| run_speed(r, threshold)).collect();
+        LearningSpeed { threshold, runs }
+    }
+
+    /// `learning_speed.csv`: one row per run; `timesteps_to_threshold` is empty for a run that
+    /// never reached the threshold.
+    pub fn csv(&self) -> String {
+        let mut s = String::from("condition,alpha,subject,seed,threshold,reached,timesteps_to_threshold,auc_normalised,final_eval_return\n");
+        for r in &self.runs {
+            s.push_str(&format!(
+                "{},{},{},{},{},{},{},{},{}\n",
+                if r.key == CondKey::Sparse { "sparse" } else { "rlihf" },
+                fmt_alpha(r.key.alpha_value()),
+                r.subject.as_deref().unwrap_or(""),
+                r.seed,
+                self.threshold,
+                r.first_reach.is_some(),
+                r.first_reach.map_or(String::new(), |t| t.to_string()),
+                r.auc_normalised,
+                r.final_return
+            ));
+        }
+        s
+    }
+
+    /// Per condition: (runs, runs that reached, median steps of those, mean normalised AUC).
+    pub fn summary(&self) -> Vec<ConditionSpeed> {
+        let mut keys: Vec<CondKey> = self.runs.iter().map(|r| r.key).collect();
+        keys.dedup();
+        keys.into_iter().map(|k| ConditionSpeed::new(k, self.runs.iter().filter(|r| r.key == k).collect())).collect()
+    }
+}
+
+/// Learning speed of one condition.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ConditionSpeed {
+    pub key: CondKey,
+    pub runs: usize,
+    pub reached: usize,
+    pub median_steps: Option<f64>,
+    pub auc_mean: Option<f64>,
+    pub auc_std: Option<f64>,
+    /// Labels of the runs that never reached the threshold.
+    pub never: Vec<String>,
+}
+
+impl ConditionSpeed {
+    fn new(key: CondKey, runs: Vec<&RunSpeed>) -> ConditionSpeed {
+        let mut steps: Vec<f64> = runs.iter().filter_map(|r| r.first_reach.map(|t| t as f64)).collect();
+        steps.sort_by(f64::total_cmp);
+        let auc: Vec<f64> = runs.iter().map(|r| r.auc_normalised).collect();
+        ConditionSpeed {
+            key,
+            runs: runs.len(),
+            reached: steps.len(),
+            median_steps: median(&steps),
+            auc_mean: mean(&auc),
+            auc_std: crate::stats::std_dev(&auc, 1),
+            never: runs.iter().filter(|r| r.first_reach.is_none()).map(|r| r.label.clone()).collect(),
+        }
+    }
+}
+
+fn median(sorted: &[f64]) -> Option<f64> {
+    let n = sorted.len();
+    match n {
+        0 => None,
+        _ if n % 2 == 1 => Some(sorted[n / 2]),
+        _ => Some((sorted[n / 2 - 1] + sorted[n / 2]) / 2.0),
+    }
+}
+
+/// The metric a paired test compares.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Metric {
+    /// Area under the evaluation-return curve / total steps (learning speed).
+    AucNormalised,
+    /// Final evaluation return.
+    FinalReturn,
+}
+
+impl Metric {
+    pub fn name(self) -> &'static str {
+        match self {
+            Metric::AucNormalised => "normalised AUC of eval return",
+            Metric::FinalReturn => "final eval return",
+        }
+    }
+
+    fn of(self, r: &RunSpeed) -> f64 {
+        match self {
+            Metric::AucNormalised => r.auc_normalised,
+            Metric::FinalReturn => r.final_return,
+        }
+    }
+}
+
+/// One subject's pair: its alpha runs averaged over seeds, and the sparse runs at the same seeds.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SubjectPair {
+    pub subject: String,
+    pub seeds: Vec<u64>,
+    pub alpha: f64,
+    pub sparse: f64,
+}
+
+/// A paired test of one alpha against sparse RL across subjects.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PairedTest {
+    pub key: CondKey,
+    pub metric: Metric,
+    pub pairs: Vec<SubjectPair>,
+    /// Subjects with alpha runs but no sparse run at any of their seeds.
+    pub unpaired: Vec<String>,
+    pub t: Option<PairedT>,
+    pub wilcoxon: Option<Wilcoxon>,
+}
+
+/// Pairs subject s's alpha runs, averaged over seeds, with the mean of the sparse runs at the
+/// same seeds (sparse runs have no subject: the same seeds serve every subject). Only seeds
+/// present in both conditions count.
+fn pairs(alpha_runs: &[&RunSpeed], sparse: &BTreeMap<u64, Vec<f64>>, metric: Metric) -> (Vec<SubjectPair>, Vec<String>) {
+    let mut by_subject: BTreeMap<String, Vec<&RunSpeed>> = BTreeMap::new();
+    for r in alpha_runs {
+        by_subject.entry(r.subject.clone().unwrap_or_default()).or_default().push(r);
+    }
+    let (mut out, mut unpaired) = (Vec::new(), Vec::new());
+    for (subject, runs) in by_subject {
+        let common: Vec<&RunSpeed> = runs.into_iter().filter(|r| sparse.contains_key(&r.seed)).collect();
+        let seeds: BTreeSet<u64> = common.iter().map(|r| r.seed).collect();
+        let a: Vec<f64> = common.iter().map(|r| metric.of(r)).collect();
+        let s: Vec<f64> = seeds.iter().filter_map(|seed| mean(&sparse[seed])).collect();
+        match (mean(&a), mean(&s)) {
+            (Some(alpha), Some(sp)) => out.push(SubjectPair { subject, seeds: seeds.into_iter().collect(), alpha, sparse: sp }),
+            _ => unpaired.push(subject),
+        }
+    }
+    (out, unpaired)
+}
+
+/// Paired t-test and exact Wilcoxon signed-rank test of every alpha against sparse RL, for
+/// each [`Metric`], across subjects.
+pub fn paired_tests(runs: &[RunView]) -> Vec<PairedTest> {
+    let speed = LearningSpeed::new(runs, f64::INFINITY);
+    let mut out = Vec::new();
+    let keys: BTreeSet<CondKey> = speed.runs.iter().map(|r| r.key).filter(|k| *k != CondKey::Sparse).collect();
+    for metric in [Metric::AucNormalised, Metric::FinalReturn] {
+        let mut sparse: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
+        for r in speed.runs.iter().filter(|r| r.key == CondKey::Sparse) {
+            sparse.entry(r.seed).or_default().push(metric.of(r));
+        }
+        for &key in &keys {
+            let alpha_runs: Vec<&RunSpeed> = speed.runs.iter().filter(|r| r.key == key).collect();
+            let (pairs, unpaired) = pairs(&alpha_runs, &sparse, metric);
+            let x: Vec<f64> = pairs.iter().map(|p| p.alpha).collect();
+            let y: Vec<f64> = pairs.iter().map(|p| p.sparse).collect();
+            out.push(PairedTest { key, metric, t: paired_t(&x, &y), wilcoxon: wilcoxon_exact(&x, &y), pairs, unpaired });
+        }
+    }
+    out
+}
