@@ -1,11 +1,18 @@
-//! The arithmetic under the MLP passes: matrix products on the `gemm` crate and the
-//! element-wise passes around them (bias + ReLU, ReLU mask, bias gradient, Adam, Polyak).
+//! The arithmetic under the MLP passes: matrix products (this module's AVX-512 kernel, or
+//! the `gemm` crate) and the element-wise passes around them (bias + ReLU, ReLU mask, bias
+//! gradient, Adam, Polyak).
 //!
 //! Element-wise kernels are compiled twice, plain and with AVX2 + FMA, and picked at run time
 //! (`simd!`): without the feature the loops are SSE2 at best. They use only IEEE-exact
 //! operations (add, mul, div, sqrt, compare) with no contraction into fused multiply-adds, so
 //! both versions give the same bits; sums run in a fixed order (over rows, in row order,
 //! one column per lane), so results never depend on the vector width.
+//!
+//! The workspace builds and tests with the dev profile, which keeps overflow checks and the
+//! standard library's debug precondition checks (`ptr::read_unaligned`, null derefs) even at
+//! opt-level 3. In the matrix kernel's inner loop those checks made LLVM spill the
+//! accumulators (~60 GFLOP/s instead of ~110), so it walks pointers with wrapping arithmetic
+//! and loads through masked-load and `_mm_load_ss` intrinsics only.
 
 use gemm::Parallelism;
 
@@ -47,7 +54,11 @@ fn has_avx2() -> bool {
 
 /// `gemm`'s setting for `threads` (0 and 1: single-threaded).
 pub(crate) fn parallelism(threads: usize) -> Parallelism {
-    if threads <= 1 { Parallelism::None } else { Parallelism::Rayon(threads) }
+    if threads <= 1 {
+        Parallelism::None
+    } else {
+        Parallelism::Rayon(threads)
+    }
 }
 
 /// A strided read-only matrix operand: element (i, j) is `data[i * rs + j * cs]`.
@@ -61,11 +72,19 @@ pub(crate) struct Mat<'a> {
 impl<'a> Mat<'a> {
     /// A row-major matrix with `cols` columns.
     pub fn rows(data: &'a [f32], cols: usize) -> Mat<'a> {
-        Mat { data, rs: cols, cs: 1 }
+        Mat {
+            data,
+            rs: cols,
+            cs: 1,
+        }
     }
     /// The transpose of a row-major matrix with `cols` columns.
     pub fn trans(data: &'a [f32], cols: usize) -> Mat<'a> {
-        Mat { data, rs: 1, cs: cols }
+        Mat {
+            data,
+            rs: 1,
+            cs: cols,
+        }
     }
     fn fits(&self, r: usize, c: usize) -> bool {
         r == 0 || c == 0 || (r - 1) * self.rs + (c - 1) * self.cs < self.data.len()
@@ -96,7 +115,10 @@ pub(crate) fn matmul(
     b: Mat<'_>,
     then: Then<'_>,
 ) {
-    assert!(dst.len() >= m * n && a.fits(m, k) && b.fits(k, n), "matmul: operand too short");
+    assert!(
+        dst.len() >= m * n && a.fits(m, k) && b.fits(k, n),
+        "matmul: operand too short"
+    );
     assert!(then.fits(m, n), "matmul: epilogue operand too short");
     if m == 0 || n == 0 {
         return;
@@ -127,7 +149,10 @@ pub(crate) fn matmul(
 pub(crate) enum Then<'a> {
     Store,
     /// `act(z + bias[j])` (a layer's forward): see [`bias_act`].
-    BiasAct { bias: &'a [f32], relu: bool },
+    BiasAct {
+        bias: &'a [f32],
+        relu: bool,
+    },
     /// `h > 0 ? z : 0` with `h` the `m x n` layer output (ReLU backward): see [`relu_mask`].
     ReluMask(&'a [f32]),
 }
@@ -142,7 +167,13 @@ impl Then<'_> {
     }
 }
 
-fn gemm_crate(par: Parallelism, (m, n, k): (usize, usize, usize), dst: &mut [f32], a: Mat<'_>, b: Mat<'_>) {
+fn gemm_crate(
+    par: Parallelism,
+    (m, n, k): (usize, usize, usize),
+    dst: &mut [f32],
+    a: Mat<'_>,
+    b: Mat<'_>,
+) {
     // SAFETY: every index the product touches is in bounds (asserted above); `dst` does not
     // alias the operands (it is a distinct `&mut`).
     unsafe {
@@ -222,14 +253,28 @@ pub(crate) mod avx512 {
             let mut k0 = 0;
             while k0 < k {
                 let kc = KC.min(k - k0);
-                pack_b(b, k0, kc, n, pb);
+                // SAFETY: AVX-512F is present (checked by the caller), b.fits(k, n) was
+                // asserted by the caller, and pb was sized for the panels just above.
+                unsafe { pack_b(b, k0, kc, n, pb) };
                 let then = if k0 + kc == k { then } else { Then::Store };
-                let job = Job { a, pb: &pb[..], n, k0, kc, accumulate: k0 > 0, then };
+                let job = Job {
+                    a,
+                    pb: &pb[..],
+                    n,
+                    k0,
+                    kc,
+                    accumulate: k0 > 0,
+                    then,
+                };
                 let bands = dst[..m * n].chunks_mut(MR * n).enumerate();
                 if threads > 1 && m > MR {
                     use rayon::prelude::*;
                     let per = m.div_ceil(MR).div_ceil(threads);
-                    dst[..m * n].par_chunks_mut(MR * n).enumerate().with_min_len(per).for_each(|(i, d)| job.band(i, d));
+                    dst[..m * n]
+                        .par_chunks_mut(MR * n)
+                        .enumerate()
+                        .with_min_len(per)
+                        .for_each(|(i, d)| job.band(i, d));
                 } else {
                     bands.for_each(|(i, d)| job.band(i, d));
                 }
@@ -260,11 +305,21 @@ pub(crate) mod avx512 {
                 // SAFETY (offsets): the bias has n values, the mask m x n (then.fits).
                 match self.then {
                     Then::Store => {}
-                    Then::BiasAct { bias: b, relu: r } => (bias, relu) = (unsafe { b.as_ptr().add(j0) }, r),
+                    Then::BiasAct { bias: b, relu: r } => {
+                        (bias, relu) = (unsafe { b.as_ptr().add(j0) }, r)
+                    }
                     Then::ReluMask(h) => mask = unsafe { h.as_ptr().add(i0 * n + j0) },
                 }
                 let nr = NR.min(n - j0);
-                let t = Tile { kc, nr, ldc: n, accumulate: self.accumulate, bias, relu, mask };
+                let t = Tile {
+                    kc,
+                    nr,
+                    ldc: n,
+                    accumulate: self.accumulate,
+                    bias,
+                    relu,
+                    mask,
+                };
                 // SAFETY: AVX-512F is present (checked by the caller). A's rows i0..i0+mr and
                 // columns k0..k0+kc are inside `a` (a.fits(m, k) was asserted by the caller),
                 // the pack holds kc x 32 values per panel, and the tile's mr rows and nr
@@ -278,43 +333,78 @@ pub(crate) mod avx512 {
         }
     }
 
-    /// `pb[p][kk][0..32] = b[k0 + kk, 32 p + j]`, zero beyond column n. A transposed B
-    /// (`rs == 1`: the weight of `x W^T`) is read along its contiguous rows.
-    fn pack_b(b: Mat<'_>, k0: usize, kc: usize, n: usize, pb: &mut [f32]) {
-        for (p, panel) in pb.chunks_exact_mut(NR * kc).take(n.div_ceil(NR)).enumerate() {
+    /// `pb[p][kk][0..32] = b[k0 + kk, 32 p + j]`, zero beyond column n: contiguous rows of B
+    /// with two masked vector loads, a transposed B (`rs == 1`: the weight of `x W^T`) with
+    /// two masked gathers per row of the panel.
+    ///
+    /// Safety: AVX-512F present; `b` holds at least `k0 + kc` rows of `n` columns
+    /// (`b.fits(k, n)`), `pb` at least `n.div_ceil(32) * 32 * kc` values.
+    #[target_feature(enable = "avx512f")]
+    unsafe fn pack_b(b: Mat<'_>, k0: usize, kc: usize, n: usize, pb: &mut [f32]) {
+        let (data, out) = (b.data.as_ptr(), pb.as_mut_ptr());
+        for p in 0..n.div_ceil(NR) {
             let j0 = p * NR;
             let nr = NR.min(n - j0);
-            if b.rs == 1 && b.cs != 1 {
-                for j in 0..NR {
-                    if j < nr {
-                        let base = k0 + (j0 + j) * b.cs;
-                        for (kk, &v) in b.data[base..base + kc].iter().enumerate() {
-                            panel[kk * NR + j] = v;
-                        }
-                    } else {
-                        for kk in 0..kc {
-                            panel[kk * NR + j] = 0.0;
-                        }
+            let (m0, m1) = masks(nr);
+            let panel = out.wrapping_add(p * NR * kc);
+            if b.cs == 1 {
+                let mut src = data.wrapping_add(k0 * b.rs + j0);
+                let mut dst = panel;
+                for _ in 0..kc {
+                    // SAFETY: row k0 + kk, columns j0..j0 + nr of B (masked), and 32 values
+                    // of the panel.
+                    unsafe {
+                        _mm512_mask_storeu_ps(dst, 0xffff, _mm512_maskz_loadu_ps(m0, src));
+                        let hi = _mm512_maskz_loadu_ps(m1, src.wrapping_add(16));
+                        _mm512_mask_storeu_ps(dst.wrapping_add(16), 0xffff, hi);
+                    }
+                    src = src.wrapping_add(b.rs);
+                    dst = dst.wrapping_add(NR);
+                }
+            } else if b.rs == 1 {
+                // element (kk, j) at base + j cs + kk; i32 offsets (a weight is far smaller)
+                let base = data.wrapping_add(k0 + j0 * b.cs);
+                let cs = b.cs as i32;
+                let lanes = _mm512_set_epi32(15, 14, 13, 12, 11, 10, 9, 8, 7, 6, 5, 4, 3, 2, 1, 0);
+                let mut lo = _mm512_mullo_epi32(lanes, _mm512_set1_epi32(cs));
+                let mut hi = _mm512_add_epi32(lo, _mm512_set1_epi32(16 * cs));
+                let (one, zero) = (_mm512_set1_epi32(1), _mm512_setzero_ps());
+                let mut dst = panel;
+                for _ in 0..kc {
+                    // SAFETY: the gathered (unmasked) lanes are B's columns j0..j0 + nr at
+                    // row k0 + kk; the stores are 32 values of the panel.
+                    unsafe {
+                        let v0 = _mm512_mask_i32gather_ps::<4>(zero, m0, lo, base);
+                        let v1 = _mm512_mask_i32gather_ps::<4>(zero, m1, hi, base);
+                        _mm512_mask_storeu_ps(dst, 0xffff, v0);
+                        _mm512_mask_storeu_ps(dst.wrapping_add(16), 0xffff, v1);
+                    }
+                    lo = _mm512_add_epi32(lo, one);
+                    hi = _mm512_add_epi32(hi, one);
+                    dst = dst.wrapping_add(NR);
+                }
+            } else {
+                let panel = &mut pb[p * NR * kc..(p + 1) * NR * kc];
+                for (kk, row) in panel.chunks_exact_mut(NR).enumerate() {
+                    for (j, v) in row.iter_mut().enumerate() {
+                        *v = if j < nr { b.data[(k0 + kk) * b.rs + (j0 + j) * b.cs] } else { 0.0 };
                     }
                 }
-                continue;
-            }
-            for (kk, row) in panel.chunks_exact_mut(NR).enumerate() {
-                let base = (k0 + kk) * b.rs + j0 * b.cs;
-                if b.cs == 1 && nr == NR {
-                    // a fixed-size copy: inlined vector moves, not a memmove call per row
-                    let src: &[f32; NR] = b.data[base..base + NR].try_into().unwrap_or(&[0.0; NR]);
-                    row.copy_from_slice(src);
-                } else if b.cs == 1 {
-                    row[..nr].copy_from_slice(&b.data[base..base + nr]);
-                } else {
-                    for (j, v) in row[..nr].iter_mut().enumerate() {
-                        *v = b.data[base + j * b.cs];
-                    }
-                }
-                row[nr..].fill(0.0);
             }
         }
+    }
+
+    /// Lane masks of the two 16-wide halves of a 32-column tile with `nr` valid columns.
+    fn masks(nr: usize) -> (__mmask16, __mmask16) {
+        let m0 = if nr >= 16 { 0xffff } else { (1u32 << nr) as u16 - 1 };
+        let m1 = if nr >= 32 {
+            0xffff
+        } else if nr > 16 {
+            (1u32 << (nr - 16)) as u16 - 1
+        } else {
+            0
+        };
+        (m0, m1)
     }
 
     /// The shape of one output tile's job and its epilogue (null pointers: none).
@@ -333,7 +423,14 @@ pub(crate) mod avx512 {
 
     /// [`micro`] with as many rows as the tile has (the bottom tile of m = 256 has 4) and
     /// A's layout as a compile-time choice.
-    unsafe fn micro_any(mr: usize, ap: *const f32, a: Mat<'_>, pb: *const f32, c: *mut f32, t: Tile) {
+    unsafe fn micro_any(
+        mr: usize,
+        ap: *const f32,
+        a: Mat<'_>,
+        pb: *const f32,
+        c: *mut f32,
+        t: Tile,
+    ) {
         macro_rules! go {
             ($($r:literal)*) => {
                 match (mr, a.cs == 1) {
@@ -352,27 +449,48 @@ pub(crate) mod avx512 {
     /// `ROW_MAJOR`, else at `ap + i + kk * stride`. Columns beyond `nr` are computed (from the
     /// zero padding) but never stored.
     #[target_feature(enable = "avx512f")]
-    unsafe fn micro<const R: usize, const ROW_MAJOR: bool>(ap: *const f32, stride: usize, pb: *const f32, c: *mut f32, t: Tile) {
+    unsafe fn micro<const R: usize, const ROW_MAJOR: bool>(
+        ap: *const f32,
+        stride: usize,
+        pb: *const f32,
+        c: *mut f32,
+        t: Tile,
+    ) {
         let mut acc = [[_mm512_setzero_ps(); 2]; R];
+        // The loop walks pointers with wrapping arithmetic only: the dev profile keeps
+        // overflow checks and `ptr::add`'s debug checks, and a check per multiply-add in
+        // here makes LLVM spill the accumulators (3x slower). The caller guarantees every
+        // address below is inside its operand.
+        let rows: [*const f32; R] = std::array::from_fn(|i| ap.wrapping_add(i.wrapping_mul(stride)));
+        let (mut bp, mut col) = (pb, ap);
         unsafe {
             for kk in 0..t.kc {
-                let b0 = _mm512_loadu_ps(pb.add(kk * NR));
-                let b1 = _mm512_loadu_ps(pb.add(kk * NR + 16));
-                for (i, row) in acc.iter_mut().enumerate() {
-                    let off = if ROW_MAJOR { i * stride + kk } else { i + kk * stride };
-                    let av = _mm512_set1_ps(*ap.add(off));
-                    row[0] = _mm512_fmadd_ps(av, b0, row[0]);
-                    row[1] = _mm512_fmadd_ps(av, b1, row[1]);
+                // masked loads with a full mask: `_mm512_loadu_ps` is a `read_unaligned`,
+                // whose dev-profile checks (null, overlap with its stack temporary) cost a
+                // round trip through the stack per load
+                let b0 = _mm512_maskz_loadu_ps(0xffff, bp);
+                let b1 = _mm512_maskz_loadu_ps(0xffff, bp.wrapping_add(16));
+                for i in 0..R {
+                    let a = if ROW_MAJOR { rows[i].wrapping_add(kk) } else { col.wrapping_add(i) };
+                    // through an intrinsic, not `*a`: a deref in this crate gets the dev
+                    // profile's null-pointer check, a compare and branch per element
+                    let av = _mm512_broadcastss_ps(_mm_load_ss(a));
+                    acc[i][0] = _mm512_fmadd_ps(av, b0, acc[i][0]);
+                    acc[i][1] = _mm512_fmadd_ps(av, b1, acc[i][1]);
                 }
+                bp = bp.wrapping_add(NR);
+                col = col.wrapping_add(stride);
             }
             let nr = t.nr;
-            let m0: __mmask16 = if nr >= 16 { 0xffff } else { (1u32 << nr) as u16 - 1 };
-            let m1: __mmask16 = if nr >= 32 { 0xffff } else if nr > 16 { (1u32 << (nr - 16)) as u16 - 1 } else { 0 };
+            let (m0, m1) = masks(nr);
             let zero = _mm512_setzero_ps();
             let (bias0, bias1) = if t.bias.is_null() {
                 (zero, zero)
             } else {
-                (_mm512_maskz_loadu_ps(m0, t.bias), _mm512_maskz_loadu_ps(m1, t.bias.add(16)))
+                (
+                    _mm512_maskz_loadu_ps(m0, t.bias),
+                    _mm512_maskz_loadu_ps(m1, t.bias.add(16)),
+                )
             };
             for (i, row) in acc.iter().enumerate() {
                 let p = c.add(i * t.ldc);
@@ -535,7 +653,11 @@ mod timing {
                 matmul(Parallelism::None, dims, &mut out, a, bb, Then::Store);
             }
             let s = t.elapsed().as_secs_f64() / reps as f64;
-            println!("{name}: {:.3} ms, {:.1} GFLOP/s", s * 1e3, 2.0 * (b * n * n) as f64 / s / 1e9);
+            println!(
+                "{name}: {:.3} ms, {:.1} GFLOP/s",
+                s * 1e3,
+                2.0 * (b * n * n) as f64 / s / 1e9
+            );
         }
     }
 }

@@ -20,15 +20,50 @@ use crate::{AgentError, Sac, SacConfig};
 /// Evaluation starts are drawn from this base seed, the same for every run.
 const EVAL_SEED_BASE: u64 = 0x5EED_E7A1;
 
+/// Which part of the environment's 7-D OSC_POSE action the agent controls.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Controller {
+    /// All 7 dimensions: position delta, rotation delta, gripper (robosuite's OSC_POSE).
+    OscPose,
+    /// Position delta and gripper (4-D); the hand keeps its orientation (robosuite's
+    /// OSC_POSITION). A smaller action space that short profiles can learn in.
+    OscPosition,
+}
+
+impl Controller {
+    pub fn action_dim(self) -> usize {
+        match self {
+            Controller::OscPose => 7,
+            Controller::OscPosition => 4,
+        }
+    }
+
+    /// The environment's 7-D action for the agent's action.
+    pub fn env_action(self, a: &[f32]) -> [f32; 7] {
+        let at = |i: usize| a.get(i).copied().unwrap_or(0.0);
+        match self {
+            Controller::OscPose => std::array::from_fn(at),
+            Controller::OscPosition => [at(0), at(1), at(2), 0.0, 0.0, 0.0, at(3)],
+        }
+    }
+}
+
 /// What a run does, apart from who it is.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RolloutConfig {
     pub task: Task,
+    pub controller: Controller,
     /// Environment steps of training.
     pub total_steps: usize,
     /// Control steps per episode before truncation.
     pub horizon: usize,
+    /// Success ends the episode (see `robot::EnvConfig::end_on_success`; robosuite does not
+    /// end it, and RLIHF's positive per-step term needs it not to).
+    pub end_on_success: bool,
+    /// The reach task succeeds within this distance of the cube centre (m).
+    pub reach_tolerance: f64,
     /// Evaluate the deterministic policy every this many steps (and at step 0).
     pub eval_every: usize,
     /// Episodes per periodic evaluation.
@@ -50,8 +85,11 @@ impl Default for RolloutConfig {
     fn default() -> Self {
         RolloutConfig {
             task: Task::LiftPlace,
+            controller: Controller::OscPose,
             total_steps: 250_000,
             horizon: 500,
+            end_on_success: true,
+            reach_tolerance: 0.02,
             eval_every: 10_000,
             eval_episodes: 5,
             final_episodes: 20,
@@ -111,7 +149,7 @@ pub struct RolloutSummary {
 /// A transition waiting for its feedback.
 struct Pending {
     obs: Vec<f32>,
-    action: [f32; 7],
+    action: Vec<f32>,
     r_env: f32,
     r_hf: f32,
     next_obs: Vec<f32>,
@@ -132,10 +170,10 @@ pub fn run(
         (Condition::Rlihf { alpha }, Some(bank)) => Some((alpha, FeedbackSampler::new(bank, id.seed)?)),
         (Condition::Rlihf { .. }, None) => return Err(AgentError::Config("an RLIHF run needs a feedback bank".into())),
     };
-    let env_cfg = EnvConfig { task: cfg.task, horizon: cfg.horizon, ..EnvConfig::default() };
+    let env_cfg = EnvConfig { task: cfg.task, horizon: cfg.horizon, end_on_success: cfg.end_on_success, reach_tolerance: cfg.reach_tolerance, ..EnvConfig::default() };
     let mut env = Env::new(env_cfg.clone()).map_err(AgentError::from)?;
     let mut eval_env = Env::new(env_cfg.clone()).map_err(AgentError::from)?;
-    let mut sac = Sac::new(env.obs_dim(), Env::ACTION_DIM, cfg.sac.clone(), id.seed)?;
+    let mut sac = Sac::new(env.obs_dim(), cfg.controller.action_dim(), cfg.sac.clone(), id.seed)?;
     let mut log = RolloutLog::create(out, env_cfg.control_dt)?;
     log.run(&run_message(cfg, id))?;
 
@@ -143,7 +181,7 @@ pub fn run(
     let mut evaluations = Vec::new();
     let mut evaluate = |sac: &Sac, log: &mut RolloutLog, t: u64, is_final: bool| -> Result<EvalMsg, AgentError> {
         let n = if is_final { cfg.final_episodes } else { cfg.eval_episodes };
-        let msg = evaluation(sac, &mut eval_env, log, cfg.render_stride, t, is_final, n)?;
+        let msg = evaluation(sac, cfg.controller, &mut eval_env, log, cfg.render_stride, t, is_final, n)?;
         log.eval(&msg)?;
         Ok(msg)
     };
@@ -155,7 +193,8 @@ pub fn run(
     let (mut env_return, mut total_return) = (0.0f64, 0.0f64);
     let mut final_eval = None;
     for t in 1..=total {
-        let action: [f32; 7] = to_action(&sac.explore(&obs));
+        let agent_action = sac.explore(&obs);
+        let action = cfg.controller.env_action(&agent_action);
         let step = env.step(&action);
         let step_in_episode = env.elapsed();
         let p_t = match &mut feedback {
@@ -180,7 +219,7 @@ pub fn run(
             collision: step.collision_onset,
         })?;
         let ended = step.done || step.truncated;
-        pending.push_back(Pending { obs: std::mem::take(&mut obs), action, r_env: step.reward, r_hf, next_obs: step.obs.clone(), terminal: step.done });
+        pending.push_back(Pending { obs: std::mem::take(&mut obs), action: agent_action, r_env: step.reward, r_hf, next_obs: step.obs.clone(), terminal: step.done });
         let keep = if ended { 0 } else { cfg.feedback_delay };
         while pending.len() > keep {
             let p = pending.pop_front().expect("pending is longer than keep");
@@ -240,10 +279,6 @@ fn run_message(cfg: &RolloutConfig, id: &RunIdentity) -> RunMsg {
     }
 }
 
-fn to_action(a: &[f32]) -> [f32; 7] {
-    std::array::from_fn(|i| a.get(i).copied().unwrap_or(0.0))
-}
-
 fn score(m: &robot::env::EpisodeMetrics, env_return: f64) -> EpisodeScore {
     EpisodeScore {
         success: m.success,
@@ -256,8 +291,10 @@ fn score(m: &robot::env::EpisodeMetrics, env_return: f64) -> EpisodeScore {
 
 /// `n` episodes of the deterministic policy from the fixed evaluation starts; the first is
 /// rendered to the Foxglove channels when `render_stride` > 0.
+#[allow(clippy::too_many_arguments)]
 fn evaluation(
     sac: &Sac,
+    controller: Controller,
     env: &mut Env,
     log: &mut RolloutLog,
     render_stride: usize,
@@ -277,7 +314,7 @@ fn evaluation(
         }
         let mut env_return = 0.0;
         loop {
-            let step = env.step(&to_action(&sac.act_deterministic(&obs)));
+            let step = env.step(&controller.env_action(&sac.act_deterministic(&obs)));
             env_return += step.reward as f64;
             let i = env.elapsed();
             if render && (i % render_stride == 0 || step.done || step.truncated) {

@@ -140,7 +140,12 @@ fn add_report(
     let params = ReportInstance {
         profile: profile.name.clone(),
         description: profile.description.clone(),
-        dataset: source.to_string(),
+        // Not the directory's path: moving the recordings must not change a key (their
+        // contents are in the inputs' keys).
+        dataset: match source {
+            DatasetSource::Synthetic => source.to_string(),
+            DatasetSource::Directory(_) => format!("real HRI-ErrP recordings ({} subjects, hashed by content)", decoders.len()),
+        },
         task: profile.rollout.task.to_string(),
         report: profile.report.clone(),
     };

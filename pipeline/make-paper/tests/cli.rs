@@ -67,12 +67,12 @@ fn plan_status_and_why_tell_what_runs_and_why() {
     snapshot!("plan_smoke_fresh", sb.ok(&["plan", "--profile", "smoke"]));
     let first = sb.run(&["reproduce", "--profile", "smoke"]);
     assert!(first.status.success(), "{}", String::from_utf8_lossy(&first.stderr));
-    assert!(String::from_utf8_lossy(&first.stderr).contains("done: 9 ran, 0 cached"));
+    assert!(String::from_utf8_lossy(&first.stderr).contains("done: 24 ran, 0 cached"));
     snapshot!("status_smoke_done", sb.ok(&["status", "--profile", "smoke"]));
 
     // A second reproduce of a finished profile executes nothing.
     let second = sb.run(&["reproduce", "--profile", "smoke"]);
-    assert!(String::from_utf8_lossy(&second.stderr).contains("done: 0 ran, 9 cached"));
+    assert!(String::from_utf8_lossy(&second.stderr).contains("done: 0 ran, 24 cached"));
 
     // One parameter edited: the preprocessing reruns, the raw data does not, and plan says why.
     let edited = sb.edited_profile();
@@ -87,11 +87,11 @@ fn plan_json_lists_stage_key_status_and_reason() {
     let sb = Sandbox::new();
     let plan: serde_json::Value = serde_json::from_str(&sb.ok(&["plan", "--profile", "smoke", "--json"])).unwrap();
     let items = plan.as_array().unwrap();
-    assert_eq!(items.len(), 9);
+    assert_eq!(items.len(), 24);
     for item in items {
         assert_eq!(item["status"], "run");
         assert_eq!(item["key"].as_str().unwrap().len(), 64);
-        assert!(["dataset", "preprocess", "decoder"].contains(&item["stage"].as_str().unwrap()));
+        assert!(["dataset", "preprocess", "decoder", "rollout", "metrics", "report"].contains(&item["stage"].as_str().unwrap()));
         assert_eq!(item["reason"], "new: never run in this store");
     }
 }
@@ -125,7 +125,7 @@ fn flip_one_byte(path: &Path) {
 fn verify_exits_1_and_names_the_corrupt_artifact() {
     let sb = Sandbox::new();
     sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
-    assert!(sb.ok(&["verify"]).contains("verified 9 instances"));
+    assert!(sb.ok(&["verify"]).contains("verified 24 instances"));
     let json: serde_json::Value = serde_json::from_str(&sb.ok(&["inspect", "preprocess[s04]", "--profile", "smoke", "--json"])).unwrap();
     let key = json["manifest"]["key"].as_str().unwrap();
     flip_one_byte(&sb.store().join("objects").join(key).join("out/epochs.parquet"));
@@ -161,12 +161,12 @@ fn gc_removes_only_what_no_profile_reaches() {
     let edited = sb.edited_profile();
     sb.ok(&["reproduce", "--profile", edited.to_str().unwrap(), "--quiet"]);
     let dry = sb.ok(&["gc", "--profile", "smoke", "--dry-run"]);
-    assert!(dry.starts_with("would remove 6 instances"), "{dry}");
+    assert!(dry.starts_with("would remove 19 instances"), "{dry}");
     let done = sb.ok(&["gc", "--profile", "smoke"]);
-    assert!(done.starts_with("removed 6 instances"), "{done}");
+    assert!(done.starts_with("removed 19 instances"), "{done}");
     let status = sb.ok(&["status", "--profile", "smoke"]);
-    assert!(status.contains("9/9 instances done"), "{status}");
-    assert!(sb.ok(&["verify"]).contains("verified 9 instances"));
+    assert!(status.contains("24/24 instances done"), "{status}");
+    assert!(sb.ok(&["verify"]).contains("verified 24 instances"));
 }
 
 #[test]
@@ -240,10 +240,89 @@ fn diff_of_two_stores_and_of_two_profiles() {
     snapshot!("diff_stores_one_parameter", redacted(&text, &sb));
     let json: serde_json::Value = serde_json::from_str(&sb.ok(&["diff", "smoke", edited.to_str().unwrap(), "--json"])).unwrap();
     let changed: Vec<&str> = json["differences"].as_array().unwrap().iter().map(|d| d["identity"].as_str().unwrap()).collect();
-    assert_eq!(
-        changed,
-        vec!["decoder[s02]", "decoder[s03]", "decoder[s04]", "preprocess[s02]", "preprocess[s03]", "preprocess[s04]"]
-    );
+    // Everything downstream of preprocessing, except the sparse runs: they read no decoder.
+    let mut expected = vec!["report[smoke]".to_string()];
+    for s in ["s02", "s03", "s04"] {
+        expected.extend([format!("preprocess[{s}]"), format!("decoder[{s}]")]);
+        for a in ["0.1", "0.3"] {
+            expected.extend([format!("rollout[a{a}/{s}/seed1]"), format!("metrics[a{a}/{s}/seed1]")]);
+        }
+    }
+    expected.sort();
+    assert_eq!(changed, expected);
+}
+
+/// Tag names and counts, and every text label, of an SVG: what a reader sees, without the
+/// coordinates.
+fn svg_structure(svg: &str) -> String {
+    let mut tags: std::collections::BTreeMap<String, usize> = std::collections::BTreeMap::new();
+    let mut texts = Vec::new();
+    for part in svg.split('<').skip(1) {
+        let name: String = part.chars().take_while(|c| c.is_ascii_alphanumeric()).collect();
+        if !name.is_empty() {
+            *tags.entry(name.clone()).or_default() += 1;
+        }
+        if name == "text" {
+            let body = part.split_once('>').map(|(_, b)| b.trim()).unwrap_or("");
+            texts.push(body.to_string());
+        }
+    }
+    format!("{tags:#?}\ntexts: {texts:#?}\n")
+}
+
+#[test]
+fn reproduce_smoke_writes_table_i_the_figures_and_the_report() {
+    let sb = Sandbox::new();
+    sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
+    let reports = sb.dir.path().join("reports/smoke");
+    let read = |name: &str| std::fs::read_to_string(reports.join(name)).unwrap();
+    for name in ["fig2_learning_curves.png", "fig3_subjects.png", "fig_decoders.png", "table1.csv", "learning_speed.csv", "decoders.csv"] {
+        assert!(reports.join(name).is_file(), "{name} missing");
+    }
+    let table = read("table1.md");
+    assert!(table.contains("| RL sparse |") && table.contains("| RLIHF alpha = 0.1 |") && table.contains("| RLIHF alpha = 0.3 |"), "{table}");
+    snapshot!("smoke_table1_md", table);
+    snapshot!("smoke_table1_tex", read("table1.tex"));
+    snapshot!("smoke_report_md", redacted(&read("REPORT.md"), &sb));
+    snapshot!("smoke_fig2_svg_structure", svg_structure(&read("fig2_learning_curves.svg")));
+    // From a full store the report is copied again, nothing recomputed, byte for byte.
+    let before = std::fs::read(reports.join("fig2_learning_curves.png")).unwrap();
+    std::fs::remove_dir_all(&reports).unwrap();
+    let out = sb.run(&["reproduce", "--profile", "smoke"]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("done: 0 ran, 24 cached"), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(before, std::fs::read(reports.join("fig2_learning_curves.png")).unwrap());
+}
+
+#[test]
+fn a_failed_run_leaves_a_partial_report_that_names_the_gap() {
+    let sb = Sandbox::new();
+    sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
+    // Corrupt decoder[s03]'s feedback bank, then ask for new rollouts (a shorter run): the two
+    // RLIHF runs of s03 fail reading it, everything else completes.
+    let json: serde_json::Value = serde_json::from_str(&sb.ok(&["inspect", "decoder[s03]", "--profile", "smoke", "--json"])).unwrap();
+    let key = json["manifest"]["key"].as_str().unwrap();
+    std::fs::write(sb.store().join("objects").join(key).join("out/bank.parquet"), b"not parquet").unwrap();
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../profiles/smoke.toml")).unwrap();
+    let shorter = text.replace("total_steps = 300", "total_steps = 200");
+    assert_ne!(text, shorter);
+    let profile = sb.dir.path().join("shorter.toml");
+    std::fs::write(&profile, shorter).unwrap();
+    let out = sb.run(&["reproduce", "--quiet", "--profile", profile.to_str().unwrap(), "--reports", "partial"]);
+    assert_eq!(out.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("FAILED  rollout[a0.1/s03/seed1]") && stderr.contains("bank.parquet"), "{stderr}");
+    assert!(stderr.contains("A partial report with 2 missing inputs"), "{stderr}");
+    let report = std::fs::read_to_string(sb.dir.path().join("partial/REPORT.md")).unwrap();
+    assert!(report.contains("metrics[a0.1/s03/seed1]") && report.contains("metrics[a0.3/s03/seed1]"), "{report}");
+    assert!(report.contains("Missing"), "{report}");
+}
+
+#[test]
+fn bench_sac_json_reports_steps_per_second() {
+    let out = Sandbox::new().ok(&["bench", "sac", "--steps", "50", "--hidden", "16,16", "--batch-size", "8", "--json"]);
+    let json: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!(json["steps_per_s"].as_f64().unwrap() > 0.0, "{json}");
+    assert_eq!(json["steps"], 50);
 }
 
 #[test]
@@ -286,8 +365,8 @@ fn two_concurrent_reproduce_runs_compute_each_instance_once() {
     let (a, b) = (spawn(), spawn());
     let (a, b) = (a.wait_with_output().unwrap(), b.wait_with_output().unwrap());
     assert!(a.status.success() && b.status.success());
-    assert_eq!(ran_count(&a.stderr) + ran_count(&b.stderr), 9, "each of the 9 instances is computed by exactly one run");
-    assert_eq!(std::fs::read_dir(sb.store().join("objects")).unwrap().count(), 9);
+    assert_eq!(ran_count(&a.stderr) + ran_count(&b.stderr), 24, "each of the 24 instances is computed by exactly one run");
+    assert_eq!(std::fs::read_dir(sb.store().join("objects")).unwrap().count(), 24);
     assert_eq!(std::fs::read_dir(sb.store().join("staging")).unwrap().count(), 0);
     assert!(sb.ok(&["verify"]).contains("every output matches"));
 }
@@ -343,7 +422,12 @@ fn real_dataset_directory_is_checked_named_and_hashed_by_content() {
     assert!(stderr.contains("10 of 12 recordings missing (s04_robot.set, s05_robot.set"), "{stderr}");
     let items: serde_json::Value = serde_json::from_slice(&plan.stdout).unwrap();
     let identities: Vec<&str> = items.as_array().unwrap().iter().map(|i| i["identity"].as_str().unwrap()).collect();
-    assert_eq!(identities, ["dataset[s02]", "preprocess[s02]", "dataset[s03]", "preprocess[s03]", "decoder[s02]", "decoder[s03]"]);
+    assert_eq!(identities[..6], ["dataset[s02]", "preprocess[s02]", "dataset[s03]", "preprocess[s03]", "decoder[s02]", "decoder[s03]"]);
+    assert_eq!(identities.last(), Some(&"report[smoke]"));
+    // The sparse run reads no EEG: its key is the same whichever dataset the profile runs on.
+    let synthetic: serde_json::Value = serde_json::from_str(&sb.ok(&["plan", "--profile", "smoke", "--json"])).unwrap();
+    let key_of = |plan: &serde_json::Value| plan.as_array().unwrap().iter().find(|i| i["identity"] == "rollout[sparse/seed1]").unwrap()["key"].clone();
+    assert_eq!(key_of(&items), key_of(&synthetic));
     // Moving the directory does not change any key: the files' digests are hashed, not their path.
     let moved = sb.dir.path().join("moved");
     std::fs::rename(&data, &moved).unwrap();
@@ -358,5 +442,5 @@ fn real_dataset_directory_is_checked_named_and_hashed_by_content() {
     std::fs::remove_file(moved.join("s04_robot.set")).unwrap();
     sb.ok(&["reproduce", "--profile", "smoke", "--quiet", "--dataset", moved.to_str().unwrap()]);
     let status = sb.ok(&["status", "--profile", "smoke", "--dataset", moved.to_str().unwrap()]);
-    assert!(status.contains("6/6 instances done"), "{status}");
+    assert!(status.contains("17/17 instances done"), "{status}");
 }

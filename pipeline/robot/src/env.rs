@@ -60,8 +60,14 @@ pub struct EnvConfig {
     pub layout: Layout,
     /// Control steps per episode before truncation (robosuite benchmark: 500).
     pub horizon: usize,
-    /// Sparse reward of the step that reaches success (which ends the episode).
+    /// Sparse reward of a step that ends in success.
     pub success_reward: f32,
+    /// Success ends the episode (the default). When false, as in robosuite, the episode runs
+    /// to the horizon and every step that ends in the success state earns `success_reward`;
+    /// the episode counts as a success if it reached that state at all. A learner with a
+    /// positive per-step shaping term needs this: otherwise ending the episode early by
+    /// succeeding forfeits the shaping it would collect by staying.
+    pub end_on_success: bool,
     /// Reward added per collision onset (negative).
     pub collision_penalty: f32,
     /// The oracle calls a step erroneous when it moves away from the sub-goal by more than this (m).
@@ -89,6 +95,7 @@ impl Default for EnvConfig {
             layout: Layout::default_layout(),
             horizon: 500,
             success_reward: 1.0,
+            end_on_success: true,
             collision_penalty: -0.1,
             oracle_tolerance: 0.005,
             reach_tolerance: 0.02,
@@ -344,20 +351,21 @@ impl Env {
             reward += self.cfg.success_reward;
         }
         self.t += 1;
-        let truncated = !success && self.t >= self.cfg.horizon;
+        let done = success && self.cfg.end_on_success;
+        let truncated = !done && self.t >= self.cfg.horizon;
         if !self.ended {
             self.m.length = self.t;
             self.m.collisions += onsets;
             self.m.sparse_return += reward as f64;
             self.m.travelled += moved;
             self.m.erroneous_steps += erroneous as usize;
-            self.m.success = success;
-            self.ended = success || truncated;
+            self.m.success |= success;
+            self.ended = done || truncated;
         }
         Step {
             obs: self.observation(),
             reward,
-            done: success,
+            done,
             truncated,
             collision_onset,
             collisions: onsets,
