@@ -303,7 +303,7 @@ fn a_failed_run_leaves_a_partial_report_that_names_the_gap() {
     let key = json["manifest"]["key"].as_str().unwrap();
     std::fs::write(sb.store().join("objects").join(key).join("out/bank.parquet"), b"not parquet").unwrap();
     let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../profiles/smoke.toml")).unwrap();
-    let shorter = text.replace("total_steps = 300", "total_steps = 200");
+    let shorter = text.replace("total_steps = 400", "total_steps = 200");
     assert_ne!(text, shorter);
     let profile = sb.dir.path().join("shorter.toml");
     std::fs::write(&profile, shorter).unwrap();

@@ -80,7 +80,7 @@ fn smoke_through_slurm_survives_a_killed_orchestrator() {
     }
     let unique: BTreeSet<&String> = submitted.iter().collect();
     assert_eq!(unique.len(), submitted.len(), "an instance was submitted twice: {submitted:?}");
-    assert_eq!(unique.len(), 9);
+    assert_eq!(unique.len(), 24);
 }
 
 #[test]
@@ -91,7 +91,8 @@ fn dry_run_prints_arrays_with_afterok_dependencies() {
         .unwrap();
     assert!(out.status.success());
     let text = String::from_utf8(out.stdout).unwrap();
-    assert_eq!(text.matches("#!/bin/bash").count(), 3, "{text}");
+    assert_eq!(text.matches("#!/bin/bash").count(), 6, "{text}");
+    assert!(text.contains("#SBATCH --dependency=afterok:<rollout>"), "{text}");
     assert!(text.contains("#SBATCH --array=0-2%4"), "{text}");
     assert!(text.contains("#SBATCH --partition=gpu") && text.contains("#SBATCH --time=1:00:00"), "{text}");
     assert!(text.contains("#SBATCH --dependency=afterok:<dataset>"), "{text}");

@@ -126,27 +126,81 @@ fn render_replay(entries: &[ReplayEntry]) -> String {
 }
 
 /// A side of `diff`: a store directory, or a profile's graph on the `--store`.
-fn side(global: &Global, selection: &Selection, spec: &str) -> Result<(String, InstanceSet)> {
+fn side(global: &Global, selection: &Selection, spec: &str) -> Result<(String, InstanceSet, Store)> {
     let path = Path::new(spec);
     if path.join("objects").is_dir() {
         let store = Store::open(path)?;
-        return Ok((format!("store {spec}"), engine::instances_of_store(&store)?));
+        let set = engine::instances_of_store(&store)?;
+        return Ok((format!("store {spec}"), set, store));
     }
     let selection = Selection { profile: spec.to_string(), dataset: selection.dataset.clone() };
     let s = session(global, &selection)?;
-    Ok((format!("profile {}", s.profile.name), engine::instances_of_graph(&s.pipeline.graph)))
+    Ok((format!("profile {}", s.profile.name), engine::instances_of_graph(&s.pipeline.graph), s.store))
+}
+
+/// The report's Table I (CSV) on one side, if that side's report instance is in its store.
+fn table1_of(set: &InstanceSet, store: &Store) -> Option<Vec<BTreeMap<String, String>>> {
+    let (_, (key, _)) = set.iter().find(|(identity, _)| identity.starts_with("report["))?;
+    let text = std::fs::read_to_string(store.out_dir(key).join("table1.csv")).ok()?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next()?.split(',').collect();
+    Some(lines.map(|line| header.iter().map(|h| h.to_string()).zip(line.split(',').map(str::to_string)).collect()).collect())
+}
+
+/// Table I cells that differ between two reports: `method: column old -> new`.
+#[derive(Serialize)]
+struct CellChange {
+    method: String,
+    column: String,
+    a: Option<String>,
+    b: Option<String>,
+}
+
+fn table1_changes(a: &[BTreeMap<String, String>], b: &[BTreeMap<String, String>]) -> Vec<CellChange> {
+    let by_method = |rows: &[BTreeMap<String, String>]| -> BTreeMap<String, BTreeMap<String, String>> {
+        rows.iter().map(|r| (r.get("method").cloned().unwrap_or_default(), r.clone())).collect()
+    };
+    let (a, b) = (by_method(a), by_method(b));
+    let mut changes = Vec::new();
+    let methods: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
+    for method in methods {
+        let (ra, rb) = (a.get(method), b.get(method));
+        let columns: std::collections::BTreeSet<&String> = ra.into_iter().chain(rb).flat_map(|r| r.keys()).collect();
+        for column in columns.into_iter().filter(|c| c.ends_with("_mean") || c.ends_with("_std") || *c == "runs") {
+            let (va, vb) = (ra.and_then(|r| r.get(column)).cloned(), rb.and_then(|r| r.get(column)).cloned());
+            if va != vb {
+                changes.push(CellChange { method: method.clone(), column: column.clone(), a: va, b: vb });
+            }
+        }
+    }
+    changes
 }
 
 pub fn diff(global: &Global, selection: &Selection, a: &str, b: &str, json: bool) -> Result<u8> {
-    let (label_a, set_a) = side(global, selection, a)?;
-    let (label_b, set_b) = side(global, selection, b)?;
+    let (label_a, set_a, store_a) = side(global, selection, a)?;
+    let (label_b, set_b, store_b) = side(global, selection, b)?;
     let entries = engine::diff(&set_a, &set_b);
+    let cells = match (table1_of(&set_a, &store_a), table1_of(&set_b, &store_b)) {
+        (Some(ta), Some(tb)) => Some(table1_changes(&ta, &tb)),
+        _ => None,
+    };
     if json {
-        let value = serde_json::json!({ "a": label_a, "b": label_b, "differences": entries });
+        let value = serde_json::json!({ "a": label_a, "b": label_b, "differences": entries, "table1": cells });
         println!("{}", serde_json::to_string_pretty(&value)?);
         return Ok(exit::OK);
     }
     print!("{}", render_diff(&label_a, set_a.len(), &label_b, set_b.len(), &entries));
+    match cells {
+        None => println!("Table I: not compared (a side has no finished report)"),
+        Some(cells) if cells.is_empty() => println!("Table I: every cell equal"),
+        Some(cells) => {
+            println!("Table I: {} cells differ", cells.len());
+            for c in cells {
+                let show = |v: &Option<String>| v.clone().unwrap_or_else(|| "-".into());
+                println!("  {}: {} {} -> {}", c.method, c.column, show(&c.a), show(&c.b));
+            }
+        }
+    }
     Ok(exit::OK)
 }
 
