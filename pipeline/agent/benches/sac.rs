@@ -65,7 +65,9 @@ fn update(c: &mut Criterion) {
     for (obs, act) in [(3, 1), (56, 7)] {
         let (mut sac, mut rng) = filled_agent(obs, act);
         let s = uniform(&mut rng, obs);
-        g.bench_function(format!("h256x256_obs{obs}_act{act}"), |b| b.iter(|| sac.explore(&s)));
+        g.bench_function(format!("h256x256_obs{obs}_act{act}"), |b| {
+            b.iter(|| sac.explore(&s))
+        });
     }
     g.finish();
 }

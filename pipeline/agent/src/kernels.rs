@@ -387,7 +387,11 @@ pub(crate) mod avx512 {
                 let panel = &mut pb[p * NR * kc..(p + 1) * NR * kc];
                 for (kk, row) in panel.chunks_exact_mut(NR).enumerate() {
                     for (j, v) in row.iter_mut().enumerate() {
-                        *v = if j < nr { b.data[(k0 + kk) * b.rs + (j0 + j) * b.cs] } else { 0.0 };
+                        *v = if j < nr {
+                            b.data[(k0 + kk) * b.rs + (j0 + j) * b.cs]
+                        } else {
+                            0.0
+                        };
                     }
                 }
             }
@@ -396,7 +400,11 @@ pub(crate) mod avx512 {
 
     /// Lane masks of the two 16-wide halves of a 32-column tile with `nr` valid columns.
     fn masks(nr: usize) -> (__mmask16, __mmask16) {
-        let m0 = if nr >= 16 { 0xffff } else { (1u32 << nr) as u16 - 1 };
+        let m0 = if nr >= 16 {
+            0xffff
+        } else {
+            (1u32 << nr) as u16 - 1
+        };
         let m1 = if nr >= 32 {
             0xffff
         } else if nr > 16 {
@@ -461,7 +469,8 @@ pub(crate) mod avx512 {
         // overflow checks and `ptr::add`'s debug checks, and a check per multiply-add in
         // here makes LLVM spill the accumulators (3x slower). The caller guarantees every
         // address below is inside its operand.
-        let rows: [*const f32; R] = std::array::from_fn(|i| ap.wrapping_add(i.wrapping_mul(stride)));
+        let rows: [*const f32; R] =
+            std::array::from_fn(|i| ap.wrapping_add(i.wrapping_mul(stride)));
         let (mut bp, mut col) = (pb, ap);
         unsafe {
             for kk in 0..t.kc {
@@ -471,7 +480,11 @@ pub(crate) mod avx512 {
                 let b0 = _mm512_maskz_loadu_ps(0xffff, bp);
                 let b1 = _mm512_maskz_loadu_ps(0xffff, bp.wrapping_add(16));
                 for i in 0..R {
-                    let a = if ROW_MAJOR { rows[i].wrapping_add(kk) } else { col.wrapping_add(i) };
+                    let a = if ROW_MAJOR {
+                        rows[i].wrapping_add(kk)
+                    } else {
+                        col.wrapping_add(i)
+                    };
                     // through an intrinsic, not `*a`: a deref in this crate gets the dev
                     // profile's null-pointer check, a compare and branch per element
                     let av = _mm512_broadcastss_ps(_mm_load_ss(a));

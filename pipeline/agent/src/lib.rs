@@ -9,7 +9,7 @@
 //!   the CPU has one (the `gemm` crate otherwise), with the bias + ReLU and the ReLU mask
 //!   applied while the tile is in registers.
 //! - [`pendulum`]: gymnasium's Pendulum-v1 and the training loop of the learning check.
-//! - [`bench`]: training throughput on Pendulum and on the robot's lift-place task.
+//! - [`bench`](mod@bench): training throughput on Pendulum and on the robot's lift-place task.
 //! - [`rollout`]: one SAC run in the robot environment with the RLIHF reward drawn from a
 //!   decoder's feedback bank ([`feedback`]), logged to MCAP ([`log`]).
 //!
