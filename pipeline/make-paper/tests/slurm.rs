@@ -45,6 +45,8 @@ fn contents(store: &Path) -> BTreeMap<String, Vec<(String, String)>> {
 fn reproduce(store: &Path, extra: &[&str]) -> Command {
     let mut cmd = Command::new(BIN);
     cmd.args(["reproduce", "--profile", "smoke", "--quiet", "--store"]).arg(store).args(extra);
+    // The report goes beside the store, not into the source tree.
+    cmd.arg("--reports").arg(store.with_extension("reports"));
     cmd
 }
 

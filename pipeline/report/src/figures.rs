@@ -65,11 +65,18 @@ fn band(name: String, color: RGBColor, runs: &[&RunView]) -> Band {
             at.entry(t as u64).or_default().push(y);
         }
     }
-    let points = at
-        .into_iter()
-        .filter_map(|(t, ys)| mean_ci(&ys, 0.95).map(|(m, ci)| (t as f64, m, ci)))
-        .collect();
+    let points = at.into_iter().filter_map(|(t, ys)| clipped_point(t as f64, &ys)).collect();
     Band { name, color, runs: runs.len(), points }
+}
+
+/// Mean and 95 % t-interval, the interval clipped to the range the runs span: with two seeds
+/// t(0.975, 1) = 12.7 puts the interval far outside anything observed, and it would set the
+/// axis instead of the curves.
+fn clipped_point(t: f64, ys: &[f64]) -> Option<CurvePoint> {
+    let lo_seen = ys.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi_seen = ys.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let (m, ci) = mean_ci(ys, 0.95)?;
+    Some((t, m, ci.map(|(lo, hi)| (lo.max(lo_seen), hi.min(hi_seen)))))
 }
 
 fn color_of(key: CondKey, alphas: &[CondKey]) -> RGBColor {
@@ -111,7 +118,7 @@ impl Figures {
     pub fn write_all(&self, out: &Path) -> Result<Vec<String>, ReportError> {
         register_font();
         let mut files = Vec::new();
-        let title2 = "Fig. 2: evaluation return per condition (mean, 95 % t-interval across runs)".to_string();
+        let title2 = "Fig. 2: evaluation return per condition (mean, 95 % t-interval across runs, clipped to their range)".to_string();
         files.extend(render(&Curves { title: title2, bands: &self.fig2 }, out, "fig2_learning_curves", (960, 600))?);
         let (cols, rows) = grid(self.fig3.len());
         let size = (cols as u32 * 330, rows as u32 * 270 + 50);
@@ -321,7 +328,7 @@ impl Draw for Fig3<'_> {
     {
         root.fill(&WHITE)?;
         let title = format!(
-            "Fig. 3: sparse RL vs RLIHF α = {} per subject (mean, 95 % t-interval across seeds)",
+            "Fig. 3: sparse RL vs RLIHF α = {} per subject (mean, 95 % t-interval across seeds, clipped to their range)",
             fmt_alpha(self.alpha)
         );
         let body = root.titled(&title, (FAMILY, 18))?;

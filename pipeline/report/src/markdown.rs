@@ -147,7 +147,7 @@ fn figures_section(o: &crate::ReportOptions) -> String {
         "## Learning curves\n\n\
          ![Fig. 2](fig2_learning_curves.svg)\n\n\
          Fig. 2: mean evaluation env return (deterministic policy) against training timesteps, per condition; \
-         the band is a 95 % t-interval across runs (mean ± t(0.975, n − 1) · SD / √n at each evaluation timestep).\n\n\
+         the band is a 95 % t-interval across runs (mean ± t(0.975, n − 1) · SD / √n at each evaluation timestep), clipped to the range the runs span (with 2 seeds the t-interval is ±12.7 SD / √2).\n\n\
          ![Fig. 3](fig3_subjects.svg)\n\n\
          Fig. 3: one panel per subject: sparse RL (mean over all sparse seeds; sparse runs read no decoder, so the same \
          runs serve every subject) against RLIHF α = {} (that subject's seeds), bands as in Fig. 2.\n\n",
