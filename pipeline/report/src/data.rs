@@ -26,9 +26,9 @@ impl CondKey {
 
     /// The key of a run.
     pub fn of(run: &RunInfo) -> CondKey {
-        match run.condition {
+        match run.run.condition {
             Condition::Sparse => CondKey::Sparse,
-            Condition::Rlihf => CondKey::alpha(run.alpha),
+            Condition::Rlihf => CondKey::alpha(run.run.alpha),
         }
     }
 
@@ -131,7 +131,7 @@ pub fn by_condition(runs: &[RunView]) -> BTreeMap<CondKey, Vec<&RunView>> {
         out.entry(r.key).or_default().push(r);
     }
     for group in out.values_mut() {
-        group.sort_by(|a, b| (&a.info.subject, a.info.seed).cmp(&(&b.info.subject, b.info.seed)));
+        group.sort_by(|a, b| (&a.info.run.subject, a.info.run.seed).cmp(&(&b.info.run.subject, b.info.run.seed)));
     }
     out
 }

@@ -133,7 +133,7 @@ fn panels(groups: &BTreeMap<CondKey, Vec<&RunView>>, decoders: &[DecoderSummary]
     let sparse: Vec<&RunView> = groups.get(&CondKey::Sparse).cloned().unwrap_or_default();
     let mut by_subject: BTreeMap<String, Vec<&RunView>> = BTreeMap::new();
     for r in groups.get(&key).into_iter().flatten() {
-        by_subject.entry(r.info.subject.clone().unwrap_or_else(|| "?".into())).or_default().push(r);
+        by_subject.entry(r.info.run.subject.clone().unwrap_or_else(|| "?".into())).or_default().push(r);
     }
     by_subject
         .into_iter()

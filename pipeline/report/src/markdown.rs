@@ -318,7 +318,7 @@ fn missing_line(label: &str, table: &Table1, fig3: CondKey, runs: &[RunView]) ->
     if key == CondKey::Sparse {
         extra.push_str("; the sparse curve of Fig. 2 and of every Fig. 3 panel, and the paired tests, lack this seed");
     } else if let (true, Some(s)) = (key == fig3, &parts.subject) {
-        if runs.iter().any(|r| r.key == key && r.info.subject.as_ref() == Some(s)) {
+        if runs.iter().any(|r| r.key == key && r.info.run.subject.as_ref() == Some(s)) {
             extra.push_str(&format!("; Fig. 3 panel {s} and the paired tests lack this seed"));
         } else {
             extra.push_str(&format!("; Fig. 3 has no panel for {s} and the paired tests leave {s} out"));

@@ -15,7 +15,7 @@ use polars::prelude::{Column, DataFrame, IntoColumn, NamedFrom, Series};
 use serde::{Deserialize, Serialize};
 
 use crate::ReportError;
-use crate::log::{Condition, EpisodeMessage, EvalMessage, RunLog, StepSummary, read_log};
+use crate::log::{Condition, EpisodeMessage, EvalMessage, RunLog, RunMessage, StepSummary, read_log};
 use crate::parquet_io::{read_table, write_table};
 use crate::schema::Table;
 
@@ -23,45 +23,18 @@ use crate::schema::Table;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RunInfo {
-    pub condition: Condition,
-    pub alpha: f64,
-    pub subject: Option<String>,
-    pub seed: u64,
-    pub task: String,
-    pub total_steps: u64,
-    pub eval_every: u64,
-    pub eval_episodes: u64,
-    pub horizon: u64,
-    pub feedback_interval: u64,
-    pub feedback_delay: u64,
+    pub run: RunMessage,
     pub steps: StepSummary,
 }
 
 impl RunInfo {
     /// The instance label make-paper uses: `sparse/seed1`, `a0.3/s02/seed1`.
     pub fn label(&self) -> String {
-        match (self.condition, &self.subject) {
-            (Condition::Rlihf, Some(s)) => format!("a{}/{s}/seed{}", self.alpha, self.seed),
-            (Condition::Rlihf, None) => format!("a{}/seed{}", self.alpha, self.seed),
-            (Condition::Sparse, _) => format!("sparse/seed{}", self.seed),
-        }
-    }
-
-    fn from_log(log: &RunLog) -> RunInfo {
-        let r = &log.run;
-        RunInfo {
-            condition: r.condition,
-            alpha: r.alpha,
-            subject: r.subject.clone(),
-            seed: r.seed,
-            task: r.task.clone(),
-            total_steps: r.total_steps,
-            eval_every: r.eval_every,
-            eval_episodes: r.eval_episodes,
-            horizon: r.horizon,
-            feedback_interval: r.feedback_interval,
-            feedback_delay: r.feedback_delay,
-            steps: log.steps.clone(),
+        let r = &self.run;
+        match (r.condition, &r.subject) {
+            (Condition::Rlihf, Some(s)) => format!("a{}/{s}/seed{}", r.alpha, r.seed),
+            (Condition::Rlihf, None) => format!("a{}/seed{}", r.alpha, r.seed),
+            (Condition::Sparse, _) => format!("sparse/seed{}", r.seed),
         }
     }
 }
@@ -81,12 +54,12 @@ pub const RUN_FILE: &str = "run.json";
 /// Reads a rollout log and builds its metrics tables.
 pub fn from_mcap(path: &Path) -> Result<RunMetrics, ReportError> {
     let log = read_log(path)?;
-    let run = RunInfo::from_log(&log);
+    let run = RunInfo { run: log.run.clone(), steps: log.steps.clone() };
     let p = |e| ReportError::polars(path, e);
     Ok(RunMetrics {
-        episodes: episodes_frame(&run, &log.episodes).map_err(p)?,
-        curve: curve_frame(&run, &curve_rows(&log)).map_err(p)?,
-        final_eval: final_frame(&run, final_evaluation(&log)).map_err(p)?,
+        episodes: episodes_frame(&run.run, &log.episodes).map_err(p)?,
+        curve: curve_frame(&run.run, &curve_rows(&log)).map_err(p)?,
+        final_eval: final_frame(&run.run, final_evaluation(&log)).map_err(p)?,
         run,
     })
 }
@@ -119,7 +92,7 @@ pub fn read(dir: &Path) -> Result<RunMetrics, ReportError> {
 }
 
 /// The identity columns every table starts with, repeated `n` times.
-fn run_columns(run: &RunInfo, n: usize) -> Vec<Column> {
+fn run_columns(run: &RunMessage, n: usize) -> Vec<Column> {
     let subject: Vec<Option<&str>> = vec![run.subject.as_deref(); n];
     vec![
         Series::new("condition".into(), vec![run.condition.as_str(); n]).into_column(),
@@ -129,7 +102,7 @@ fn run_columns(run: &RunInfo, n: usize) -> Vec<Column> {
     ]
 }
 
-fn frame(run: &RunInfo, n: usize, rest: Vec<Column>) -> polars::error::PolarsResult<DataFrame> {
+fn frame(run: &RunMessage, n: usize, rest: Vec<Column>) -> polars::error::PolarsResult<DataFrame> {
     let mut columns = run_columns(run, n);
     columns.extend(rest);
     DataFrame::new(n, columns)
@@ -142,7 +115,7 @@ where
     Series::new(name.into(), values).into_column()
 }
 
-fn episodes_frame(run: &RunInfo, eps: &[EpisodeMessage]) -> polars::error::PolarsResult<DataFrame> {
+fn episodes_frame(run: &RunMessage, eps: &[EpisodeMessage]) -> polars::error::PolarsResult<DataFrame> {
     let rest = vec![
         col("episode", eps.iter().map(|e| e.episode).collect::<Vec<u32>>()),
         col("timestep", eps.iter().map(|e| e.timestep).collect::<Vec<u64>>()),
@@ -225,7 +198,7 @@ fn curve_row(e: &EvalMessage, window: &[&EpisodeMessage]) -> CurveRow {
     }
 }
 
-fn curve_frame(run: &RunInfo, rows: &[CurveRow]) -> polars::error::PolarsResult<DataFrame> {
+fn curve_frame(run: &RunMessage, rows: &[CurveRow]) -> polars::error::PolarsResult<DataFrame> {
     let rest = vec![
         col("timestep", rows.iter().map(|r| r.timestep).collect::<Vec<u64>>()),
         col("final", rows.iter().map(|r| r.is_final).collect::<Vec<bool>>()),
@@ -246,7 +219,7 @@ fn final_evaluation(log: &RunLog) -> &EvalMessage {
     log.evaluations.iter().find(|e| e.is_final).unwrap_or(&log.evaluations[log.evaluations.len() - 1])
 }
 
-fn final_frame(run: &RunInfo, e: &EvalMessage) -> polars::error::PolarsResult<DataFrame> {
+fn final_frame(run: &RunMessage, e: &EvalMessage) -> polars::error::PolarsResult<DataFrame> {
     let eps = &e.episodes;
     let rest = vec![
         col("timestep", vec![e.timestep; eps.len()]),

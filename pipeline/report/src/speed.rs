@@ -38,12 +38,12 @@ pub struct LearningSpeed {
 fn run_speed(r: &RunView, threshold: f64) -> RunSpeed {
     let t: Vec<f64> = r.curve.iter().map(|p| p.0).collect();
     let y: Vec<f64> = r.curve.iter().map(|p| p.1).collect();
-    let total = (r.info.total_steps as f64).max(t.last().copied().unwrap_or(0.0)).max(1.0);
+    let total = (r.info.run.total_steps as f64).max(t.last().copied().unwrap_or(0.0)).max(1.0);
     RunSpeed {
         key: r.key,
         label: r.label(),
-        subject: r.info.subject.clone(),
-        seed: r.info.seed,
+        subject: r.info.run.subject.clone(),
+        seed: r.info.run.seed,
         first_reach: r.curve.iter().find(|p| p.1 >= threshold).map(|p| p.0 as u64),
         auc_normalised: trapezoid(&t, &y) / total,
         final_return: y.last().copied().unwrap_or(f64::NAN),
