@@ -33,6 +33,10 @@ pub enum AgentError {
     /// The rollout's MCAP log could not be written.
     #[error("rollout log {}: {reason}", path.display())]
     Log { path: PathBuf, reason: String },
+    /// The run was stopped on request after the checkpoint of this step (see
+    /// [`crate::rollout::RunEvent`]); running it again with the same directory continues it.
+    #[error("stopped after the checkpoint at step {timestep}")]
+    Interrupted { timestep: u64 },
     /// An environment name that [`crate::bench_training`] does not know.
     #[error("unknown environment {0:?}: expected \"pendulum\" or \"lift-place\"")]
     UnknownEnv(String),

@@ -8,6 +8,7 @@
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
 
 use crate::AgentError;
 
@@ -63,6 +64,27 @@ impl ClassPool {
         pool
     }
 
+    fn state(&self) -> PoolState {
+        PoolState { order: self.order.clone(), next: self.next, rng: RngState::of(&self.rng) }
+    }
+
+    fn restore(&mut self, state: &PoolState) -> Result<(), String> {
+        let n = self.values.len();
+        let mut seen = vec![false; n];
+        for &i in &state.order {
+            if i >= n || std::mem::replace(&mut seen[i], true) {
+                return Err(format!("the draw order is not a permutation of the class's {n} epochs"));
+            }
+        }
+        if state.order.len() != n || state.next > n {
+            return Err(format!("draw order of {} (position {}) for a class of {n} epochs", state.order.len(), state.next));
+        }
+        self.order.clone_from(&state.order);
+        self.next = state.next;
+        self.rng = state.rng.generator()?;
+        Ok(())
+    }
+
     fn draw(&mut self) -> f32 {
         if self.next == self.order.len() {
             self.order.shuffle(&mut self.rng);
@@ -86,6 +108,69 @@ impl FeedbackSampler {
     /// `p_t` for a step the oracle called erroneous (`true`) or correct.
     pub fn draw(&mut self, erroneous: bool) -> f32 {
         self.pools[erroneous as usize].draw()
+    }
+
+    /// Where the draws stand, for a rollout checkpoint.
+    pub fn state(&self) -> SamplerState {
+        SamplerState { correct: self.pools[0].state(), error: self.pools[1].state() }
+    }
+
+    /// Continues from `state` (taken from a sampler over the same bank): the next draws are
+    /// those the saved sampler would have made. A state that does not fit the bank is refused.
+    pub fn restore(&mut self, state: &SamplerState) -> Result<(), String> {
+        self.pools[0].restore(&state.correct).map_err(|e| format!("correct class: {e}"))?;
+        self.pools[1].restore(&state.error).map_err(|e| format!("error class: {e}"))
+    }
+}
+
+/// A [`FeedbackSampler`]'s position, serialisable.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SamplerState {
+    correct: PoolState,
+    error: PoolState,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PoolState {
+    order: Vec<usize>,
+    next: usize,
+    rng: RngState,
+}
+
+/// A ChaCha8 generator's exact position: key (hex), stream, word position (a u128, decimal).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RngState {
+    seed: String,
+    stream: u64,
+    word_pos: String,
+}
+
+impl RngState {
+    pub fn of(rng: &ChaCha8Rng) -> RngState {
+        RngState {
+            seed: rng.get_seed().iter().map(|b| format!("{b:02x}")).collect(),
+            stream: rng.get_stream(),
+            word_pos: rng.get_word_pos().to_string(),
+        }
+    }
+
+    pub fn generator(&self) -> Result<ChaCha8Rng, String> {
+        let bad = || format!("bad generator state (seed {:?}, word position {:?})", self.seed, self.word_pos);
+        if self.seed.len() != 64 || !self.seed.is_ascii() {
+            return Err(bad());
+        }
+        let mut seed = [0u8; 32];
+        for (i, b) in seed.iter_mut().enumerate() {
+            *b = u8::from_str_radix(&self.seed[2 * i..2 * i + 2], 16).map_err(|_| bad())?;
+        }
+        let word_pos: u128 = self.word_pos.parse().map_err(|_| bad())?;
+        let mut rng = ChaCha8Rng::from_seed(seed);
+        rng.set_stream(self.stream);
+        rng.set_word_pos(word_pos);
+        Ok(rng)
     }
 }
 
@@ -124,6 +209,22 @@ mod tests {
         };
         assert_eq!(draws(1), draws(1));
         assert!((0..20).any(|seed| draws(seed) != draws(1)));
+    }
+
+    #[test]
+    fn a_restored_sampler_continues_the_saved_draws() {
+        let mut a = FeedbackSampler::new(&bank(), 3).unwrap();
+        for i in 0..7 {
+            a.draw(i % 2 == 0);
+        }
+        let state: SamplerState = serde_json::from_str(&serde_json::to_string(&a.state()).unwrap()).unwrap();
+        let mut b = FeedbackSampler::new(&bank(), 3).unwrap();
+        b.restore(&state).unwrap();
+        let next = |s: &mut FeedbackSampler| (0..20).map(|i| s.draw(i % 3 != 0)).collect::<Vec<_>>();
+        assert_eq!(next(&mut a), next(&mut b));
+        let mut bad = state.clone();
+        bad.error.order[0] = bad.error.order[1];
+        assert!(b.restore(&bad).unwrap_err().contains("not a permutation"));
     }
 
     #[test]

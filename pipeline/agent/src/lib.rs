@@ -11,7 +11,8 @@
 //! - [`pendulum`]: gymnasium's Pendulum-v1 and the training loop of the learning check.
 //! - [`bench`](mod@bench): training throughput on Pendulum and on the robot's lift-place task.
 //! - [`rollout`]: one SAC run in the robot environment with the RLIHF reward drawn from a
-//!   decoder's feedback bank ([`feedback`]), logged to MCAP ([`log`]).
+//!   decoder's feedback bank ([`feedback`]), logged to MCAP ([`log`]), checkpointed so a
+//!   killed run continues ([`resume`]).
 //!
 //! # Why by hand
 //!
@@ -35,6 +36,7 @@ mod params;
 pub mod pendulum;
 pub mod policy;
 mod replay;
+pub mod resume;
 pub mod rollout;
 pub mod sac;
 

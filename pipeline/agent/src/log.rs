@@ -128,6 +128,12 @@ pub struct RolloutLog {
 
 impl RolloutLog {
     pub fn create(path: &Path, control_dt: f64) -> Result<RolloutLog, AgentError> {
+        Self::continuing(path, control_dt, 0)
+    }
+
+    /// A log whose first message gets sequence number `sequence + 1`: the next segment of a
+    /// run that is checkpointed (see [`crate::rollout`]).
+    pub fn continuing(path: &Path, control_dt: f64, sequence: u32) -> Result<RolloutLog, AgentError> {
         let file = File::create(path).map_err(|source| AgentError::Io { path: path.to_path_buf(), source })?;
         let mut w = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
@@ -146,7 +152,7 @@ impl RolloutLog {
             scene: add("foxglove.SceneUpdate", foxglove::SCENE_UPDATE_SCHEMA, EVAL_SCENE_TOPIC)?,
         };
         let dt_ns = (control_dt * 1e9).round() as u64;
-        Ok(RolloutLog { path: path.to_path_buf(), w, ch, seq: 0, dt_ns })
+        Ok(RolloutLog { path: path.to_path_buf(), w, ch, seq: sequence, dt_ns })
     }
 
     /// Log time of a training timestep.
@@ -189,12 +195,43 @@ impl RolloutLog {
         self.write(self.ch.scene, t_ns, scene)
     }
 
+    /// Copies every message of a finished log of this kind (a segment) to the end of this
+    /// one, unchanged: same channel, sequence number, times and bytes.
+    pub fn append(&mut self, segment: &Path) -> Result<(), AgentError> {
+        let bytes = std::fs::read(segment).map_err(|source| AgentError::Io { path: segment.to_path_buf(), source })?;
+        let stream = mcap::MessageStream::new(&bytes).map_err(|e| log_err(segment, e))?;
+        for message in stream {
+            let message = message.map_err(|e| log_err(segment, e))?;
+            let channel_id = self.channel_of(&message.channel.topic).ok_or_else(|| log_err(segment, format!("unknown topic {}", message.channel.topic)))?;
+            let header = mcap::records::MessageHeader { channel_id, sequence: message.sequence, log_time: message.log_time, publish_time: message.publish_time };
+            self.w.write_to_known_channel(&header, &message.data).map_err(|e| log_err(&self.path, e))?;
+            self.seq = message.sequence;
+        }
+        Ok(())
+    }
+
+    fn channel_of(&self, topic: &str) -> Option<u16> {
+        let ch = &self.ch;
+        [(RUN_TOPIC, ch.run), (STEP_TOPIC, ch.step), (EPISODE_TOPIC, ch.episode), (EVAL_TOPIC, ch.eval), (EVAL_TF_TOPIC, ch.tf), (EVAL_SCENE_TOPIC, ch.scene)]
+            .into_iter()
+            .find(|(t, _)| *t == topic)
+            .map(|(_, id)| id)
+    }
+
+    /// Sequence number of the last message written (messages are numbered from 1).
+    pub fn sequence(&self) -> u32 {
+        self.seq
+    }
+
     pub fn messages(&self) -> u64 {
         self.seq as u64
     }
 
+    /// Writes the summary and index and flushes the file to disk.
     pub fn finish(mut self) -> Result<(), AgentError> {
-        self.w.finish().map(drop).map_err(|e| log_err(&self.path, e))
+        self.w.finish().map_err(|e| log_err(&self.path, e))?;
+        let file = self.w.into_inner().into_inner().map_err(|e| log_err(&self.path, e.error()))?;
+        file.sync_all().map_err(|source| AgentError::Io { path: self.path.clone(), source })
     }
 }
 

@@ -6,6 +6,7 @@
 //! feedback draws have their own seeded generators.
 
 use std::collections::VecDeque;
+use std::ops::ControlFlow;
 use std::path::Path;
 
 use robot::env::{Env, EnvConfig, Task};
@@ -15,6 +16,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::feedback::{FeedbackBank, FeedbackSampler, shaping};
 use crate::log::{EpisodeMsg, EpisodeScore, EvalMsg, RolloutLog, RunMsg, StepMsg};
+use crate::resume::{Checkpointer, Position, Restored};
+pub use crate::resume::Resume;
 use crate::{AgentError, Sac, SacConfig};
 
 /// Evaluation starts are drawn from this base seed, the same for every run.
@@ -156,43 +159,92 @@ struct Pending {
     terminal: bool,
 }
 
-/// Trains one run and writes its log to `out` (an MCAP file).
+/// What a run reports while it trains. The callback's answer matters only after
+/// [`RunEvent::Checkpointed`]: `Break` stops the run there with [`AgentError::Interrupted`],
+/// as a crash would (tests use it; a pipeline always continues).
+#[derive(Debug, Clone, PartialEq)]
+pub enum RunEvent {
+    Progress { timestep: u64, total: u64 },
+    /// Continuing from a checkpoint taken after this step.
+    Resumed { timestep: u64 },
+    /// A checkpoint was saved after this step.
+    Checkpointed { timestep: u64 },
+    /// A checkpoint was there but could not be used; the run starts over.
+    Discarded { reason: String },
+}
+
+type Feedback = Option<(f64, FeedbackSampler)>;
+
+/// Trains one run and writes its log to `out` (an MCAP file). With `resume`, it checkpoints
+/// into `resume.dir` (see [`crate::resume`]) and, if a checkpoint is there, continues from
+/// it; the log is then byte-identical to that of a run without checkpoints.
 pub fn run(
     cfg: &RolloutConfig,
     id: &RunIdentity,
     bank: Option<&FeedbackBank>,
     out: &Path,
-    progress: &mut dyn FnMut(u64, u64),
+    resume: Option<&Resume>,
+    events: &mut dyn FnMut(RunEvent) -> ControlFlow<()>,
 ) -> Result<RolloutSummary, AgentError> {
     cfg.validate()?;
-    let mut feedback = match (id.condition, bank) {
-        (Condition::Sparse, _) => None,
-        (Condition::Rlihf { alpha }, Some(bank)) => Some((alpha, FeedbackSampler::new(bank, id.seed)?)),
-        (Condition::Rlihf { .. }, None) => return Err(AgentError::Config("an RLIHF run needs a feedback bank".into())),
-    };
     let env_cfg = EnvConfig { task: cfg.task, horizon: cfg.horizon, end_on_success: cfg.end_on_success, reach_tolerance: cfg.reach_tolerance, ..EnvConfig::default() };
     let mut env = Env::new(env_cfg.clone()).map_err(AgentError::from)?;
     let mut eval_env = Env::new(env_cfg.clone()).map_err(AgentError::from)?;
-    let mut sac = Sac::new(env.obs_dim(), cfg.controller.action_dim(), cfg.sac.clone(), id.seed)?;
-    let mut log = RolloutLog::create(out, env_cfg.control_dt)?;
-    log.run(&run_message(cfg, id))?;
+    let fresh = || -> Result<(Sac, Feedback), AgentError> {
+        let feedback = match (id.condition, bank) {
+            (Condition::Sparse, _) => None,
+            (Condition::Rlihf { alpha }, Some(bank)) => Some((alpha, FeedbackSampler::new(bank, id.seed)?)),
+            (Condition::Rlihf { .. }, None) => return Err(AgentError::Config("an RLIHF run needs a feedback bank".into())),
+        };
+        Ok((Sac::new(env.obs_dim(), cfg.controller.action_dim(), cfg.sac.clone(), id.seed)?, feedback))
+    };
+    let (mut sac, mut feedback) = fresh()?;
+    let run_msg = run_message(cfg, id);
+    let mut checkpoints = match resume {
+        Some(r) => Some(Checkpointer::open(r, run_key(&run_msg, cfg)?)?),
+        None => None,
+    };
+    let mut at = Position::default();
+    if let Some(c) = &checkpoints {
+        let restored = c.load().and_then(|r| r.map(|r| restore(r, &mut feedback, (env.obs_dim(), cfg.controller.action_dim()))).transpose());
+        match restored {
+            Ok(Some((position, agent))) => {
+                let _ = events(RunEvent::Resumed { timestep: position.timestep });
+                (sac, at) = (agent, position);
+            }
+            Ok(None) => {}
+            Err(reason) => {
+                let _ = events(RunEvent::Discarded { reason });
+                c.discard()?;
+                (sac, feedback) = fresh()?;
+            }
+        }
+    }
+    let dt = env_cfg.control_dt;
+    let mut log = match &checkpoints {
+        Some(c) => RolloutLog::continuing(&c.segment(at.segments), dt, at.sequence)?,
+        None => RolloutLog::create(out, dt)?,
+    };
 
     let total = cfg.total_steps as u64;
-    let mut evaluations = Vec::new();
+    let mut evaluations = std::mem::take(&mut at.evaluations);
     let mut evaluate = |sac: &Sac, log: &mut RolloutLog, t: u64, is_final: bool| -> Result<EvalMsg, AgentError> {
         let n = if is_final { cfg.final_episodes } else { cfg.eval_episodes };
         let msg = evaluation(sac, cfg.controller, &mut eval_env, log, cfg.render_stride, t, is_final, n)?;
         log.eval(&msg)?;
         Ok(msg)
     };
-    evaluations.push((0, evaluate(&sac, &mut log, 0, total == 0)?.mean_env_return));
+    if at.timestep == 0 {
+        log.run(&run_msg)?;
+        evaluations.push((0, evaluate(&sac, &mut log, 0, false)?.mean_env_return));
+    }
 
-    let mut episode = 0u64;
-    let mut obs = env.reset(episode_seed(id.seed, 0));
+    let mut episode = at.episode;
+    let mut obs = env.reset(episode_seed(id.seed, episode as usize));
     let mut pending: VecDeque<Pending> = VecDeque::new();
     let (mut env_return, mut total_return) = (0.0f64, 0.0f64);
     let mut final_eval = None;
-    for t in 1..=total {
+    for t in at.timestep + 1..=total {
         let agent_action = sac.explore(&obs);
         let action = cfg.controller.env_action(&agent_action);
         let step = env.step(&action);
@@ -242,7 +294,18 @@ pub fn run(
             evaluations.push((t, evaluate(&sac, &mut log, t, false)?.mean_env_return));
         }
         if t % 256 == 0 || t == total {
-            progress(t, total);
+            let _ = events(RunEvent::Progress { timestep: t, total });
+        }
+        if let Some(c) = checkpoints.as_mut().filter(|c| ended && t < total && c.due()) {
+            let done = at.segments;
+            let position = Position { timestep: t, episode, evaluations: evaluations.clone(), sequence: log.sequence(), segments: done + 1 };
+            let next = RolloutLog::continuing(&c.segment(done + 1), dt, log.sequence())?;
+            std::mem::replace(&mut log, next).finish()?;
+            c.save(position, feedback.as_ref().map(|(_, s)| s.state()), &sac)?;
+            at.segments = done + 1;
+            if events(RunEvent::Checkpointed { timestep: t }).is_break() {
+                return Err(AgentError::Interrupted { timestep: t });
+            }
         }
     }
     let final_eval = final_eval.expect("the loop ends with the final evaluation");
@@ -256,7 +319,32 @@ pub fn run(
         messages: log.messages(),
     };
     log.finish()?;
+    if let Some(c) = &checkpoints {
+        let mut whole = RolloutLog::create(out, dt)?;
+        for k in 0..=at.segments {
+            whole.append(&c.segment(k))?;
+        }
+        whole.finish()?;
+    }
     Ok(summary)
+}
+
+/// The run's identity and configuration as one string: a checkpoint belongs to exactly this.
+fn run_key(run: &RunMsg, cfg: &RolloutConfig) -> Result<String, AgentError> {
+    serde_json::to_string(&(run, cfg)).map_err(|e| AgentError::Config(format!("rollout configuration: {e}")))
+}
+
+/// The agent and sampler of a checkpoint, checked against this run.
+fn restore(r: Restored, feedback: &mut Feedback, dims: (usize, usize)) -> Result<(Position, Sac), String> {
+    if r.agent.dims() != dims {
+        return Err(format!("the saved agent has dimensions {:?}, this run {dims:?}", r.agent.dims()));
+    }
+    match (feedback, &r.sampler) {
+        (Some((_, sampler)), Some(state)) => sampler.restore(state)?,
+        (None, None) => {}
+        _ => return Err("the saved feedback state does not match the condition".into()),
+    }
+    Ok((r.position, r.agent))
 }
 
 fn run_message(cfg: &RolloutConfig, id: &RunIdentity) -> RunMsg {

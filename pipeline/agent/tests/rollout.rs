@@ -2,11 +2,13 @@
 //! byte-identical for the same run, and the RLIHF reward is what the formula says.
 
 use std::collections::BTreeMap;
+use std::ops::ControlFlow;
 use std::path::Path;
+use std::time::Duration;
 
 use agent::feedback::FeedbackBank;
 use agent::log::{EVAL_TOPIC, RUN_TOPIC, SCHEMAS, STEP_TOPIC};
-use agent::rollout::{Condition, Controller, RolloutConfig, RunIdentity, run};
+use agent::rollout::{Condition, Controller, Resume, RolloutConfig, RunEvent, RunIdentity, run};
 use agent::SacConfig;
 
 fn tiny() -> RolloutConfig {
@@ -22,6 +24,10 @@ fn tiny() -> RolloutConfig {
         sac: SacConfig { hidden: vec![16, 16], batch_size: 8, warmup_steps: 40, ..SacConfig::default() },
         ..RolloutConfig::default()
     }
+}
+
+fn go(_: RunEvent) -> ControlFlow<()> {
+    ControlFlow::Continue(())
 }
 
 fn bank() -> FeedbackBank {
@@ -61,7 +67,7 @@ fn messages(path: &Path) -> BTreeMap<String, Vec<serde_json::Value>> {
 fn every_message_matches_its_schema_and_the_run_is_complete() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.mcap");
-    let summary = run(&tiny(), &rlihf(0.3), Some(&bank()), &path, &mut |_, _| {}).unwrap();
+    let summary = run(&tiny(), &rlihf(0.3), Some(&bank()), &path, None, &mut go).unwrap();
     let m = messages(&path);
     assert_eq!(m[RUN_TOPIC].len(), 1);
     assert_eq!(m[STEP_TOPIC].len(), 120);
@@ -80,7 +86,7 @@ fn every_message_matches_its_schema_and_the_run_is_complete() {
 fn the_reward_is_env_plus_alpha_times_half_minus_p() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.mcap");
-    run(&tiny(), &rlihf(0.4), Some(&bank()), &path, &mut |_, _| {}).unwrap();
+    run(&tiny(), &rlihf(0.4), Some(&bank()), &path, None, &mut go).unwrap();
     let steps = &messages(&path)[STEP_TOPIC];
     let correct_p = [0.1f32, 0.2, 0.3, 0.25];
     for s in steps {
@@ -100,12 +106,12 @@ fn sparse_runs_have_no_feedback_and_feedback_interval_thins_it() {
     let dir = tempfile::tempdir().unwrap();
     let sparse = dir.path().join("sparse.mcap");
     let id = RunIdentity { condition: Condition::Sparse, subject: None, seed: 3 };
-    run(&tiny(), &id, None, &sparse, &mut |_, _| {}).unwrap();
+    run(&tiny(), &id, None, &sparse, None, &mut go).unwrap();
     assert!(messages(&sparse)[STEP_TOPIC].iter().all(|s| s["p_t"].is_null() && s["r_hf"] == 0.0));
 
     let thinned = dir.path().join("thinned.mcap");
     let cfg = RolloutConfig { feedback_interval: 5, ..tiny() };
-    run(&cfg, &rlihf(0.3), Some(&bank()), &thinned, &mut |_, _| {}).unwrap();
+    run(&cfg, &rlihf(0.3), Some(&bank()), &thinned, None, &mut go).unwrap();
     let with_feedback = messages(&thinned)[STEP_TOPIC].iter().filter(|s| !s["p_t"].is_null()).count();
     assert_eq!(with_feedback, 120 / 5);
 }
@@ -115,7 +121,7 @@ fn the_same_run_writes_the_same_bytes_and_another_seed_does_not() {
     let dir = tempfile::tempdir().unwrap();
     let write = |name: &str, id: &RunIdentity| {
         let path = dir.path().join(name);
-        run(&tiny(), id, Some(&bank()), &path, &mut |_, _| {}).unwrap();
+        run(&tiny(), id, Some(&bank()), &path, None, &mut go).unwrap();
         std::fs::read(path).unwrap()
     };
     let a = write("a.mcap", &rlihf(0.3));
@@ -127,11 +133,83 @@ fn the_same_run_writes_the_same_bytes_and_another_seed_does_not() {
 fn an_rlihf_run_without_a_bank_or_with_a_one_class_bank_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.mcap");
-    let err = run(&tiny(), &rlihf(0.3), None, &path, &mut |_, _| {}).unwrap_err().to_string();
+    let err = run(&tiny(), &rlihf(0.3), None, &path, None, &mut go).unwrap_err().to_string();
     assert!(err.contains("needs a feedback bank"), "{err}");
     let one_class = FeedbackBank { label: vec![0; 6], ..bank() };
-    let err = run(&tiny(), &rlihf(0.3), Some(&one_class), &path, &mut |_, _| {}).unwrap_err().to_string();
+    let err = run(&tiny(), &rlihf(0.3), Some(&one_class), &path, None, &mut go).unwrap_err().to_string();
     assert!(err.contains("no epoch of class 1"), "{err}");
     let bad = RolloutConfig { eval_every: 0, ..tiny() };
-    assert!(run(&bad, &rlihf(0.3), Some(&bank()), &path, &mut |_, _| {}).is_err());
+    assert!(run(&bad, &rlihf(0.3), Some(&bank()), &path, None, &mut go).is_err());
+}
+
+/// Runs with checkpoints at every episode's end, stopping right after the first checkpoint
+/// of each attempt (as a kill would), until an attempt finishes. Returns the events of every
+/// attempt.
+fn run_with_stops(cfg: &RolloutConfig, id: &RunIdentity, out: &Path, dir: &Path) -> Vec<Vec<RunEvent>> {
+    let resume = Resume { dir: dir.to_path_buf(), every: Duration::ZERO };
+    let mut attempts = Vec::new();
+    loop {
+        let mut events = Vec::new();
+        let result = run(cfg, id, Some(&bank()), out, Some(&resume), &mut |e| {
+            let stop = matches!(e, RunEvent::Checkpointed { .. });
+            events.push(e);
+            if stop { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
+        });
+        attempts.push(events);
+        match result {
+            Ok(_) => return attempts,
+            Err(agent::AgentError::Interrupted { .. }) => {
+                // What a kill leaves behind: a segment that was being written.
+                std::fs::write(dir.join("log-99.mcap"), b"\x89MCAP0\r\n truncated").unwrap();
+            }
+            Err(e) => panic!("{e}"),
+        }
+        assert!(attempts.len() < 50, "the run never finished");
+    }
+}
+
+#[test]
+fn a_run_stopped_at_every_checkpoint_and_resumed_writes_the_same_log() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = RolloutConfig { feedback_delay: 3, ..tiny() };
+    let whole = dir.path().join("whole.mcap");
+    let expected = run(&cfg, &rlihf(0.3), Some(&bank()), &whole, None, &mut go).unwrap();
+    let resumed = dir.path().join("resumed.mcap");
+    let attempts = run_with_stops(&cfg, &rlihf(0.3), &resumed, &dir.path().join("ckpt"));
+    // 120 steps in episodes of 25: checkpoints after steps 25, 50, 75 and 100.
+    assert_eq!(attempts.len(), 5);
+    let resumed_at: Vec<_> = attempts.iter().filter_map(|a| a.iter().find_map(|e| match e { RunEvent::Resumed { timestep } => Some(*timestep), _ => None })).collect();
+    assert_eq!(resumed_at, vec![25, 50, 75, 100]);
+    assert_eq!(std::fs::read(&whole).unwrap(), std::fs::read(&resumed).unwrap(), "the resumed run's log differs");
+    assert!(!dir.path().join("ckpt/log-99.mcap").exists(), "the dead attempt's segment was not removed");
+    let again = run(&cfg, &rlihf(0.3), Some(&bank()), &dir.path().join("again.mcap"), Some(&Resume { dir: dir.path().join("fresh"), every: Duration::from_secs(3600) }), &mut go).unwrap();
+    assert_eq!(again, expected, "checkpointing changed the summary");
+}
+
+#[test]
+fn a_checkpoint_of_another_run_or_a_damaged_one_is_not_used() {
+    let dir = tempfile::tempdir().unwrap();
+    let ckpt = dir.path().join("ckpt");
+    let resume = Resume { dir: ckpt.clone(), every: Duration::ZERO };
+    let stop_at_first = |e: RunEvent| if matches!(e, RunEvent::Checkpointed { .. }) { ControlFlow::Break(()) } else { ControlFlow::Continue(()) };
+    let err = run(&tiny(), &rlihf(0.1), Some(&bank()), &dir.path().join("a.mcap"), Some(&resume), &mut { stop_at_first }).unwrap_err();
+    assert!(matches!(err, agent::AgentError::Interrupted { timestep: 25 }), "{err}");
+
+    let expected = dir.path().join("expected.mcap");
+    run(&tiny(), &rlihf(0.4), Some(&bank()), &expected, None, &mut go).unwrap();
+    let mut events = Vec::new();
+    let out = dir.path().join("b.mcap");
+    run(&tiny(), &rlihf(0.4), Some(&bank()), &out, Some(&resume), &mut |e| { events.push(e); ControlFlow::Continue(()) }).unwrap();
+    let reason = events.iter().find_map(|e| match e { RunEvent::Discarded { reason } => Some(reason.clone()), _ => None }).expect("the other run's checkpoint was used");
+    assert!(reason.contains("another run"), "{reason}");
+    assert_eq!(std::fs::read(&expected).unwrap(), std::fs::read(&out).unwrap());
+
+    let _ = std::fs::remove_dir_all(&ckpt);
+    run(&tiny(), &rlihf(0.4), Some(&bank()), &dir.path().join("c.mcap"), Some(&resume), &mut { stop_at_first }).unwrap_err();
+    std::fs::write(ckpt.join("agent-0.safetensors"), b"not safetensors").unwrap();
+    let mut events = Vec::new();
+    let out = dir.path().join("d.mcap");
+    run(&tiny(), &rlihf(0.4), Some(&bank()), &out, Some(&resume), &mut |e| { events.push(e); ControlFlow::Continue(()) }).unwrap();
+    assert!(events.iter().any(|e| matches!(e, RunEvent::Discarded { reason } if reason.contains("agent-0.safetensors"))), "{events:?}");
+    assert_eq!(std::fs::read(&expected).unwrap(), std::fs::read(&out).unwrap());
 }

@@ -178,6 +178,7 @@ fn try_run_instance(graph: &Graph, node: &Node, store: &Store, opts: &RunOptions
         params: &node.parts.params,
         inputs,
         out_dir: staging.out_dir(),
+        resume_dir: Some(store.resume_dir(&node.key)),
         log: Mutex::new(Some(log)),
         progress,
     };

@@ -81,6 +81,7 @@ pub struct RunContext<'a> {
     pub(crate) params: &'a Value,
     pub(crate) inputs: BTreeMap<String, InputArtifact>,
     pub(crate) out_dir: PathBuf,
+    pub(crate) resume_dir: Option<PathBuf>,
     pub(crate) log: Mutex<Option<File>>,
     pub(crate) progress: &'a dyn ProgressSink,
 }
@@ -94,7 +95,13 @@ impl<'a> RunContext<'a> {
         out_dir: PathBuf,
         log: Option<File>,
     ) -> RunContext<'a> {
-        RunContext { identity, params, inputs, out_dir, log: Mutex::new(log), progress: &NoProgress }
+        RunContext { identity, params, inputs, out_dir, resume_dir: None, log: Mutex::new(log), progress: &NoProgress }
+    }
+
+    /// The same context with a directory for checkpoints (see [`RunContext::resume_dir`]).
+    pub fn with_resume_dir(mut self, dir: PathBuf) -> RunContext<'a> {
+        self.resume_dir = Some(dir);
+        self
     }
 
     pub fn identity(&self) -> &str {
@@ -109,6 +116,14 @@ impl<'a> RunContext<'a> {
 
     pub fn out_dir(&self) -> &Path {
         &self.out_dir
+    }
+
+    /// A directory, private to this instance's key, that survives a crash or a failed attempt
+    /// and is removed when the instance commits: a long stage saves checkpoints here and the
+    /// next attempt continues from them. `None` outside a store (replays, unit tests): run
+    /// from the start. What a stage writes here must not change its outputs.
+    pub fn resume_dir(&self) -> Option<&Path> {
+        self.resume_dir.as_deref()
     }
 
     pub fn input(&self, role: &str) -> Result<&InputArtifact, StageFailure> {

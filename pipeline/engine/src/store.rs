@@ -6,6 +6,8 @@
 //! STORE/objects/<key>/out/...         the outputs
 //! STORE/staging/<key>.<pid>.<n>/      an instance being written; renamed into objects/ when done
 //! STORE/failed/<key>/                 log.txt and error.txt of the last failed attempt
+//! STORE/resume/<key>/                 what a stage saved to continue after a crash (its own
+//!                                     format); kept across attempts, removed on commit
 //! STORE/locks/<key>.lock              held while an instance runs (flock: released on crash)
 //! STORE/locks/store.lock              shared by runs, exclusive for gc
 //! ```
@@ -76,7 +78,7 @@ impl Store {
     /// Opens (creating if needed) a store rooted at `root`.
     pub fn open(root: impl Into<PathBuf>) -> Result<Store> {
         let root = root.into();
-        for sub in ["objects", "staging", "failed", "locks"] {
+        for sub in ["objects", "staging", "failed", "locks", "resume"] {
             let dir = root.join(sub);
             fs::create_dir_all(&dir).at(&dir)?;
         }
@@ -101,6 +103,13 @@ impl Store {
 
     pub fn failed_dir(&self, key: &Digest) -> PathBuf {
         self.root.join("failed").join(key.to_hex())
+    }
+
+    /// Where a running instance may keep checkpoints. It outlives a crash or a failed attempt
+    /// (the next attempt at the same key finds it) and goes when the instance commits or `gc`
+    /// drops the key. The engine never reads what is inside.
+    pub fn resume_dir(&self, key: &Digest) -> PathBuf {
+        self.root.join("resume").join(key.to_hex())
     }
 
     /// Committed means the rename happened: the manifest is the last thing written before it.
@@ -198,10 +207,12 @@ impl Store {
         let target = self.instance_dir(&manifest.key);
         if target.exists() {
             fs::remove_dir_all(&staging.dir).at(&staging.dir)?;
+            let _ = fs::remove_dir_all(self.resume_dir(&manifest.key));
             return Ok(());
         }
         fs::rename(&staging.dir, &target).at(&target)?;
         let _ = fs::remove_dir_all(self.failed_dir(&manifest.key));
+        let _ = fs::remove_dir_all(self.resume_dir(&manifest.key));
         Ok(())
     }
 
@@ -314,11 +325,34 @@ impl Store {
                 fs::remove_dir_all(&dir).at(&dir)?;
             }
         }
+        removed.extend(self.drop_resume_dirs(keep, dry_run)?);
         if !dry_run {
             self.clean_stale()?;
             let failed = self.root.join("failed");
             fs::remove_dir_all(&failed).at(&failed)?;
             fs::create_dir_all(&failed).at(&failed)?;
+        }
+        Ok(removed)
+    }
+}
+
+impl Store {
+    /// Checkpoints of keys that `keep` does not hold (a profile that changed since the run
+    /// died): they can never be resumed.
+    fn drop_resume_dirs(&self, keep: &HashSet<Digest>, dry_run: bool) -> Result<Vec<GcEntry>> {
+        let resume = self.root.join("resume");
+        let mut removed = Vec::new();
+        let Ok(entries) = fs::read_dir(&resume) else { return Ok(removed) };
+        for entry in entries {
+            let entry = entry.at(&resume)?;
+            let name = entry.file_name().to_string_lossy().to_string();
+            if Digest::from_hex(&name).is_some_and(|key| keep.contains(&key)) {
+                continue;
+            }
+            removed.push(GcEntry { key: name, identity: "(checkpoint of an unfinished run)".to_string(), bytes: dir_size(&entry.path()) });
+            if !dry_run {
+                fs::remove_dir_all(entry.path()).at(entry.path())?;
+            }
         }
         Ok(removed)
     }

@@ -427,3 +427,52 @@ fn diff_of_two_stores_names_exactly_the_instances_downstream_of_a_changed_parame
         other => panic!("{other:?}"),
     }
 }
+
+/// Fails on its first attempt after leaving a note in its resume directory; the second
+/// attempt finds the note.
+struct Resumable;
+impl Stage for Resumable {
+    fn name(&self) -> &str {
+        "resumable"
+    }
+    fn code_version(&self) -> engine::CodeVersion {
+        engine::CodeVersion::new("v1", 1)
+    }
+    fn run(&self, ctx: &engine::RunContext) -> Result<(), engine::StageFailure> {
+        let dir = ctx.resume_dir().ok_or("no resume dir")?;
+        std::fs::create_dir_all(dir).map_err(|e| e.to_string())?;
+        let note = dir.join("attempts");
+        let attempts = std::fs::read_to_string(&note).map(|s| s.len()).unwrap_or(0) + 1;
+        std::fs::write(&note, "x".repeat(attempts)).map_err(|e| e.to_string())?;
+        if attempts == 1 {
+            return Err("first attempt dies".into());
+        }
+        std::fs::write(ctx.out_dir().join("out.txt"), format!("attempt {attempts}")).map_err(|e| e.to_string())?;
+        Ok(())
+    }
+}
+
+#[test]
+fn a_stage_resume_dir_outlives_a_failed_attempt_and_goes_on_commit_or_gc() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path()).unwrap();
+    let stage: Arc<dyn Stage> = Arc::new(Resumable);
+    let mut g = Graph::new();
+    g.add(spec(&stage, "", json!({}), vec![])).unwrap();
+    let key = g.nodes()[0].key;
+    assert!(!run(&g, &store, 1).succeeded());
+    assert!(store.resume_dir(&key).join("attempts").is_file(), "the failed attempt's checkpoint is gone");
+    assert!(run(&g, &store, 1).succeeded());
+    assert_eq!(std::fs::read_to_string(store.out_dir(&key).join("out.txt")).unwrap(), "attempt 2");
+    assert!(!store.resume_dir(&key).exists(), "a committed instance keeps its checkpoint");
+
+    let mut other = Graph::new();
+    other.add(spec(&stage, "", json!({ "n": 2 }), vec![])).unwrap();
+    assert!(!run(&other, &store, 1).succeeded());
+    let orphan = store.resume_dir(&other.nodes()[0].key);
+    assert!(orphan.exists());
+    let removed = store.gc(&HashSet::from([key]), false).unwrap();
+    assert!(removed.iter().any(|e| e.key == other.nodes()[0].key.to_hex()), "{removed:?}");
+    assert!(!orphan.exists());
+    assert!(store.is_committed(&key));
+}

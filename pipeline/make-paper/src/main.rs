@@ -70,6 +70,11 @@ pub struct Selection {
 #[derive(Subcommand)]
 enum Command {
     /// Run every stage of a profile that is not cached yet.
+    ///
+    /// Interrupted (Ctrl-C, a kill, a Slurm time limit)? Run it again: finished instances are
+    /// cached, and each unfinished rollout continues from its last checkpoint (taken every
+    /// MAKE_PAPER_CHECKPOINT_SECS seconds, default 60) with the same result as an
+    /// uninterrupted run.
     Reproduce {
         #[command(flatten)]
         selection: Selection,

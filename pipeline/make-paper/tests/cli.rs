@@ -444,3 +444,66 @@ fn real_dataset_directory_is_checked_named_and_hashed_by_content() {
     let status = sb.ok(&["status", "--profile", "smoke", "--dataset", moved.to_str().unwrap()]);
     assert!(status.contains("17/17 instances done"), "{status}");
 }
+
+/// `identity -> outputs digest` of every committed rollout in a store.
+fn rollout_digests(store: &Path) -> std::collections::BTreeMap<String, String> {
+    let mut out = std::collections::BTreeMap::new();
+    for entry in std::fs::read_dir(store.join("objects")).unwrap().flatten() {
+        let manifest: serde_json::Value = serde_json::from_slice(&std::fs::read(entry.path().join("manifest.json")).unwrap()).unwrap();
+        let identity = manifest["identity"].as_str().unwrap().to_string();
+        if identity.starts_with("rollout[") {
+            out.insert(identity, manifest["outputs_digest"].as_str().unwrap().to_string());
+        }
+    }
+    out
+}
+
+/// The furthest step any unfinished rollout has checkpointed.
+fn checkpointed_step(store: &Path) -> u64 {
+    let dirs = std::fs::read_dir(store.join("resume")).into_iter().flatten().flatten();
+    dirs.filter_map(|d| std::fs::read(d.path().join("state.json")).ok())
+        .filter_map(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+        .filter_map(|s| s["position"]["timestep"].as_u64())
+        .max()
+        .unwrap_or(0)
+}
+
+#[test]
+fn a_reproduce_killed_during_the_rollouts_resumes_them_and_ends_with_the_same_bytes() {
+    let sb = Sandbox::new();
+    let smoke = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../profiles/smoke.toml")).unwrap();
+    let long = smoke.replace("total_steps = 400", "total_steps = 3000").replace("alphas = [0.1, 0.3]", "alphas = [0.3]");
+    assert_ne!(smoke, long);
+    let profile = sb.dir.path().join("long.toml");
+    std::fs::write(&profile, long).unwrap();
+    let reproduce = |store: &Path| {
+        let mut cmd = Command::new(BIN);
+        cmd.args(["reproduce", "--quiet", "--profile"]).arg(&profile).arg("--store").arg(store).arg("--reports").arg(sb.dir.path().join("reports"));
+        cmd.env("MAKE_PAPER_CHECKPOINT_SECS", "0").current_dir(sb.dir.path()).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null());
+        cmd
+    };
+    let mut child = reproduce(&sb.store()).spawn().unwrap();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(300);
+    while checkpointed_step(&sb.store()) < 500 {
+        assert!(child.try_wait().unwrap().is_none(), "the run ended before it was killed");
+        assert!(std::time::Instant::now() < deadline, "no rollout checkpointed step 500");
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let killed_at = checkpointed_step(&sb.store());
+    assert!(rollout_digests(&sb.store()).len() < 4, "every rollout had finished before the kill");
+
+    assert!(reproduce(&sb.store()).status().unwrap().success());
+    let logs: Vec<String> = std::fs::read_dir(sb.store().join("objects")).unwrap().flatten().filter_map(|e| std::fs::read_to_string(e.path().join("log.txt")).ok()).collect();
+    assert!(logs.iter().any(|l| l.contains(&format!("resumed from the checkpoint after step {killed_at}"))), "no rollout resumed from step {killed_at}");
+    assert_eq!(std::fs::read_dir(sb.store().join("resume")).unwrap().count(), 0, "checkpoints of committed runs are left");
+
+    let uninterrupted = sb.dir.path().join("store2");
+    let mut cmd = reproduce(&uninterrupted);
+    cmd.env("MAKE_PAPER_CHECKPOINT_SECS", "3600");
+    assert!(cmd.status().unwrap().success());
+    let (resumed, whole) = (rollout_digests(&sb.store()), rollout_digests(&uninterrupted));
+    assert_eq!(resumed.len(), 4, "{resumed:?}");
+    assert_eq!(resumed, whole, "a resumed rollout differs from the uninterrupted one");
+}

@@ -2,6 +2,10 @@
 //! condition reads no decoder, so its key holds no subject: one run per seed, shared by every
 //! subject's comparison. An RLIHF run reads its subject's feedback bank (`decoder` input).
 
+use std::ops::ControlFlow;
+use std::time::Duration;
+
+use agent::rollout::RunEvent;
 use engine::{CodeVersion, RunContext, Stage, StageFailure};
 use serde::{Deserialize, Serialize};
 
@@ -12,6 +16,14 @@ pub const NAME: &str = "rollout";
 pub const DECODER_ROLE: &str = "decoder";
 pub const LOG_FILE: &str = "rollout.mcap";
 pub const SUMMARY_FILE: &str = "summary.json";
+/// Seconds between a run's checkpoints (default 60; 0: at every episode's end). Where they go
+/// and that they never change a result: `agent::resume`.
+pub const CHECKPOINT_ENV: &str = "MAKE_PAPER_CHECKPOINT_SECS";
+
+fn checkpoint_interval() -> Duration {
+    let secs = std::env::var(CHECKPOINT_ENV).ok().and_then(|v| v.trim().parse::<f64>().ok()).filter(|s| s.is_finite() && *s >= 0.0);
+    Duration::from_secs_f64(secs.unwrap_or(60.0))
+}
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -59,7 +71,17 @@ impl Stage for Rollout {
         let id = agent::rollout::RunIdentity { condition, subject: p.subject.clone(), seed: p.seed };
         ctx.log(format!("{}: {} steps of {} (horizon {})", p.label(), p.rollout.total_steps, p.rollout.task, p.rollout.horizon));
         let out = ctx.out_dir().join(LOG_FILE);
-        let summary = agent::rollout::run(&p.rollout, &id, bank.as_ref(), &out, &mut |t, total| ctx.progress(t, total))
+        let resume = ctx.resume_dir().map(|dir| agent::rollout::Resume { dir: dir.to_path_buf(), every: checkpoint_interval() });
+        let mut events = |event| {
+            match event {
+                RunEvent::Progress { timestep, total } => ctx.progress(timestep, total),
+                RunEvent::Resumed { timestep } => ctx.log(format!("resumed from the checkpoint after step {timestep}")),
+                RunEvent::Checkpointed { timestep } => ctx.log(format!("checkpoint after step {timestep}")),
+                RunEvent::Discarded { reason } => ctx.log(format!("checkpoint not used, starting over: {reason}")),
+            }
+            ControlFlow::Continue(())
+        };
+        let summary = agent::rollout::run(&p.rollout, &id, bank.as_ref(), &out, resume.as_ref(), &mut events)
             .map_err(|e| fail(format!("rollout[{}]", p.label()), e))?;
         for (t, r) in &summary.evaluations {
             ctx.log(format!("eval at {t:>7}: mean env return {r:.3}"));
