@@ -10,6 +10,7 @@ use std::ops::ControlFlow;
 use std::path::Path;
 
 use robot::env::{Env, EnvConfig, Task};
+use robot::ArmKind;
 use robot::foxglove;
 use robot::record::episode_seed;
 use serde::{Deserialize, Serialize};
@@ -57,6 +58,9 @@ impl Controller {
 #[serde(default, deny_unknown_fields)]
 pub struct RolloutConfig {
     pub task: Task,
+    /// How the arm is simulated (`robot::ArmKind`): `kinematic`, fast, or `dynamic`, a
+    /// multibody with joint motors (about 2.4x dearer per control step).
+    pub arm: ArmKind,
     pub controller: Controller,
     /// Environment steps of training.
     pub total_steps: usize,
@@ -88,6 +92,7 @@ impl Default for RolloutConfig {
     fn default() -> Self {
         RolloutConfig {
             task: Task::LiftPlace,
+            arm: ArmKind::Kinematic,
             controller: Controller::OscPose,
             total_steps: 250_000,
             horizon: 500,
@@ -187,7 +192,7 @@ pub fn run(
     events: &mut dyn FnMut(RunEvent) -> ControlFlow<()>,
 ) -> Result<RolloutSummary, AgentError> {
     cfg.validate()?;
-    let env_cfg = EnvConfig { task: cfg.task, horizon: cfg.horizon, end_on_success: cfg.end_on_success, reach_tolerance: cfg.reach_tolerance, ..EnvConfig::default() };
+    let env_cfg = EnvConfig { task: cfg.task, arm: cfg.arm, horizon: cfg.horizon, end_on_success: cfg.end_on_success, reach_tolerance: cfg.reach_tolerance, ..EnvConfig::default() };
     let mut env = Env::new(env_cfg.clone()).map_err(AgentError::from)?;
     let mut eval_env = Env::new(env_cfg.clone()).map_err(AgentError::from)?;
     let fresh = || -> Result<(Sac, Feedback), AgentError> {

@@ -170,8 +170,13 @@ fn run_with_stops(cfg: &RolloutConfig, id: &RunIdentity, out: &Path, dir: &Path)
 
 #[test]
 fn a_run_stopped_at_every_checkpoint_and_resumed_writes_the_same_log() {
+    for arm in [robot::ArmKind::Kinematic, robot::ArmKind::Dynamic] {
+        stopped_and_resumed(RolloutConfig { feedback_delay: 3, arm, ..tiny() });
+    }
+}
+
+fn stopped_and_resumed(cfg: RolloutConfig) {
     let dir = tempfile::tempdir().unwrap();
-    let cfg = RolloutConfig { feedback_delay: 3, ..tiny() };
     let whole = dir.path().join("whole.mcap");
     let expected = run(&cfg, &rlihf(0.3), Some(&bank()), &whole, None, &mut go).unwrap();
     let resumed = dir.path().join("resumed.mcap");

@@ -3,17 +3,17 @@
 //! controller, contact bookkeeping and the observation; episodes reset at the horizon.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use robot::{Env, EnvConfig, Task, policy};
+use robot::{ArmKind, Env, EnvConfig, Task, policy};
 
 fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("env_step");
     g.throughput(Throughput::Elements(1));
-    for task in [Task::LiftPlace, Task::Reach] {
-        let mut env = Env::new(EnvConfig::for_task(task)).unwrap();
+    for (task, arm) in [Task::LiftPlace, Task::Reach].into_iter().flat_map(|t| [(t, ArmKind::Kinematic), (t, ArmKind::Dynamic)]) {
+        let mut env = Env::new(EnvConfig { arm, ..EnvConfig::for_task(task) }).unwrap();
         let mut pi = policy::random(1);
         let mut obs = env.reset(0);
         let mut episode = 0;
-        g.bench_function(format!("random/{task}"), |b| {
+        g.bench_function(format!("random/{task}/{arm}"), |b| {
             b.iter(|| {
                 let s = env.step(&pi(&obs));
                 obs = if s.done || s.truncated {

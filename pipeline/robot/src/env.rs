@@ -11,7 +11,7 @@ use crate::arm::{self, DOF, IkSettings, INIT_Q};
 use crate::layout::Layout;
 use crate::obs;
 use crate::path::{self, Box3};
-use crate::scene::{FINGER_MAX, Pair, PhysicsSettings, RobotPose, Scene};
+use crate::scene::{ArmKind, DynamicsConfig, FINGER_MAX, Pair, PhysicsSettings, RobotPose, Scene};
 use crate::RobotError;
 
 /// Which task the episode scores.
@@ -78,8 +78,14 @@ pub struct EnvConfig {
     pub control_dt: f64,
     /// Physics substeps per control step: 25 gives robosuite's 500 Hz.
     pub substeps: usize,
-    /// rapier's solver iterations per substep (only the cube is dynamic).
+    /// rapier's solver iterations per substep with the kinematic arm (only the cube is
+    /// dynamic); the dynamic arm takes its own from `dynamics`.
     pub solver_iterations: usize,
+    /// How the arm is simulated: `kinematic` (the default) or `dynamic` (a multibody with
+    /// joint motors, see [`crate::scene`]).
+    pub arm: ArmKind,
+    /// Settings of the dynamic arm.
+    pub dynamics: DynamicsConfig,
     /// OSC_POSE scaling of the action's position part (m per step).
     pub max_translation: f64,
     /// OSC_POSE scaling of the action's rotation part (rad per step).
@@ -102,6 +108,8 @@ impl Default for EnvConfig {
             control_dt: 0.05,
             substeps: 25,
             solver_iterations: 4,
+            arm: ArmKind::Kinematic,
+            dynamics: DynamicsConfig::default(),
             max_translation: 0.05,
             max_rotation: 0.5,
             finger_speed: 0.2,
@@ -123,6 +131,21 @@ impl EnvConfig {
         }
         if self.substeps == 0 || self.solver_iterations == 0 {
             return bad("substeps and solver_iterations must be >= 1");
+        }
+        let d = &self.dynamics;
+        if d.solver_iterations == 0 || d.pgs_iterations == 0 {
+            return bad("dynamics.solver_iterations and dynamics.pgs_iterations must be >= 1");
+        }
+        for (name, v) in [
+            ("dynamics.joint_frequency", d.joint_frequency),
+            ("dynamics.damping_ratio", d.damping_ratio),
+            ("dynamics.finger_frequency", d.finger_frequency),
+            ("dynamics.finger_force", d.finger_force),
+            ("dynamics.contact_skin", d.contact_skin),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(RobotError::Config(format!("{name} must be finite and >= 0, got {v}")));
+            }
         }
         if !(self.control_dt > 0.0 && self.control_dt.is_finite()) {
             return bad("control_dt must be > 0");
@@ -198,6 +221,8 @@ pub struct Env {
     q_prev: [f64; DOF],
     opening: f64,
     opening_prev: f64,
+    /// The finger motors' last target (dynamic arm).
+    opening_cmd: f64,
     /// The cube's pose in the grip-site frame while held, and the finger opening holding it.
     grasp: Option<(Isometry3<f64>, f64)>,
     contacts: Vec<Pair>,
@@ -235,6 +260,7 @@ impl Env {
             q_prev: INIT_Q,
             opening: FINGER_MAX,
             opening_prev: FINGER_MAX,
+            opening_cmd: FINGER_MAX,
             grasp: None,
             contacts: Vec::new(),
             t: 0,
@@ -249,6 +275,8 @@ impl Env {
         let settings = PhysicsSettings {
             dt: cfg.control_dt / cfg.substeps as f64,
             solver_iterations: cfg.solver_iterations,
+            arm: cfg.arm,
+            dynamics: cfg.dynamics.clone(),
         };
         let cube = cube_start_pose(&cfg.layout, seed);
         Scene::build(&cfg.layout, settings, &INIT_Q, FINGER_MAX, &cube)
@@ -272,8 +300,14 @@ impl Env {
         self.q_prev = INIT_Q;
         self.opening = FINGER_MAX;
         self.opening_prev = FINGER_MAX;
+        self.opening_cmd = FINGER_MAX;
         self.grasp = None;
         self.contacts.clear();
+        if self.cfg.arm == ArmKind::Dynamic {
+            self.read_state();
+            self.q_prev = self.q;
+            self.opening_prev = self.opening;
+        }
         self.t = 0;
         self.ended = false;
         self.m = empty_metrics();
@@ -333,9 +367,20 @@ impl Env {
         let d_before = self.subgoal_distance(held_at_start);
         let tcp_before = self.robot_pose().frames.tcp.translation.vector;
         let q_goal = self.joint_goal(&a);
-        let o_goal = self.finger_goal(a[6]);
-        let blocked = self.simulate(&q_goal, o_goal);
-        self.maybe_attach(a[6]);
+        let blocked = match self.cfg.arm {
+            ArmKind::Kinematic => {
+                let o_goal = self.finger_goal(a[6]);
+                let blocked = self.simulate(&q_goal, o_goal);
+                self.maybe_attach(a[6]);
+                blocked
+            }
+            ArmKind::Dynamic => {
+                let o_goal = self.finger_goal_dynamic(a[6]);
+                self.simulate_dynamic(&q_goal, o_goal);
+                self.maybe_attach_dynamic(a[6]);
+                Vec::new()
+            }
+        };
         let onsets = self.update_contacts(blocked);
         let tcp_after = self.robot_pose().frames.tcp.translation.vector;
         let d_after = self.subgoal_distance(held_at_start);
@@ -486,7 +531,72 @@ impl Env {
     }
 
     fn held_pose(&self, pose: &RobotPose) -> Option<Isometry3<f64>> {
-        self.grasp.map(|(g, _)| pose.frames.tcp * g)
+        match self.cfg.arm {
+            ArmKind::Kinematic => self.grasp.map(|(g, _)| pose.frames.tcp * g),
+            ArmKind::Dynamic => self.grasp.map(|_| self.scene.cube_pose()),
+        }
+    }
+
+    /// The dynamic arm's joint angles and mean finger opening, read from the multibody.
+    fn read_state(&mut self) {
+        let (q, o) = self.scene.joint_state();
+        self.q = q;
+        self.opening = 0.5 * (o[0] + o[1]);
+    }
+
+    /// The dynamic arm's finger target: the command maps [-1, 1] to [open, closed], limited
+    /// by the finger speed; the fingers stop where they meet the cube (the motors' force is
+    /// bounded). While held, the target is the holding width; opening wider than it by more
+    /// than 2 mm releases the cube.
+    fn finger_goal_dynamic(&mut self, g: f64) -> f64 {
+        let wanted = FINGER_MAX * 0.5 * (1.0 - g);
+        let step = self.cfg.finger_speed * self.cfg.control_dt;
+        if let Some((_, hold)) = self.grasp {
+            if wanted > hold + 0.002 {
+                self.grasp = None;
+                self.scene.release_cube();
+                self.opening_cmd = hold;
+            } else {
+                return hold;
+            }
+        }
+        wanted.clamp(self.opening_cmd - step, self.opening_cmd + step)
+    }
+
+    /// The attach rule of the dynamic arm: a closing command with both finger pads within
+    /// 1.5 mm of the cube grasps it; the cube is then welded to the hand until the gripper
+    /// opens.
+    fn maybe_attach_dynamic(&mut self, g: f64) {
+        if self.grasp.is_some() || g <= 0.0 {
+            return;
+        }
+        let pose = self.robot_pose();
+        let touch = |f| self.scene.finger_cube_distance(&pose, f) < 1.5e-3;
+        if touch(0) && touch(1) {
+            self.grasp = Some((pose.frames.tcp.inverse() * self.scene.cube_pose(), self.opening));
+            self.scene.weld_cube();
+        }
+    }
+
+    /// Runs the substeps of the dynamic arm: the joint motors' targets ramp from the
+    /// measured configuration to the goal over the control step (with the ramp's velocity
+    /// as their velocity target), the fingers' from their last target to `o_goal`.
+    fn simulate_dynamic(&mut self, q_goal: &[f64; DOF], o_goal: f64) {
+        let (q0, o0) = (self.q, self.opening_cmd);
+        self.q_prev = self.q;
+        self.opening_prev = self.opening;
+        let n = self.cfg.substeps;
+        let dt = self.cfg.control_dt;
+        let qd: [f64; DOF] = std::array::from_fn(|i| (q_goal[i] - q0[i]) / dt);
+        let od = (o_goal - o0) / dt;
+        for s in 1..=n {
+            let f = s as f64 / n as f64;
+            let q: [f64; DOF] = std::array::from_fn(|i| q0[i] + f * (q_goal[i] - q0[i]));
+            self.scene.set_motor_targets(&q, &qd, o0 + f * (o_goal - o0), od);
+            self.scene.step();
+        }
+        self.opening_cmd = o_goal;
+        self.read_state();
     }
 
     /// Contact pairs now (within 2 mm, or blocking this step); returns how many of the

@@ -24,6 +24,9 @@ pub enum RobotError {
     /// An unknown task name.
     #[error("unknown task {0:?}: expected \"reach\" or \"lift-place\"")]
     UnknownTask(String),
+    /// An unknown arm model name.
+    #[error("unknown arm {0:?}: expected \"kinematic\" or \"dynamic\"")]
+    UnknownArm(String),
     /// An unknown policy name.
     #[error("unknown policy {0:?}: expected \"random\" or \"scripted\"")]
     UnknownPolicy(String),

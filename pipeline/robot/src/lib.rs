@@ -3,25 +3,35 @@
 //!
 //! # Physics configuration (and why)
 //!
-//! The arm is a chain of **kinematic** rapier bodies posed by the Panda's forward kinematics
-//! at every physics substep (500 Hz: 25 substeps of a 20 Hz control step); the cube is a
-//! **dynamic** body, so pushes, falls and resting contacts are simulated by rapier, and the
-//! table and obstacles are fixed colliders. Measured on this machine (ANCHORS.md): a dynamic
-//! multibody arm costs ~500 control steps/s at 25 substeps with 4 solver iterations and ~1,470
-//! with 1 iteration (94 % of it the multibody's mass matrix), a kinematic arm with a dynamic
-//! cube 3,650-5,030. The RL runs need >= ~1,000 control steps/s beside the SAC updates, and the
-//! OSC-like controller tracks joint targets exactly in robosuite's regime anyway, so the
-//! kinematic arm is used. `benches/env_step.rs` (random actions, 25 substeps, 4 solver
-//! iterations for the cube) measures 2,300-3,900 control steps/s here on the dev profile with
-//! the machine shared (robosuite Lift: 137 env steps/s); recording to MCAP with all channels
-//! runs at 1,000-1,700 steps/s.
-//! What the kinematic arm loses (being pushed back by obstacles) is restored geometrically:
-//! a substep whose pose would penetrate the table or an obstacle is not taken, so obstacles
-//! stop the arm and the contact counts as a collision.
+//! Two arm models behind the same [`Env`] API, chosen by [`EnvConfig::arm`] (`arm =
+//! "kinematic" | "dynamic"`, kinematic by default); both run 500 Hz physics (25 substeps of a
+//! 20 Hz control step), the cube is a **dynamic** body and the table and obstacles fixed
+//! colliders in both.
 //!
-//! Grasping uses a documented attach rule (see [`env`]): closing on a cube between the jaws
-//! stops the fingers at its faces and the cube then moves rigidly with the hand until the
-//! gripper opens.
+//! **Kinematic** (the default): the arm is a chain of kinematic rapier bodies posed by the
+//! Panda's forward kinematics at every substep; rapier simulates the cube (pushes, falls,
+//! resting contacts). A substep whose pose would penetrate the table or an obstacle is not
+//! taken, so obstacles stop the arm and the contact counts as a collision. Grasping uses a
+//! documented attach rule (see [`env`]): closing on a cube between the jaws stops the fingers
+//! at its faces and the cube then moves rigidly with the hand until the gripper opens.
+//!
+//! **Dynamic**: a rapier multibody (see [`scene`]): seven revolute joints with position
+//! motors (target position and velocity ramped over the control step from the OSC-like
+//! controller's joint goal; acceleration-based, 20 Hz natural frequency, damping ratio 1,
+//! Panda's torque limits, Panda's joint limits), Panda's link masses with gravity
+//! compensated (off for the links), fingers as bodies on prismatic joints with motors
+//! (10 Hz, 20 N), contacts with the table, obstacles and cube resolved by rapier. Grasp: the
+//! attach rule applied when both finger pads touch the cube (within 1.5 mm) under a closing
+//! command; the cube is then welded to the hand (a fixed multibody joint) until the gripper
+//! opens. Solver: 1 solver iteration, 2 PGS sweeps, 1 stabilisation sweep, CCD off, no
+//! contact skin (`examples/arm_sweep.rs` measured the alternatives; each extra solver
+//! iteration is one more internal substep rebuilding the multibody's mass matrix).
+//!
+//! Measured on this machine (2 shared cores, random actions, per CPU second of the process):
+//! kinematic ~3,700-4,000 control steps/s, dynamic ~1,550-1,650 (robosuite Lift: 137 env
+//! steps/s). The dynamic arm's cost is the multibody's mass matrix, rebuilt and factorised
+//! at every 500 Hz substep (~45 % of the time). `enhanced-determinism` holds for both: same
+//! seed and actions give bit-identical trajectories.
 
 pub mod arm;
 pub mod env;
@@ -37,3 +47,4 @@ pub mod scene;
 pub use env::{ACTION_DIM, Env, EnvConfig, EpisodeMetrics, Step, Task};
 pub use error::RobotError;
 pub use layout::Layout;
+pub use scene::{ArmKind, DynamicsConfig};

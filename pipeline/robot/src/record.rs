@@ -17,6 +17,7 @@ use crate::env::{Env, EnvConfig, EpisodeMetrics, Step, Task};
 use crate::foxglove::{self, FoxgloveChannels};
 use crate::layout::Layout;
 use crate::policy::{self, PolicyKind};
+use crate::scene::ArmKind;
 use crate::RobotError;
 
 /// JSON Schema of `/step`.
@@ -37,12 +38,14 @@ pub struct RecordOptions {
     pub horizon: usize,
     /// A layout file replacing the default one.
     pub layout: Option<PathBuf>,
+    /// The arm model (kinematic by default).
+    pub arm: ArmKind,
 }
 
 impl RecordOptions {
     /// Options with the default horizon (500) and layout.
     pub fn new(task: Task, episodes: usize, policy: PolicyKind, seed: u64, out: impl Into<PathBuf>) -> Self {
-        RecordOptions { task, episodes, policy, seed, out: out.into(), horizon: 500, layout: None }
+        RecordOptions { task, episodes, policy, seed, out: out.into(), horizon: 500, layout: None, arm: ArmKind::Kinematic }
     }
 }
 
@@ -117,7 +120,7 @@ pub fn record(opts: &RecordOptions, progress: &mut dyn FnMut(usize)) -> Result<R
         Some(p) => Layout::from_toml_path(p)?,
         None => Layout::default_layout(),
     };
-    let cfg = EnvConfig { task: opts.task, layout: layout.clone(), horizon: opts.horizon, ..EnvConfig::default() };
+    let cfg = EnvConfig { task: opts.task, layout: layout.clone(), horizon: opts.horizon, arm: opts.arm, ..EnvConfig::default() };
     let mut env = Env::new(cfg)?;
     let mut sink = open(&opts.out)?;
     let dt_ns = (env.config().control_dt * 1e9).round() as u64;

@@ -1,8 +1,45 @@
 //! Behaviour of the environment: limits, policies, collisions, path efficiency, the oracle,
-//! determinism, and layout errors.
+//! determinism, and layout errors. The behavioural tests run for both arm models: each
+//! `fn name(arm)` below becomes the tests `name::kinematic` and `name::dynamic`.
 
 use robot::arm::{DOF, Q_MAX, Q_MIN};
-use robot::{obs, policy, Env, EnvConfig, Layout, RobotError, Task};
+use robot::{obs, policy, ArmKind, Env, EnvConfig, Layout, RobotError, Task};
+
+/// `mod name { kinematic, dynamic }` tests calling `name(ArmKind::..)`.
+macro_rules! for_both_arms {
+    ($($name:ident),* $(,)?) => {$(
+        mod $name {
+            #[test]
+            fn kinematic() {
+                super::$name(robot::ArmKind::Kinematic)
+            }
+            #[test]
+            fn dynamic() {
+                super::$name(robot::ArmKind::Dynamic)
+            }
+        }
+    )*};
+}
+
+for_both_arms!(
+    observation_has_the_documented_size_and_content,
+    joint_limits_hold_under_saturated_actions,
+    scripted_policy_solves_reach,
+    scripted_policy_solves_lift_place_most_of_the_time,
+    scripted_policy_solves_lift_place_from_random_starts,
+    random_policy_rarely_succeeds_at_lift_place,
+    collision_onsets_are_counted_once_per_contact,
+    path_efficiency_is_near_one_for_a_straight_reach_and_lower_for_a_detour,
+    path_efficiency_of_a_failed_episode_counts_progress_only,
+    oracle_flags_moving_away_from_the_subgoal,
+    same_seed_and_actions_give_bit_identical_trajectories,
+    horizon_truncates,
+);
+
+/// The default config of a task with the given arm.
+fn config(arm: ArmKind, task: Task) -> EnvConfig {
+    EnvConfig { arm, ..EnvConfig::for_task(task) }
+}
 
 fn get(o: &[f32], name: &str) -> Vec<f64> {
     o[obs::slice(name).unwrap()].iter().map(|&v| v as f64).collect()
@@ -16,8 +53,8 @@ fn towards(o: &[f32], target: [f64; 3]) -> [f32; 7] {
     [(v[0] / m) as f32, (v[1] / m) as f32, (v[2] / m) as f32, 0.0, 0.0, 0.0, -1.0]
 }
 
-fn run_scripted(task: Task, seeds: std::ops::Range<u64>) -> Vec<robot::EpisodeMetrics> {
-    let cfg = EnvConfig::for_task(task);
+fn run_scripted(arm: ArmKind, task: Task, seeds: impl Iterator<Item = u64>) -> Vec<robot::EpisodeMetrics> {
+    let cfg = config(arm, task);
     let layout = cfg.layout.clone();
     let mut env = Env::new(cfg).unwrap();
     seeds
@@ -36,9 +73,8 @@ fn run_scripted(task: Task, seeds: std::ops::Range<u64>) -> Vec<robot::EpisodeMe
         .collect()
 }
 
-#[test]
-fn observation_has_the_documented_size_and_content() {
-    let mut env = Env::new(EnvConfig::default()).unwrap();
+fn observation_has_the_documented_size_and_content(arm: ArmKind) {
+    let mut env = Env::new(config(arm, Task::LiftPlace)).unwrap();
     let o = env.reset(3);
     assert_eq!(o.len(), env.obs_dim());
     assert_eq!(o.len(), obs::OBS_DIM);
@@ -54,10 +90,17 @@ fn observation_has_the_documented_size_and_content() {
     assert_eq!(get(&o, "grasped"), vec![0.0]);
 }
 
-#[test]
-fn joint_limits_hold_under_saturated_actions() {
-    let mut env = Env::new(EnvConfig::default()).unwrap();
+fn joint_limits_hold_under_saturated_actions(arm: ArmKind) {
+    let mut env = Env::new(config(arm, Task::LiftPlace)).unwrap();
     let mut rng = policy::random(7);
+    // rapier's limits are constraints solved together with the motors (one solver iteration
+    // of two PGS sweeps): pressed by saturated actions the dynamic arm passes them by up to
+    // 3.0 mrad here (11 mrad with one sweep); 5 mrad is the bound tested.
+    let tol = match arm {
+        ArmKind::Kinematic => 0.0,
+        ArmKind::Dynamic => 5e-3,
+    };
+    let mut worst: f64 = 0.0;
     for pattern in 0..3 {
         env.reset(pattern);
         for _ in 0..150 {
@@ -69,31 +112,38 @@ fn joint_limits_hold_under_saturated_actions() {
             env.step(&a);
             let q = env.joints();
             for i in 0..DOF {
-                assert!(q[i] >= Q_MIN[i] && q[i] <= Q_MAX[i], "joint {i} = {} out of limits", q[i]);
+                worst = worst.max(Q_MIN[i] - q[i]).max(q[i] - Q_MAX[i]);
+                assert!(q[i] >= Q_MIN[i] - tol && q[i] <= Q_MAX[i] + tol, "joint {i} = {} out of limits", q[i]);
             }
         }
     }
+    eprintln!("{arm}: largest excess over the joint limits {worst:.2e} rad");
 }
 
-#[test]
-fn scripted_policy_solves_reach() {
-    let m = run_scripted(Task::Reach, 0..10);
+fn scripted_policy_solves_reach(arm: ArmKind) {
+    let m = run_scripted(arm, Task::Reach, 0..10);
     let wins = m.iter().filter(|m| m.success).count();
     assert!(wins >= 9, "reach successes {wins}/10");
     assert!(m.iter().all(|m| !m.success || m.length < 40));
 }
 
-#[test]
-fn scripted_policy_solves_lift_place_most_of_the_time() {
-    let m = run_scripted(Task::LiftPlace, 100..110);
+fn scripted_policy_solves_lift_place_most_of_the_time(arm: ArmKind) {
+    let m = run_scripted(arm, Task::LiftPlace, 100..110);
     let wins = m.iter().filter(|m| m.success).count();
     assert!(wins >= 7, "lift-place successes {wins}/10");
     assert!(m.iter().filter(|m| m.success).all(|m| m.collisions == 0));
 }
 
-#[test]
-fn random_policy_rarely_succeeds_at_lift_place() {
-    let cfg = EnvConfig { horizon: 100, ..EnvConfig::for_task(Task::LiftPlace) };
+/// 50 random starts (the seeds `sim record` uses), at least 90 % solved.
+fn scripted_policy_solves_lift_place_from_random_starts(arm: ArmKind) {
+    let seeds = (0..50).map(|i| robot::record::episode_seed(0, i));
+    let m = run_scripted(arm, Task::LiftPlace, seeds);
+    let wins = m.iter().filter(|m| m.success).count();
+    assert!(wins >= 45, "{arm} lift-place successes {wins}/50");
+}
+
+fn random_policy_rarely_succeeds_at_lift_place(arm: ArmKind) {
+    let cfg = EnvConfig { horizon: 100, ..config(arm, Task::LiftPlace) };
     let mut env = Env::new(cfg).unwrap();
     let mut wins = 0;
     for seed in 0..3 {
@@ -114,12 +164,11 @@ fn random_policy_rarely_succeeds_at_lift_place() {
 
 /// Pushing the hand into the top of the middle post for many steps is one collision; lifting
 /// off and pushing again is a second. The post also stops the hand.
-#[test]
-fn collision_onsets_are_counted_once_per_contact() {
+fn collision_onsets_are_counted_once_per_contact(arm: ArmKind) {
     let layout = Layout::default_layout();
     let post = layout.obstacles[1].clone();
     let top = post.center[2] + post.half_extent[2];
-    let mut env = Env::new(EnvConfig::for_task(Task::Reach)).unwrap();
+    let mut env = Env::new(config(arm, Task::Reach)).unwrap();
     let mut o = env.reset(0);
     let inside = [post.center[0], post.center[1], top - 0.08];
     let above = [post.center[0], post.center[1], top + 0.15];
@@ -147,8 +196,8 @@ fn collision_onsets_are_counted_once_per_contact() {
     assert!(starts.iter().filter(|&&i| i < 25).count() <= 2, "onsets at {starts:?}");
 }
 
-fn reach_efficiency(detour: Option<[f64; 3]>) -> (bool, f64) {
-    let mut env = Env::new(EnvConfig::for_task(Task::Reach)).unwrap();
+fn reach_efficiency(arm: ArmKind, detour: Option<[f64; 3]>) -> (bool, f64) {
+    let mut env = Env::new(config(arm, Task::Reach)).unwrap();
     let mut pi = policy::scripted(Task::Reach, &Layout::default_layout());
     let mut o = env.reset(5);
     let mut via = detour;
@@ -173,17 +222,20 @@ fn reach_efficiency(detour: Option<[f64; 3]>) -> (bool, f64) {
     (m.success, m.path_efficiency)
 }
 
-#[test]
-fn path_efficiency_is_near_one_for_a_straight_reach_and_lower_for_a_detour() {
-    let (ok, straight) = reach_efficiency(None);
-    assert!(ok && straight > 0.95, "straight reach: success {ok}, efficiency {straight}");
-    let (ok, detour) = reach_efficiency(Some([0.25, -0.3, 1.05]));
+fn path_efficiency_is_near_one_for_a_straight_reach_and_lower_for_a_detour(arm: ArmKind) {
+    let (ok, straight) = reach_efficiency(arm, None);
+    // The dynamic arm lags and overshoots the scripted servo's full-speed steps a little.
+    let near_one = match arm {
+        ArmKind::Kinematic => 0.95,
+        ArmKind::Dynamic => 0.8,
+    };
+    assert!(ok && straight > near_one, "straight reach: success {ok}, efficiency {straight}");
+    let (ok, detour) = reach_efficiency(arm, Some([0.25, -0.3, 1.05]));
     assert!(ok && detour < 0.7, "detour reach: success {ok}, efficiency {detour}");
 }
 
-#[test]
-fn path_efficiency_of_a_failed_episode_counts_progress_only() {
-    let cfg = EnvConfig { horizon: 4, ..EnvConfig::for_task(Task::Reach) };
+fn path_efficiency_of_a_failed_episode_counts_progress_only(arm: ArmKind) {
+    let cfg = EnvConfig { horizon: 4, ..config(arm, Task::Reach) };
     let mut env = Env::new(cfg).unwrap();
     let mut o = env.reset(2);
     // Moving straight away from the cube makes no progress.
@@ -196,27 +248,29 @@ fn path_efficiency_of_a_failed_episode_counts_progress_only() {
     assert_eq!(m.path_efficiency, 0.0);
 }
 
-#[test]
-fn oracle_flags_moving_away_from_the_subgoal() {
-    let mut env = Env::new(EnvConfig::for_task(Task::LiftPlace)).unwrap();
+fn oracle_flags_moving_away_from_the_subgoal(arm: ArmKind) {
+    let mut env = Env::new(config(arm, Task::LiftPlace)).unwrap();
     let o = env.reset(1);
     let cube = get(&o, "cube_pos");
     let toward = env.step(&towards(&o, [cube[0], cube[1], cube[2] + 0.05]));
     assert!(!toward.erroneous && toward.subgoal_delta < 0.0);
-    let e = get(&toward.obs, "eef_pos");
-    let away = env.step(&towards(&toward.obs, [e[0], e[1], e[2] + 0.2]));
-    assert!(away.erroneous && away.subgoal_delta > 0.005);
+    // Zero actions let the dynamic arm come to rest (the kinematic one does not move).
+    let settle = |env: &mut Env| (0..4).map(|_| env.step(&[0.0; 7])).last().unwrap();
+    let rest = settle(&mut env);
+    let e = get(&rest.obs, "eef_pos");
+    let away = env.step(&towards(&rest.obs, [e[0], e[1], e[2] + 0.2]));
+    assert!(away.erroneous && away.subgoal_delta > 0.005, "delta {}", away.subgoal_delta);
     // A tiny move away, under the 5 mm tolerance, is not an error.
-    let e = get(&away.obs, "eef_pos");
-    let tiny = env.step(&towards(&away.obs, [e[0], e[1], e[2] + 0.002]));
+    let rest = settle(&mut env);
+    let e = get(&rest.obs, "eef_pos");
+    let tiny = env.step(&towards(&rest.obs, [e[0], e[1], e[2] + 0.002]));
     assert!(!tiny.erroneous, "delta {}", tiny.subgoal_delta);
     assert_eq!(toward.reward, 0.0);
 }
 
-#[test]
-fn same_seed_and_actions_give_bit_identical_trajectories() {
+fn same_seed_and_actions_give_bit_identical_trajectories(arm: ArmKind) {
     let run = |seed: u64| -> Vec<Vec<u32>> {
-        let mut env = Env::new(EnvConfig::default()).unwrap();
+        let mut env = Env::new(config(arm, Task::LiftPlace)).unwrap();
         let mut pi = policy::random(99);
         let mut o = env.reset(seed);
         let mut out = vec![o.iter().map(|v| v.to_bits()).collect()];
@@ -230,7 +284,7 @@ fn same_seed_and_actions_give_bit_identical_trajectories() {
     assert_eq!(a, run(11));
     assert_ne!(a[0], run(12)[0], "another seed moves the cube");
     // A reused env gives the same trajectory as a fresh one.
-    let mut env = Env::new(EnvConfig::default()).unwrap();
+    let mut env = Env::new(config(arm, Task::LiftPlace)).unwrap();
     let mut pi = policy::random(5);
     let mut o = env.reset(3);
     for _ in 0..50 {
@@ -246,9 +300,8 @@ fn same_seed_and_actions_give_bit_identical_trajectories() {
     assert_eq!(a, again);
 }
 
-#[test]
-fn horizon_truncates() {
-    let cfg = EnvConfig { horizon: 5, ..EnvConfig::default() };
+fn horizon_truncates(arm: ArmKind) {
+    let cfg = EnvConfig { horizon: 5, ..config(arm, Task::LiftPlace) };
     let mut env = Env::new(cfg).unwrap();
     env.reset(0);
     for t in 1..=5 {
@@ -271,6 +324,19 @@ fn task_and_config_parse() {
     assert_eq!(cfg.horizon, 500);
     assert_eq!(cfg.collision_penalty, -0.5);
     assert_eq!(cfg.layout, Layout::default_layout());
+    // The arm model: kinematic unless asked, by name; unknown names and fields are errors.
+    assert_eq!(cfg.arm, ArmKind::Kinematic);
+    let cfg: EnvConfig = serde_json::from_str(r#"{"arm": "dynamic", "dynamics": {"solver_iterations": 2}}"#).unwrap();
+    assert_eq!(cfg.arm, ArmKind::Dynamic);
+    assert_eq!(cfg.dynamics.solver_iterations, 2);
+    assert_eq!(cfg.dynamics.joint_frequency, robot::DynamicsConfig::default().joint_frequency);
+    assert!(serde_json::from_str::<EnvConfig>(r#"{"arm": "soft"}"#).is_err());
+    assert!(serde_json::from_str::<EnvConfig>(r#"{"dynamics": {"iterations": 2}}"#).is_err());
+    assert!(serde_json::from_str::<EnvConfig>(r#"{"arms": "dynamic"}"#).is_err());
+    assert_eq!("dynamic".parse::<ArmKind>().unwrap(), ArmKind::Dynamic);
+    assert!(matches!("soft".parse::<ArmKind>(), Err(RobotError::UnknownArm(_))));
+    let bad = EnvConfig { dynamics: robot::DynamicsConfig { solver_iterations: 0, ..Default::default() }, ..EnvConfig::default() };
+    assert!(matches!(Env::new(bad), Err(RobotError::Config(_))));
     let bad = EnvConfig { substeps: 0, ..EnvConfig::default() };
     assert!(matches!(Env::new(bad), Err(RobotError::Config(_))));
     let mut layout = Layout::default_layout();

@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 
 use robot::policy::PolicyKind;
 use robot::record::{RecordOptions, record};
-use robot::Task;
+use robot::{ArmKind, Task};
 
 fn compile(schemas: &mut boon::Schemas, name: &str, text: &str) -> boon::SchemaIndex {
     let mut c = boon::Compiler::new();
@@ -16,10 +16,24 @@ fn compile(schemas: &mut boon::Schemas, name: &str, text: &str) -> boon::SchemaI
 
 #[test]
 fn recording_reads_back_with_valid_foxglove_and_task_channels() {
+    recording_reads_back(ArmKind::Kinematic);
+}
+
+#[test]
+fn recording_of_the_dynamic_arm_reads_back_with_valid_channels() {
+    recording_reads_back(ArmKind::Dynamic);
+}
+
+fn recording_reads_back(arm: ArmKind) {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run.mcap");
     let mut opts = RecordOptions::new(Task::LiftPlace, 3, PolicyKind::Scripted, 4, &out);
-    opts.horizon = 60;
+    // The dynamic arm's scripted episodes take ~60 steps, the kinematic one's ~30.
+    opts.horizon = match arm {
+        ArmKind::Kinematic => 60,
+        ArmKind::Dynamic => 120,
+    };
+    opts.arm = arm;
     let mut seen = Vec::new();
     let summary = record(&opts, &mut |n| seen.push(n)).unwrap();
     assert_eq!(seen, vec![1, 2, 3]);

@@ -17,6 +17,9 @@ pub enum BenchCommand {
     Env {
         #[arg(long, default_value = "lift-place")]
         task: String,
+        /// `kinematic` or `dynamic` (a rapier multibody with joint motors).
+        #[arg(long, default_value = "kinematic")]
+        arm: String,
         #[arg(long, default_value_t = 20_000)]
         steps: usize,
         #[arg(long, default_value_t = 0)]
@@ -58,6 +61,7 @@ pub enum BenchCommand {
 #[derive(Serialize)]
 struct EnvBench {
     task: String,
+    arm: String,
     steps: usize,
     episodes: usize,
     seconds: f64,
@@ -73,9 +77,10 @@ struct HashBench {
 
 pub fn run(command: BenchCommand) -> Result<u8> {
     match command {
-        BenchCommand::Env { task, steps, seed, json } => {
+        BenchCommand::Env { task, arm, steps, seed, json } => {
             let task: robot::Task = task.parse().map_err(|e| anyhow::anyhow!("--task {task}: {e}"))?;
-            let mut env = robot::Env::new(robot::EnvConfig::for_task(task))?;
+            let arm: robot::ArmKind = arm.parse().map_err(|e| anyhow::anyhow!("--arm {arm}: {e}"))?;
+            let mut env = robot::Env::new(robot::EnvConfig { arm, ..robot::EnvConfig::for_task(task) })?;
             let mut policy = robot::policy::random(seed);
             let mut obs = env.reset(seed);
             let mut episodes = 1;
@@ -89,11 +94,11 @@ pub fn run(command: BenchCommand) -> Result<u8> {
                 }
             }
             let seconds = clock.elapsed().as_secs_f64();
-            let result = EnvBench { task: task.to_string(), steps, episodes, seconds, steps_per_s: steps as f64 / seconds };
+            let result = EnvBench { task: task.to_string(), arm: arm.to_string(), steps, episodes, seconds, steps_per_s: steps as f64 / seconds };
             if json {
                 println!("{}", serde_json::to_string_pretty(&result)?);
             } else {
-                println!("{}: {steps} control steps ({episodes} episodes) in {seconds:.2} s: {:.0} steps/s", result.task, result.steps_per_s);
+                println!("{} ({} arm): {steps} control steps ({episodes} episodes) in {seconds:.2} s: {:.0} steps/s", result.task, result.arm, result.steps_per_s);
             }
         }
         BenchCommand::Sac { env, steps, hidden, batch_size, updates_per_step, seed, json } => {

@@ -29,6 +29,10 @@ pub enum SimCommand {
         /// A layout TOML replacing datasets/robot/layout.toml.
         #[arg(long)]
         layout: Option<PathBuf>,
+        /// `kinematic` (links posed from forward kinematics) or `dynamic` (a rapier multibody
+        /// with joint motors).
+        #[arg(long, default_value = "kinematic")]
+        arm: String,
         #[arg(long, default_value = "run.mcap")]
         out: PathBuf,
         /// Print the summary as JSON (success_rate, means, per_episode).
@@ -38,12 +42,13 @@ pub enum SimCommand {
 }
 
 pub fn run(command: SimCommand, quiet: bool) -> Result<u8> {
-    let SimCommand::Record { task, episodes, policy, seed, horizon, layout, out, json } = command;
+    let SimCommand::Record { task, episodes, policy, seed, horizon, layout, arm, out, json } = command;
     let task: robot::Task = task.parse().map_err(|e| anyhow::anyhow!("--task {task}: {e}"))?;
     let policy: robot::policy::PolicyKind = policy.parse().map_err(|e| anyhow::anyhow!("--policy {policy}: {e}"))?;
     let mut opts = robot::record::RecordOptions::new(task, episodes, policy, seed, &out);
     opts.horizon = horizon;
     opts.layout = layout;
+    opts.arm = arm.parse().map_err(|e| anyhow::anyhow!("--arm {arm}: {e}"))?;
     let bar = ProgressBar::with_draw_target(Some(episodes as u64), if quiet || json { ProgressDrawTarget::hidden() } else { ProgressDrawTarget::stderr() });
     bar.set_style(ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} episodes").unwrap_or_else(|_| ProgressStyle::default_bar()));
     let summary = robot::record::record(&opts, &mut |done| bar.set_position(done as u64)).with_context(|| format!("recording to {}", out.display()))?;
