@@ -14,10 +14,15 @@ const FAMILIES: &[(&str, &[&str])] = &[
     ("DATASET", &["../eeg/src", "../eeg/Cargo.toml", "../../datasets/synthetic", "src/stages/dataset.rs"]),
     ("PREPROCESS", &["../eeg/src", "../eeg/Cargo.toml", "src/stages/preprocess.rs"]),
     ("DECODER", &["../decoder/src", "../decoder/Cargo.toml", "src/stages/decoder.rs"]),
-    ("ROLLOUT", &["../agent/src", "../agent/Cargo.toml", "../robot/src", "../robot/Cargo.toml", "../../datasets/robot", "src/stages/rollout.rs"]),
-    ("METRICS", &["../report/src", "../report/Cargo.toml", "src/stages/metrics.rs"]),
-    ("REPORT", &["../report/src", "../report/assets", "../report/Cargo.toml", "src/stages/report.rs"]),
+    ("ROLLOUT", &["../agent/src", "../agent/Cargo.toml", "../robot/src", "../robot/Cargo.toml", ROLLOUT_LOG, SCHEMAS_MCAP, "../../datasets/robot", "src/stages/rollout.rs"]),
+    ("METRICS", &["../report/src", "../report/Cargo.toml", ROLLOUT_LOG, "src/stages/metrics.rs"]),
+    ("REPORT", &["../report/src", "../report/assets", "../report/Cargo.toml", ROLLOUT_LOG, "src/stages/report.rs"]),
 ];
+
+/// The log's message types (the rollout writes them, metrics and report read them) and the
+/// JSON Schemas embedded in every rollout's MCAP file.
+const ROLLOUT_LOG: &str = "../rollout-log/src";
+const SCHEMAS_MCAP: &str = "../../schemas/mcap";
 
 /// Dependencies whose versions can change results: recorded in every manifest.
 const RECORDED_DEPENDENCIES: &[&str] =

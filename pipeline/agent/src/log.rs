@@ -1,6 +1,7 @@
-//! The rollout's MCAP log: one file per run, zstd chunks, JSON messages whose schemas live in
-//! `schemas/mcap/` (`rl.Run`, `rl.Step`, `rl.Episode`, `rl.Evaluation`), plus Foxglove
-//! channels (`/eval/tf`, `/eval/scene`) for the evaluation episodes that are rendered.
+//! The rollout's MCAP log: one file per run, zstd chunks, JSON messages of the `rollout-log`
+//! crate's types (schemas in `schemas/mcap/`: `rl.Run`, `rl.Step`, `rl.Episode`,
+//! `rl.Evaluation`), plus Foxglove channels (`/eval/tf`, `/eval/scene`) for the evaluation
+//! episodes that are rendered.
 //!
 //! Log time runs on the training clock: timestep `t` is at `t x control period`. A rendered
 //! evaluation episode starts at the time of the timestep it evaluates, on its own topics, so
@@ -11,101 +12,24 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 use robot::foxglove;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
 use crate::AgentError;
 
-pub const RUN_TOPIC: &str = "/rl/run";
-pub const STEP_TOPIC: &str = "/rl/step";
-pub const EPISODE_TOPIC: &str = "/rl/episode";
-pub const EVAL_TOPIC: &str = "/rl/eval";
-pub const EVAL_TF_TOPIC: &str = "/eval/tf";
-pub const EVAL_SCENE_TOPIC: &str = "/eval/scene";
-
-const RUN_SCHEMA: &str = include_str!("../../../schemas/mcap/rl.Run.json");
-const STEP_SCHEMA: &str = include_str!("../../../schemas/mcap/rl.Step.json");
-const EPISODE_SCHEMA: &str = include_str!("../../../schemas/mcap/rl.Episode.json");
-const EVAL_SCHEMA: &str = include_str!("../../../schemas/mcap/rl.Evaluation.json");
+pub use rollout_log::{
+    Condition, EVAL_SCENE_TOPIC, EVAL_TF_TOPIC, EVAL_TOPIC, EPISODE_TOPIC, EpisodeMessage, EpisodeScore, EvalMessage, RUN_TOPIC,
+    RunMessage, STEP_TOPIC, StepMessage,
+};
 
 /// Every schema this log writes, by schema name (for tests that validate messages).
 pub const SCHEMAS: &[(&str, &str)] = &[
-    ("rl.Run", RUN_SCHEMA),
-    ("rl.Step", STEP_SCHEMA),
-    ("rl.Episode", EPISODE_SCHEMA),
-    ("rl.Evaluation", EVAL_SCHEMA),
+    ("rl.Run", rollout_log::RUN_SCHEMA),
+    ("rl.Step", rollout_log::STEP_SCHEMA),
+    ("rl.Episode", rollout_log::EPISODE_SCHEMA),
+    ("rl.Evaluation", rollout_log::EVAL_SCHEMA),
     ("foxglove.FrameTransforms", foxglove::FRAME_TRANSFORMS_SCHEMA),
     ("foxglove.SceneUpdate", foxglove::SCENE_UPDATE_SCHEMA),
 ];
-
-/// `/rl/run`: who this run is.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct RunMsg {
-    pub condition: String,
-    pub alpha: f64,
-    pub subject: Option<String>,
-    pub seed: u64,
-    pub task: String,
-    pub total_steps: u64,
-    pub eval_every: u64,
-    pub eval_episodes: u64,
-    pub horizon: u64,
-    pub feedback_interval: u64,
-    pub feedback_delay: u64,
-}
-
-/// `/rl/step`: one training step.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct StepMsg {
-    pub timestep: u64,
-    pub episode: u64,
-    pub action: [f32; 7],
-    pub r_env: f32,
-    pub r_hf: f32,
-    pub reward: f32,
-    pub p_t: Option<f32>,
-    pub erroneous: bool,
-    pub collision: bool,
-}
-
-/// What Table I needs of one episode.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct EpisodeScore {
-    pub success: bool,
-    pub path_efficiency: f64,
-    pub collisions: u32,
-    pub length: u64,
-    pub env_return: f64,
-}
-
-/// `/rl/episode`: one finished training episode.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct EpisodeMsg {
-    pub episode: u64,
-    pub timestep: u64,
-    #[serde(flatten)]
-    pub score: EpisodeScore,
-    pub total_return: f64,
-}
-
-/// `/rl/eval`: an evaluation of the deterministic policy.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct EvalMsg {
-    pub timestep: u64,
-    #[serde(rename = "final")]
-    pub is_final: bool,
-    pub episodes: Vec<EpisodeScore>,
-    pub mean_env_return: f64,
-    pub success_rate: f64,
-}
-
-impl EvalMsg {
-    pub fn new(timestep: u64, is_final: bool, episodes: Vec<EpisodeScore>) -> EvalMsg {
-        let n = episodes.len().max(1) as f64;
-        let mean_env_return = episodes.iter().map(|e| e.env_return).sum::<f64>() / n;
-        let success_rate = episodes.iter().filter(|e| e.success).count() as f64 / n;
-        EvalMsg { timestep, is_final, episodes, mean_env_return, success_rate }
-    }
-}
 
 struct Channels {
     run: u16,
@@ -143,11 +67,12 @@ impl RolloutLog {
         let mut add = |name: &str, schema: &str, topic: &str| {
             foxglove::add_json_channel(&mut w, name, schema, topic).map_err(|e| log_err(path, e))
         };
+        let [run, step, episode, eval] = rollout_log::RL_CHANNELS.map(|(name, topic, schema)| add(name, schema, topic));
         let ch = Channels {
-            run: add("rl.Run", RUN_SCHEMA, RUN_TOPIC)?,
-            step: add("rl.Step", STEP_SCHEMA, STEP_TOPIC)?,
-            episode: add("rl.Episode", EPISODE_SCHEMA, EPISODE_TOPIC)?,
-            eval: add("rl.Evaluation", EVAL_SCHEMA, EVAL_TOPIC)?,
+            run: run?,
+            step: step?,
+            episode: episode?,
+            eval: eval?,
             tf: add("foxglove.FrameTransforms", foxglove::FRAME_TRANSFORMS_SCHEMA, EVAL_TF_TOPIC)?,
             scene: add("foxglove.SceneUpdate", foxglove::SCENE_UPDATE_SCHEMA, EVAL_SCENE_TOPIC)?,
         };
@@ -170,19 +95,19 @@ impl RolloutLog {
         self.write(channel, t_ns, &value)
     }
 
-    pub fn run(&mut self, msg: &RunMsg) -> Result<(), AgentError> {
+    pub fn run(&mut self, msg: &RunMessage) -> Result<(), AgentError> {
         self.write_msg(self.ch.run, 0, msg)
     }
 
-    pub fn step(&mut self, msg: &StepMsg) -> Result<(), AgentError> {
+    pub fn step(&mut self, msg: &StepMessage) -> Result<(), AgentError> {
         self.write_msg(self.ch.step, self.time_of(msg.timestep), msg)
     }
 
-    pub fn episode(&mut self, msg: &EpisodeMsg) -> Result<(), AgentError> {
+    pub fn episode(&mut self, msg: &EpisodeMessage) -> Result<(), AgentError> {
         self.write_msg(self.ch.episode, self.time_of(msg.timestep), msg)
     }
 
-    pub fn eval(&mut self, msg: &EvalMsg) -> Result<(), AgentError> {
+    pub fn eval(&mut self, msg: &EvalMessage) -> Result<(), AgentError> {
         self.write_msg(self.ch.eval, self.time_of(msg.timestep), msg)
     }
 

@@ -16,7 +16,7 @@ use robot::record::episode_seed;
 use serde::{Deserialize, Serialize};
 
 use crate::feedback::{FeedbackBank, FeedbackSampler, shaping};
-use crate::log::{EpisodeMsg, EpisodeScore, EvalMsg, RolloutLog, RunMsg, StepMsg};
+use crate::log::{EpisodeMessage, EpisodeScore, EvalMessage, RolloutLog, RunMessage, StepMessage};
 use crate::resume::{Checkpointer, Position, Restored};
 pub use crate::resume::Resume;
 use crate::{AgentError, Sac, SacConfig};
@@ -233,7 +233,7 @@ pub fn run(
 
     let total = cfg.total_steps as u64;
     let mut evaluations = std::mem::take(&mut at.evaluations);
-    let mut evaluate = |sac: &Sac, log: &mut RolloutLog, t: u64, is_final: bool| -> Result<EvalMsg, AgentError> {
+    let mut evaluate = |sac: &Sac, log: &mut RolloutLog, t: u64, is_final: bool| -> Result<EvalMessage, AgentError> {
         let n = if is_final { cfg.final_episodes } else { cfg.eval_episodes };
         let msg = evaluation(sac, cfg.controller, &mut eval_env, log, cfg.render_stride, t, is_final, n)?;
         log.eval(&msg)?;
@@ -264,7 +264,7 @@ pub fn run(
         };
         env_return += step.reward as f64;
         total_return += (step.reward + r_hf) as f64;
-        log.step(&StepMsg {
+        log.step(&StepMessage {
             timestep: t,
             episode,
             action,
@@ -285,7 +285,7 @@ pub fn run(
         obs = step.obs;
         if ended {
             let m = env.episode_metrics();
-            log.episode(&EpisodeMsg { episode, timestep: t, score: score(&m, env_return), total_return })?;
+            log.episode(&EpisodeMessage::new(episode as u32, t, score(&m, env_return), total_return))?;
             episode += 1;
             obs = env.reset(episode_seed(id.seed, episode as usize));
             env_return = 0.0;
@@ -335,7 +335,7 @@ pub fn run(
 }
 
 /// The run's identity and configuration as one string: a checkpoint belongs to exactly this.
-fn run_key(run: &RunMsg, cfg: &RolloutConfig) -> Result<String, AgentError> {
+fn run_key(run: &RunMessage, cfg: &RolloutConfig) -> Result<String, AgentError> {
     serde_json::to_string(&(run, cfg)).map_err(|e| AgentError::Config(format!("rollout configuration: {e}")))
 }
 
@@ -352,13 +352,13 @@ fn restore(r: Restored, feedback: &mut Feedback, dims: (usize, usize)) -> Result
     Ok((r.position, r.agent))
 }
 
-fn run_message(cfg: &RolloutConfig, id: &RunIdentity) -> RunMsg {
+fn run_message(cfg: &RolloutConfig, id: &RunIdentity) -> RunMessage {
     let (condition, alpha) = match id.condition {
-        Condition::Sparse => ("sparse", 0.0),
-        Condition::Rlihf { alpha } => ("rlihf", alpha),
+        Condition::Sparse => (rollout_log::Condition::Sparse, 0.0),
+        Condition::Rlihf { alpha } => (rollout_log::Condition::Rlihf, alpha),
     };
-    RunMsg {
-        condition: condition.to_string(),
+    RunMessage {
+        condition,
         alpha,
         subject: id.subject.clone(),
         seed: id.seed,
@@ -377,7 +377,7 @@ fn score(m: &robot::env::EpisodeMetrics, env_return: f64) -> EpisodeScore {
         success: m.success,
         path_efficiency: m.path_efficiency,
         collisions: m.collisions,
-        length: m.length as u64,
+        length: m.length as u32,
         env_return,
     }
 }
@@ -394,7 +394,7 @@ fn evaluation(
     t: u64,
     is_final: bool,
     n: usize,
-) -> Result<EvalMsg, AgentError> {
+) -> Result<EvalMessage, AgentError> {
     let mut episodes = Vec::with_capacity(n);
     let t0 = log.time_of(t);
     let dt_ns = log.time_of(1);
@@ -421,5 +421,5 @@ fn evaluation(
         }
         episodes.push(score(&env.episode_metrics(), env_return));
     }
-    Ok(EvalMsg::new(t, is_final, episodes))
+    Ok(EvalMessage::new(t, is_final, episodes))
 }

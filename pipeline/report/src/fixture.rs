@@ -11,7 +11,7 @@ use serde::Serialize;
 use serde_json::json;
 
 use crate::ReportError;
-use crate::log::{Condition, EVAL_TOPIC, EPISODE_TOPIC, EpisodeMessage, EvalEpisode, EvalMessage, RUN_TOPIC, RunMessage, STEP_TOPIC};
+use crate::log::{Condition, EVAL_TOPIC, EPISODE_TOPIC, EpisodeMessage, EpisodeScore, EvalMessage, RUN_TOPIC, RunMessage, STEP_TOPIC};
 
 const RUN_SCHEMA: &str = include_str!("../../../schemas/mcap/rl.Run.json");
 const STEP_SCHEMA: &str = include_str!("../../../schemas/mcap/rl.Step.json");
@@ -120,7 +120,7 @@ pub fn run_message(condition: Condition, alpha: f64, subject: Option<&str>, seed
 }
 
 /// An evaluation whose episodes are given; the means are computed from them.
-pub fn evaluation(timestep: u64, is_final: bool, episodes: Vec<EvalEpisode>) -> EvalMessage {
+pub fn evaluation(timestep: u64, is_final: bool, episodes: Vec<EpisodeScore>) -> EvalMessage {
     let n = episodes.len().max(1) as f64;
     EvalMessage {
         timestep,
@@ -195,11 +195,11 @@ pub fn synthetic_run(mut run: RunMessage, speed: f64, with_steps: bool) -> Fixtu
     FixtureRun { run, episodes, evaluations, steps }
 }
 
-fn eval_episodes(n: u64, p: f64, seed: u64) -> Vec<EvalEpisode> {
+fn eval_episodes(n: u64, p: f64, seed: u64) -> Vec<EpisodeScore> {
     (0..n)
         .map(|k| {
             let jitter = ((seed * 7 + k * 3) % 5) as f64 * 0.02;
-            EvalEpisode {
+            EpisodeScore {
                 success: p + jitter > 0.7,
                 path_efficiency: (0.3 + 0.6 * p + jitter).min(1.0),
                 collisions: ((1.0 - p) * 3.0 + k as f64) as u32,

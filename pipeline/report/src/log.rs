@@ -1,120 +1,18 @@
-//! Reading a rollout's MCAP log (`schemas/mcap/rl.*.json`) into typed records. Only the
+//! Reading a rollout's MCAP log (`schemas/mcap/rl.*.json`, the `rollout-log` crate's types)
+//! into typed records. Only the
 //! `/rl/*` channels are decoded; the Foxglove channels (`/tf`, `/scene`) are skipped. `/rl/step`
 //! is not kept step by step, only summarised ([`StepSummary`]), because it is by far the
 //! largest channel and the tables need only episodes and evaluations.
 
 use std::path::Path;
 
-use serde::de::{DeserializeOwned, IgnoredAny};
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use crate::ReportError;
 
-pub const RUN_TOPIC: &str = "/rl/run";
-pub const STEP_TOPIC: &str = "/rl/step";
-pub const EPISODE_TOPIC: &str = "/rl/episode";
-pub const EVAL_TOPIC: &str = "/rl/eval";
-
-/// Reward condition of a run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Condition {
-    Sparse,
-    Rlihf,
-}
-
-impl Condition {
-    /// The string stored in the tables' `condition` column.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Condition::Sparse => "sparse",
-            Condition::Rlihf => "rlihf",
-        }
-    }
-
-    /// Parses the `condition` column.
-    pub fn parse(s: &str) -> Option<Condition> {
-        match s {
-            "sparse" => Some(Condition::Sparse),
-            "rlihf" => Some(Condition::Rlihf),
-            _ => None,
-        }
-    }
-}
-
-/// The `/rl/run` message (schema `rl.Run`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct RunMessage {
-    pub condition: Condition,
-    pub alpha: f64,
-    pub subject: Option<String>,
-    pub seed: u64,
-    pub task: String,
-    pub total_steps: u64,
-    pub eval_every: u64,
-    pub eval_episodes: u64,
-    pub horizon: u64,
-    pub feedback_interval: u64,
-    pub feedback_delay: u64,
-}
-
-/// A `/rl/episode` message (schema `rl.Episode`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct EpisodeMessage {
-    pub episode: u32,
-    pub timestep: u64,
-    pub success: bool,
-    pub path_efficiency: f64,
-    pub collisions: u32,
-    pub length: u32,
-    pub env_return: f64,
-    pub total_return: f64,
-}
-
-/// One episode of an evaluation (schema `rl.EvalEpisode`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct EvalEpisode {
-    pub success: bool,
-    pub path_efficiency: f64,
-    pub collisions: u32,
-    pub length: u32,
-    pub env_return: f64,
-}
-
-/// A `/rl/eval` message (schema `rl.Evaluation`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct EvalMessage {
-    pub timestep: u64,
-    #[serde(rename = "final")]
-    pub is_final: bool,
-    pub episodes: Vec<EvalEpisode>,
-    pub mean_env_return: f64,
-    pub success_rate: f64,
-}
-
-/// A `/rl/step` message, as far as the summary needs it.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct StepMessage {
-    #[allow(dead_code)]
-    timestep: u64,
-    #[allow(dead_code)]
-    episode: u64,
-    #[allow(dead_code)]
-    action: IgnoredAny,
-    #[allow(dead_code)]
-    r_env: f64,
-    r_hf: f64,
-    #[allow(dead_code)]
-    reward: f64,
-    p_t: Option<f64>,
-    erroneous: bool,
-    collision: bool,
-}
+pub use rollout_log::{Condition, EVAL_TOPIC, EPISODE_TOPIC, EpisodeMessage, EpisodeScore, EvalMessage, RUN_TOPIC, RunMessage, STEP_TOPIC};
+use rollout_log::StepMessage;
 
 /// What the `/rl/step` channel says about the feedback a run got: how often the decoder was
 /// consulted, and whether its `p_t` separated erroneous from correct actions.
@@ -150,8 +48,8 @@ impl StepAccumulator {
         m.steps += 1;
         m.erroneous_steps += u64::from(s.erroneous);
         m.collision_steps += u64::from(s.collision);
-        self.sum_r_hf += s.r_hf;
-        if let Some(p) = s.p_t {
+        self.sum_r_hf += f64::from(s.r_hf);
+        if let Some(p) = s.p_t.map(f64::from) {
             m.feedback_steps += 1;
             if s.erroneous {
                 self.sum_p_err += p;

@@ -4,12 +4,12 @@
 use std::path::{Path, PathBuf};
 
 use report::fixture::{FixtureRun, evaluation, run_message, write_run};
-use report::log::{Condition, EpisodeMessage, EvalEpisode};
+use report::log::{Condition, EpisodeMessage, EpisodeScore};
 use report::{DecoderSummary, Provenance, ReportInputs, ReportOptions, RunMetrics};
 
 /// An evaluation episode.
-pub fn ep(success: bool, path_efficiency: f64, collisions: u32, env_return: f64) -> EvalEpisode {
-    EvalEpisode { success, path_efficiency, collisions, length: 100, env_return }
+pub fn ep(success: bool, path_efficiency: f64, collisions: u32, env_return: f64) -> EpisodeScore {
+    EpisodeScore { success, path_efficiency, collisions, length: 100, env_return }
 }
 
 /// A training episode ending at `timestep`.
@@ -19,7 +19,7 @@ pub fn train(episode: u32, timestep: u64, env_return: f64, total_return: f64) ->
 
 /// One run of 300 steps, evaluated at 0, 100, 200 (periodic, returns `curve`) and 300 (final,
 /// episodes `finals`), with training episodes ending at 100, 150 and 300.
-pub fn hand_run(condition: Condition, alpha: f64, subject: Option<&str>, seed: u64, curve: [f64; 3], finals: Vec<EvalEpisode>) -> FixtureRun {
+pub fn hand_run(condition: Condition, alpha: f64, subject: Option<&str>, seed: u64, curve: [f64; 3], finals: Vec<EpisodeScore>) -> FixtureRun {
     let run = run_message(condition, alpha, subject, seed, 300, 100);
     let periodic = |t: u64, r: f64| evaluation(t, false, vec![ep(false, 0.5, 1, r), ep(false, 0.5, 1, r)]);
     let evaluations = vec![periodic(0, curve[0]), periodic(100, curve[1]), periodic(200, curve[2]), evaluation(300, true, finals)];
