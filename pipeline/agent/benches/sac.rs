@@ -72,6 +72,29 @@ fn update(c: &mut Criterion) {
     g.finish();
 }
 
+/// What a rollout checkpoint costs (`agent::resume`): saving an agent whose replay buffer
+/// holds the transitions of a quick run (16k) and of a paper run at its end (250k), robot
+/// shapes, [256, 256]. A rollout pays this once per checkpoint interval (60 s by default).
+fn checkpoint(c: &mut Criterion) {
+    let mut g = c.benchmark_group("sac_checkpoint_save");
+    g.sample_size(10);
+    let dir = tempfile::tempdir().unwrap();
+    for n in [16_000usize, 250_000] {
+        let cfg = SacConfig { warmup_steps: n + 1, ..SacConfig::default() };
+        let mut sac = Sac::new(56, 7, cfg, 7).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        for _ in 0..n {
+            let (s, a, s2) = (uniform(&mut rng, 56), uniform(&mut rng, 7), uniform(&mut rng, 56));
+            sac.observe(&s, &a, 0.0, &s2, false).unwrap();
+        }
+        let path = dir.path().join(format!("agent-{n}.safetensors"));
+        g.throughput(Throughput::Elements(n as u64));
+        g.bench_function(format!("buffer{n}_obs56_act7"), |b| b.iter(|| sac.save(&path).unwrap()));
+        println!("checkpoint of {n} transitions: {:.1} MB", std::fs::metadata(&path).unwrap().len() as f64 / 1e6);
+    }
+    g.finish();
+}
+
 fn training_report() {
     if std::env::var("SAC_BENCH_TRAINING").as_deref() == Ok("0") {
         return;
@@ -91,6 +114,7 @@ fn training_report() {
 fn main() {
     let mut c = Criterion::default().configure_from_args();
     update(&mut c);
+    checkpoint(&mut c);
     c.final_summary();
     training_report();
 }
