@@ -122,7 +122,10 @@ pub fn plan(graph: &Graph, store: &Store) -> Result<Vec<PlanItem>> {
             Some(map) => map,
             None => latest.insert(store.latest_by_identity()?),
         };
-        let (reason, changes) = explain(node, latest.get(&node.identity), store);
+        let (mut reason, changes) = explain(node, latest.get(&node.identity), store);
+        if store.has_checkpoint(&node.key) {
+            reason = format!("interrupted, continues from its checkpoint ({reason})");
+        }
         items.push(item(node, Decision::Run, reason, changes));
     }
     Ok(items)

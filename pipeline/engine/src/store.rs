@@ -112,6 +112,11 @@ impl Store {
         self.root.join("resume").join(key.to_hex())
     }
 
+    /// Whether an unfinished attempt at `key` left something in its resume directory.
+    pub fn has_checkpoint(&self, key: &Digest) -> bool {
+        fs::read_dir(self.resume_dir(key)).is_ok_and(|mut entries| entries.next().is_some())
+    }
+
     /// Committed means the rename happened: the manifest is the last thing written before it.
     pub fn is_committed(&self, key: &Digest) -> bool {
         self.instance_dir(key).join(MANIFEST).is_file()

@@ -462,6 +462,8 @@ fn a_stage_resume_dir_outlives_a_failed_attempt_and_goes_on_commit_or_gc() {
     let key = g.nodes()[0].key;
     assert!(!run(&g, &store, 1).succeeded());
     assert!(store.resume_dir(&key).join("attempts").is_file(), "the failed attempt's checkpoint is gone");
+    let reason = &plan(&g, &store).unwrap()[0].reason;
+    assert!(reason.starts_with("interrupted, continues from its checkpoint (failed last time: first attempt dies"), "{reason}");
     assert!(run(&g, &store, 1).succeeded());
     assert_eq!(std::fs::read_to_string(store.out_dir(&key).join("out.txt")).unwrap(), "attempt 2");
     assert!(!store.resume_dir(&key).exists(), "a committed instance keeps its checkpoint");
