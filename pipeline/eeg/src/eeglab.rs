@@ -118,22 +118,41 @@ fn read_data(f: &SetFields, nbchan: usize, pnts: usize, path: &Path) -> Result<V
     }
 }
 
-/// Reads a `.fdt` file (float32 LE, column-major nbchan x pnts).
+/// Reads a `.fdt` file (float32 LE, column-major nbchan x pnts): in blocks of samples that
+/// stay in cache, each transposed into the channel rows, so the file is never held whole.
 pub fn read_fdt(fdt: &Path, nbchan: usize, pnts: usize) -> Result<Vec<Vec<f32>>, EegError> {
-    let bytes = std::fs::read(fdt).map_err(|e| EegError::io(fdt, e))?;
+    use std::io::Read;
+    let mut file = std::fs::File::open(fdt).map_err(|e| EegError::io(fdt, e))?;
+    let len = file.metadata().map_err(|e| EegError::io(fdt, e))?.len();
     let expected = nbchan.saturating_mul(pnts).saturating_mul(4);
-    if bytes.len() != expected {
+    if len != expected as u64 {
         return Err(EegError::format(
             fdt,
             "EEGLAB .fdt",
-            format!(
-                "{} bytes, but the .set says {nbchan} channels x {pnts} samples x 4 bytes = {expected}",
-                bytes.len()
-            ),
+            format!("{len} bytes, but the .set says {nbchan} channels x {pnts} samples x 4 bytes = {expected}"),
         ));
     }
-    let vals: Vec<f32> = bytes.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
-    Ok(demultiplex(nbchan, pnts, |i| vals[i]))
+    let mut rows: Vec<Vec<f32>> = (0..nbchan).map(|_| Vec::with_capacity(pnts)).collect();
+    if nbchan == 0 {
+        return Ok(rows);
+    }
+    // About 64 KiB of file per block.
+    let block = (16384 / nbchan).max(1);
+    let mut buf = vec![0u8; block * nbchan * 4];
+    let mut done = 0;
+    while done < pnts {
+        let n = block.min(pnts - done);
+        let bytes = &mut buf[..n * nbchan * 4];
+        file.read_exact(bytes).map_err(|e| EegError::io(fdt, e))?;
+        for (c, row) in rows.iter_mut().enumerate() {
+            row.extend(bytes.chunks_exact(4 * nbchan).map(|s| {
+                let v = &s[4 * c..4 * c + 4];
+                f32::from_le_bytes([v[0], v[1], v[2], v[3]])
+            }));
+        }
+        done += n;
+    }
+    Ok(rows)
 }
 
 /// Column-major (multiplexed) to channel rows; `get(i)` must be valid for `i < nbchan * pnts`.

@@ -18,6 +18,15 @@ use std::sync::Arc;
 /// MNE's `_length_factors['hamming']`: filter length in units of 1 / transition bandwidth.
 const HAMMING_LENGTH_FACTOR: f64 = 3.3;
 
+/// The process-wide FFT planner: plans (and their twiddle tables) are made once per length
+/// and shared by every recording and thread. A plan depends only on the length, so sharing
+/// changes no result.
+pub(crate) fn plan_fft(len: usize) -> (Arc<dyn RealToComplex<f64>>, Arc<dyn ComplexToReal<f64>>) {
+    static PLANNER: std::sync::OnceLock<std::sync::Mutex<RealFftPlanner<f64>>> = std::sync::OnceLock::new();
+    let mut p = PLANNER.get_or_init(|| std::sync::Mutex::new(RealFftPlanner::new())).lock().unwrap_or_else(|e| e.into_inner());
+    (p.plan_fft_forward(len), p.plan_fft_inverse(len))
+}
+
 /// A designed FIR filter plus its planned FFTs, reusable across channels.
 pub struct FirFilter {
     pub kernel: Vec<f64>,
@@ -163,22 +172,62 @@ fn hamming(m: usize) -> Vec<f64> {
 /// MNE `_smart_pad(x, (left, right), 'reflect_limited')`: odd reflection about the end
 /// samples (`2 x[0] - x[left..1]`), zeros where the signal is shorter than the pad.
 pub fn reflect_limited_pad(x: &[f64], left: usize, right: usize) -> Vec<f64> {
+    let mut out = Vec::new();
+    reflect_limited_pad_into(x, left, right, &mut out);
+    out
+}
+
+/// [`reflect_limited_pad`] into a reused buffer, from any sample type that widens to f64
+/// exactly (the f32 rows of a recording).
+pub fn reflect_limited_pad_into<T: Copy + Into<f64>>(x: &[T], left: usize, right: usize, out: &mut Vec<f64>) {
     let n = x.len();
-    let mut out = Vec::with_capacity(n + left + right);
+    out.clear();
+    out.reserve(n + left + right);
     let (Some(&first), Some(&last)) = (x.first(), x.last()) else {
         out.resize(left + right, 0.0);
-        return out;
+        return;
     };
+    let (first, last): (f64, f64) = (first.into(), last.into());
     out.resize((left + 1).saturating_sub(n), 0.0);
     for j in (1..=left.min(n - 1)).rev() {
-        out.push(2.0 * first - x[j]);
+        out.push(2.0 * first - x[j].into());
     }
-    out.extend_from_slice(x);
+    out.extend(x.iter().map(|&v| v.into()));
     for j in 1..=right.min(n - 1) {
-        out.push(2.0 * last - x[n - 1 - j]);
+        out.push(2.0 * last - x[n - 1 - j].into());
     }
     out.resize(out.len() + (right + 1).saturating_sub(n), 0.0);
-    out
+}
+
+/// [`reflect_limited_pad`] in place: `buf[left..buf.len() - right]` holds the signal, and the
+/// `left` and `right` samples around it are overwritten with its padding.
+pub fn reflect_limited_pad_in_place(buf: &mut [f64], left: usize, right: usize) {
+    let n = buf.len() - left - right;
+    if n == 0 {
+        buf.fill(0.0);
+        return;
+    }
+    let (first, last) = (buf[left], buf[left + n - 1]);
+    let l = left.min(n - 1);
+    for j in 1..=l {
+        buf[left - j] = 2.0 * first - buf[left + j];
+    }
+    buf[..left - l].fill(0.0);
+    let r = right.min(n - 1);
+    let end = left + n - 1;
+    for j in 1..=r {
+        buf[end + j] = 2.0 * last - buf[end - j];
+    }
+    buf[end + 1 + r..].fill(0.0);
+}
+
+/// Per-thread work buffers of [`FirFilter::apply_into`] (reused across channels, so filtering
+/// a recording allocates nothing per channel).
+pub struct FirScratch {
+    padded: Vec<f64>,
+    time: Vec<f64>,
+    spec: Vec<Complex<f64>>,
+    fft: Vec<Complex<f64>>,
 }
 
 impl FirFilter {
@@ -186,9 +235,7 @@ impl FirFilter {
     pub fn new(kernel: Vec<f64>) -> FirFilter {
         let n_h = kernel.len().max(1);
         let n_fft = (4 * n_h).next_power_of_two().max(4096);
-        let mut planner = RealFftPlanner::<f64>::new();
-        let r2c = planner.plan_fft_forward(n_fft);
-        let c2r = planner.plan_fft_inverse(n_fft);
+        let (r2c, c2r) = plan_fft(n_fft);
         let mut buf = r2c.make_input_vec();
         buf[..kernel.len()].copy_from_slice(&kernel);
         let mut kernel_fft = r2c.make_output_vec();
@@ -197,45 +244,67 @@ impl FirFilter {
         FirFilter { kernel, n_fft, kernel_fft, r2c, c2r }
     }
 
-    /// MNE's zero-phase application with reflect-limited edges; output has `x.len()` samples.
-    pub fn apply(&self, x: &[f64]) -> Vec<f64> {
-        let n_h = self.kernel.len();
-        let n_x = x.len();
-        if n_x == 0 || n_h == 0 {
-            return x.to_vec();
-        }
-        let n_edge = n_h.min(n_x) - 1;
-        let padded = reflect_limited_pad(x, n_edge, n_edge);
-        let full = self.convolve(&padded);
-        let shift = (n_h - 1) / 2 + n_edge;
-        full[shift..shift + n_x].to_vec()
+    /// Work buffers for [`Self::apply_into`].
+    pub fn scratch(&self) -> FirScratch {
+        let n = self.r2c.get_scratch_len().max(self.c2r.get_scratch_len());
+        FirScratch { padded: Vec::new(), time: self.r2c.make_input_vec(), spec: self.r2c.make_output_vec(), fft: vec![Complex::default(); n] }
     }
 
-    /// Full linear convolution of `x` with the kernel by FFT overlap-add.
-    fn convolve(&self, x: &[f64]) -> Vec<f64> {
+    /// MNE's zero-phase application with reflect-limited edges; output has `x.len()` samples.
+    pub fn apply(&self, x: &[f64]) -> Vec<f64> {
+        let mut out = vec![0.0; x.len()];
+        self.apply_into(x, &mut out, &mut self.scratch());
+        out
+    }
+
+    /// [`Self::apply`] of `x` into `out` (`x.len()` samples, overwritten).
+    pub fn apply_into<T: Copy + Into<f64>>(&self, x: &[T], out: &mut [f64], scratch: &mut FirScratch) {
+        let n_h = self.kernel.len();
+        let n_x = x.len();
+        let out = &mut out[..n_x];
+        if n_x == 0 || n_h == 0 {
+            out.iter_mut().zip(x).for_each(|(o, &v)| *o = v.into());
+            return;
+        }
+        let n_edge = n_h.min(n_x) - 1;
+        reflect_limited_pad_into(x, n_edge, n_edge, &mut scratch.padded);
+        // The full convolution of the padded signal, cropped at `shift`, so the symmetric kernel
+        // introduces no delay.
+        let shift = (n_h - 1) / 2 + n_edge;
+        self.convolve_cropped(shift, out, scratch);
+    }
+
+    /// `out[i] = (padded * kernel)[shift + i]` (full linear convolution) by FFT overlap-add;
+    /// chunks that cannot reach the output window are skipped.
+    fn convolve_cropped(&self, shift: usize, out: &mut [f64], scratch: &mut FirScratch) {
         let n_h = self.kernel.len();
         let seg = self.n_fft - n_h + 1;
-        let mut out = vec![0.0; x.len() + n_h - 1];
-        let mut time = self.r2c.make_input_vec();
-        let mut spec = self.r2c.make_output_vec();
+        let FirScratch { padded, time, spec, fft } = scratch;
+        let x = &padded[..];
+        out.fill(0.0);
+        let (lo, hi) = (shift, shift + out.len());
         let scale = 1.0 / self.n_fft as f64;
         for start in (0..x.len()).step_by(seg) {
             let chunk = &x[start..(start + seg).min(x.len())];
-            time.fill(0.0);
+            // This chunk's convolution covers full[start .. start + chunk.len() + n_h - 1].
+            let (c_lo, c_hi) = (start, start + chunk.len() + n_h - 1);
+            if c_hi <= lo || c_lo >= hi {
+                continue;
+            }
             time[..chunk.len()].copy_from_slice(chunk);
-            let _ = self.r2c.process(&mut time, &mut spec);
+            time[chunk.len()..].fill(0.0);
+            let _ = self.r2c.process_with_scratch(time, spec, fft);
             spec.iter_mut().zip(&self.kernel_fft).for_each(|(s, k)| *s *= k);
             spec[0].im = 0.0;
             if let Some(last) = spec.last_mut() {
                 last.im = 0.0;
             }
-            let _ = self.c2r.process(&mut spec, &mut time);
-            let valid = (chunk.len() + n_h - 1).min(out.len() - start);
-            for (o, t) in out[start..start + valid].iter_mut().zip(&time) {
+            let _ = self.c2r.process_with_scratch(spec, time, fft);
+            let (a, b) = (c_lo.max(lo), c_hi.min(hi));
+            for (o, t) in out[a - lo..b - lo].iter_mut().zip(&time[a - start..b - start]) {
                 *o += t * scale;
             }
         }
-        out
     }
 }
 
@@ -284,5 +353,14 @@ mod tests {
         assert_eq!(reflect_limited_pad(&x, 2, 2), vec![-2.0, 0.0, 1.0, 2.0, 4.0, 6.0, 7.0]);
         // Pads longer than the signal are completed with zeros on the outside.
         assert_eq!(reflect_limited_pad(&x, 4, 0), vec![0.0, 0.0, -2.0, 0.0, 1.0, 2.0, 4.0]);
+        for (l, r) in [(0, 0), (1, 2), (2, 2), (4, 0), (0, 5), (6, 7)] {
+            for n in [1usize, 2, 3, 5] {
+                let x: Vec<f64> = (0..n).map(|i| (i * i) as f64 + 0.5).collect();
+                let mut buf = vec![f64::NAN; l + n + r];
+                buf[l..l + n].copy_from_slice(&x);
+                reflect_limited_pad_in_place(&mut buf, l, r);
+                assert_eq!(buf, reflect_limited_pad(&x, l, r), "n {n} pads {l} {r}");
+            }
+        }
     }
 }

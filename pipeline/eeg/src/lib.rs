@@ -12,6 +12,8 @@
 pub mod brainvision;
 pub mod edf;
 pub mod eeglab;
+#[cfg(feature = "parquet")]
+mod epochs_table;
 mod error;
 pub mod filter;
 pub mod mat;

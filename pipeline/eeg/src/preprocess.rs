@@ -9,21 +9,11 @@
 //! Epoch samples are `event + round(tmin * fs) ..= event + round(tmax * fs)`; epochs reaching
 //! past the data are dropped (MNE's "NO_DATA"), their trial number is skipped.
 
-use crate::filter::{FirFilter, design_mne_fir};
-use crate::resample::Resampler;
-use crate::schema::epochs_schema;
+use crate::filter::{FirFilter, FirScratch, design_mne_fir};
+use crate::resample::{ResampleScratch, Resampler};
+use rayon::prelude::*;
 use crate::{ChannelKind, EegError, Recording, normalize_label};
-use arrow::array::{Array, ArrayRef, Float32Array, Int64Array, ListArray, RecordBatch, StringArray, UInt8Array, UInt32Array};
-use arrow::buffer::OffsetBuffer;
-use arrow::datatypes::{DataType, Field, Schema};
-use parquet::arrow::ArrowWriter;
-use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
-use parquet::basic::{Compression, ZstdLevel};
-use parquet::file::properties::WriterProperties;
 use serde::{Deserialize, Serialize};
-use std::collections::HashMap;
-use std::path::Path;
-use std::sync::Arc;
 
 /// Which markers make epochs, and their classes (labels compared whitespace-normalised).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -104,7 +94,7 @@ pub struct Epochs {
     /// Index of the epoch's marker among all correct/error markers of the recording.
     pub trial: Vec<u32>,
     /// Marker sample at `sfreq` (0-based).
-    pub onset_sample: Vec<i64>,
+    pub event_sample: Vec<i64>,
 }
 
 impl Epochs {
@@ -161,26 +151,65 @@ pub fn eeg_continuous(rec: &Recording, p: &PreprocessParams) -> Result<(Vec<Stri
 }
 
 /// Filter and resample the EEG channels (f64), returning them and the new rate.
+///
+/// Channels are independent, so they run in parallel on rayon's current pool (install a
+/// pool of N threads to choose N); every channel's arithmetic is the same whatever thread
+/// runs it, so the result is bit-identical for any thread count. Each worker reuses its
+/// FFT buffers across the channels it takes, and the f32 rows widen to f64 while padding.
+///
+/// Not fused with the resampling (one FFT of the resampler's length with the kernel's
+/// spectrum): that was tried and is not MNE's result. MNE's resampler pads the *filtered*
+/// signal, whose far pad ends meet with a jump when the FFT wraps; the spectral cut turns the
+/// jump into ringing that reaches the data (1e-3 uV on the 35 s fixture, 2.6e-5 relative RMS),
+/// which a fused, circularly smooth filter lacks.
 fn continuous(rec: &Recording, eeg: &[usize], p: &PreprocessParams) -> Result<(Vec<Vec<f64>>, f64), String> {
-    let mut signals: Vec<Vec<f64>> =
-        eeg.iter().map(|&i| rec.data.get(i).map(|r| r.iter().map(|&x| x as f64).collect()).unwrap_or_default()).collect();
-    if p.l_freq.is_some() || p.h_freq.is_some() {
-        let fir = FirFilter::new(design_mne_fir(rec.sfreq, p.l_freq, p.h_freq).map_err(|e| e.to_string())?);
-        for s in &mut signals {
-            *s = fir.apply(s);
-        }
-    }
+    let fir = match (p.l_freq, p.h_freq) {
+        (None, None) => None,
+        _ => Some(FirFilter::new(design_mne_fir(rec.sfreq, p.l_freq, p.h_freq).map_err(|e| e.to_string())?)),
+    };
     let mut sfreq = rec.sfreq;
-    if let Some(new) = p.resample.filter(|&r| r != rec.sfreq) {
-        if !(new > 0.0 && new.is_finite()) {
-            return Err(format!("resample rate {new} is not positive"));
+    let resampler = match p.resample.filter(|&r| r != rec.sfreq) {
+        Some(new) if !(new > 0.0 && new.is_finite()) => return Err(format!("resample rate {new} is not positive")),
+        Some(new) => {
+            sfreq = new;
+            Some(Resampler::new(rec.n_samples(), new / rec.sfreq))
         }
-        let r = Resampler::new(rec.n_samples(), new / rec.sfreq);
-        for s in &mut signals {
-            *s = r.apply(s);
-        }
-        sfreq = new;
-    }
+        None => None,
+    };
+    let n = rec.n_samples();
+    let init = || (fir.as_ref().map(FirFilter::scratch), resampler.as_ref().map(Resampler::scratch));
+    let signals = eeg
+        .par_iter()
+        .map_init(init, |(fs, rs): &mut (Option<FirScratch>, Option<ResampleScratch>), &i| {
+            let row: &[f32] = rec.data.get(i).map_or(&[], Vec::as_slice);
+            let filter_into = |dst: &mut [f64], fs: &mut Option<FirScratch>| match (&fir, fs.as_mut()) {
+                (Some(f), Some(fs)) => f.apply_into(row, dst, fs),
+                _ => dst.iter_mut().zip(row).for_each(|(d, &v)| *d = v as f64),
+            };
+            match (&resampler, rs.as_mut()) {
+                // The filter writes straight into the resampler's padded buffer.
+                (Some(r), Some(rs)) if row.len() == n => {
+                    let mut out = vec![0.0; r.output_len()];
+                    let k = r.apply_filled(|dst| filter_into(dst, fs), &mut out, rs);
+                    out.truncate(k);
+                    out
+                }
+                _ => {
+                    let mut out = vec![0.0; row.len()];
+                    filter_into(&mut out, fs);
+                    match (&resampler, rs.as_mut()) {
+                        (Some(r), Some(rs)) => {
+                            let mut res = vec![0.0; r.output_len()];
+                            let k = r.apply_into(&out, &mut res, rs);
+                            res.truncate(k);
+                            res
+                        }
+                        _ => out,
+                    }
+                }
+            }
+        })
+        .collect::<Vec<Vec<f64>>>();
     Ok((signals, sfreq))
 }
 
@@ -218,7 +247,7 @@ fn cut_epochs(rec: &Recording, signals: &[Vec<f64>], sfreq: f64, subject: &str, 
         data: Vec::new(),
         labels: Vec::new(),
         trial: Vec::new(),
-        onset_sample: Vec::new(),
+        event_sample: Vec::new(),
     };
     let mut trial = 0u32;
     for ev in &rec.events {
@@ -234,7 +263,7 @@ fn cut_epochs(rec: &Recording, signals: &[Vec<f64>], sfreq: f64, subject: &str, 
             }
             out.labels.push(label);
             out.trial.push(trial);
-            out.onset_sample.push(onset);
+            out.event_sample.push(onset);
         }
         trial += 1;
     }
@@ -259,115 +288,5 @@ fn baseline_range(b: Option<Baseline>, start_off: i64, n_times: usize, sfreq: f6
     (a < e).then_some((a, e))
 }
 
-// ---------------------------------------------------------------------------------------------
-// Parquet
-
-fn table_err(path: &Path, m: impl std::fmt::Display) -> EegError {
-    EegError::Table { path: path.to_path_buf(), message: m.to_string() }
-}
-
-/// The Arrow schema of a file holding `e`: the fields of `schemas/epochs.arrow.json` plus
-/// this subject's metadata values.
-pub fn epochs_arrow_schema(e: &Epochs) -> Result<Schema, String> {
-    let spec = epochs_schema()?;
-    let base = spec.to_arrow()?;
-    let mut md = HashMap::new();
-    md.insert("eeg.schema_version".into(), "1".into());
-    md.insert("eeg.channels".into(), serde_json::to_string(&e.channels).map_err(|x| x.to_string())?);
-    md.insert("eeg.sfreq".into(), format!("{}", e.sfreq));
-    md.insert("eeg.tmin".into(), format!("{}", e.tmin));
-    md.insert("eeg.n_times".into(), e.n_times.to_string());
-    md.insert("eeg.n_channels".into(), e.channels.len().to_string());
-    md.insert("eeg.unit".into(), "uV".into());
-    md.insert("eeg.labels".into(), r#"{"0":"correct","1":"error"}"#.into());
-    Ok(base.with_metadata(md))
-}
-
-/// Writes the epochs table (one row per epoch, zstd-compressed Parquet).
-pub fn write_epochs_parquet(e: &Epochs, path: &Path) -> Result<(), EegError> {
-    let schema = Arc::new(epochs_arrow_schema(e).map_err(|m| table_err(path, m))?);
-    let per_epoch = e.channels.len() * e.n_times;
-    let n = e.n_epochs();
-    if e.data.len() != n * per_epoch || e.trial.len() != n || e.onset_sample.len() != n {
-        return Err(table_err(path, "Epochs arrays disagree in length"));
-    }
-    let item = Arc::new(Field::new("item", DataType::Float32, false));
-    let values = Arc::new(Float32Array::from(e.data.clone())) as ArrayRef;
-    let list = ListArray::try_new(item, OffsetBuffer::from_lengths(std::iter::repeat_n(per_epoch, n)), values, None)
-        .map_err(|x| table_err(path, x))?;
-    let columns: Vec<ArrayRef> = vec![
-        Arc::new(StringArray::from(vec![e.subject.as_str(); n])),
-        Arc::new(UInt32Array::from_iter_values(0..n as u32)),
-        Arc::new(UInt32Array::from(e.trial.clone())),
-        Arc::new(UInt8Array::from(e.labels.clone())),
-        Arc::new(Int64Array::from(e.onset_sample.clone())),
-        Arc::new(list),
-    ];
-    let batch = RecordBatch::try_new(schema.clone(), columns).map_err(|x| table_err(path, x))?;
-    let props = WriterProperties::builder()
-        .set_compression(Compression::ZSTD(ZstdLevel::try_new(3).map_err(|x| table_err(path, x))?))
-        .set_created_by("make-paper eeg".into())
-        .build();
-    let file = std::fs::File::create(path).map_err(|x| EegError::io(path, x))?;
-    let mut w = ArrowWriter::try_new(file, schema, Some(props)).map_err(|x| table_err(path, x))?;
-    w.write(&batch).map_err(|x| table_err(path, x))?;
-    w.close().map_err(|x| table_err(path, x))?;
-    Ok(())
-}
-
-/// Reads an epochs table written by [`write_epochs_parquet`] (or anything with its schema).
-pub fn read_epochs_parquet(path: &Path) -> Result<Epochs, EegError> {
-    let file = std::fs::File::open(path).map_err(|x| EegError::io(path, x))?;
-    let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(|x| table_err(path, x))?;
-    let md = builder.schema().metadata().clone();
-    let get = |k: &str| md.get(k).cloned().ok_or_else(|| table_err(path, format!("metadata key {k} missing")));
-    let channels: Vec<String> = serde_json::from_str(&get("eeg.channels")?).map_err(|x| table_err(path, x))?;
-    let num = |k: &str| get(k)?.parse::<f64>().map_err(|x| table_err(path, format!("{k}: {x}")));
-    let mut e = Epochs {
-        subject: String::new(),
-        channels,
-        sfreq: num("eeg.sfreq")?,
-        tmin: num("eeg.tmin")?,
-        n_times: num("eeg.n_times")? as usize,
-        data: Vec::new(),
-        labels: Vec::new(),
-        trial: Vec::new(),
-        onset_sample: Vec::new(),
-    };
-    let reader = builder.build().map_err(|x| table_err(path, x))?;
-    for batch in reader {
-        let batch = batch.map_err(|x| table_err(path, x))?;
-        append_batch(&mut e, &batch).map_err(|m| table_err(path, m))?;
-    }
-    Ok(e)
-}
-
-fn column<'a, T: 'static>(b: &'a RecordBatch, name: &str) -> Result<&'a T, String> {
-    b.column_by_name(name)
-        .and_then(|c| c.as_any().downcast_ref::<T>())
-        .ok_or_else(|| format!("column {name} missing or of the wrong type"))
-}
-
-fn append_batch(e: &mut Epochs, b: &RecordBatch) -> Result<(), String> {
-    let subject = column::<StringArray>(b, "subject")?;
-    let trial = column::<UInt32Array>(b, "trial")?;
-    let label = column::<UInt8Array>(b, "label")?;
-    let onset = column::<Int64Array>(b, "onset_sample")?;
-    let data = column::<ListArray>(b, "data")?;
-    let per_epoch = e.channels.len() * e.n_times;
-    for i in 0..b.num_rows() {
-        if e.subject.is_empty() {
-            e.subject = subject.value(i).to_string();
-        }
-        let row = data.value(i);
-        let vals = row.as_any().downcast_ref::<Float32Array>().ok_or("data items are not Float32")?;
-        if vals.len() != per_epoch {
-            return Err(format!("row {i}: {} values, expected channels x times = {per_epoch}", vals.len()));
-        }
-        e.data.extend_from_slice(vals.values());
-        e.trial.push(trial.value(i));
-        e.labels.push(label.value(i));
-        e.onset_sample.push(onset.value(i));
-    }
-    Ok(())
-}
+#[cfg(feature = "parquet")]
+pub use crate::epochs_table::{epochs_arrow_schema, read_epochs_parquet, write_epochs_parquet};

@@ -64,7 +64,9 @@ fn fft_resampling_matches_mne_resample() {
     assert_eq!((names.len(), data[0].len()), (sh[0], sh[1]));
     let want = f32s("mne_resampled.f32");
     let d = max_abs_diff(data.iter().flatten().copied(), &want);
-    eprintln!("filter+resample: max |ours - MNE| = {d:.3e} uV (reference stored as float32)");
+    let num: f64 = data.iter().flatten().zip(&want).map(|(x, y)| (x - y).powi(2)).sum();
+    let den: f64 = want.iter().map(|y| y * y).sum();
+    eprintln!("filter+resample: max |ours - MNE| = {d:.3e} uV, relative RMS {:.2e} (reference stored as float32)", (num / den).sqrt());
     assert!(d < 1e-4, "resampled data differ from MNE by {d} uV");
 }
 
@@ -78,11 +80,15 @@ fn epochs_match_mne_epochs() {
     let names: Vec<String> = r["channels"].as_array().unwrap().iter().map(|x| x.as_str().unwrap().to_string()).collect();
     assert_eq!(e.channels, names);
     let samples: Vec<i64> = r["epoch_samples"].as_array().unwrap().iter().map(|x| x.as_i64().unwrap()).collect();
-    assert_eq!(e.onset_sample, samples);
+    assert_eq!(e.event_sample, samples);
     let labels: Vec<u8> = r["epoch_labels"].as_array().unwrap().iter().map(|x| x.as_u64().unwrap() as u8).collect();
     assert_eq!(e.labels, labels);
     let want = f64s("mne_epochs.f64");
     let d = max_abs_diff(e.data.iter().map(|&x| x as f64), &want);
-    eprintln!("epochs (filter, resample, average reference, epoching): max |ours - MNE| = {d:.3e} uV");
+    let num: f64 = e.data.iter().zip(&want).map(|(&x, y)| (x as f64 - y).powi(2)).sum();
+    let den: f64 = want.iter().map(|y| y * y).sum();
+    let rel = (num / den).sqrt();
+    eprintln!("epochs (filter, resample, average reference, epoching): max |ours - MNE| = {d:.3e} uV, relative RMS {rel:.2e}");
+    assert!(rel < 1e-5, "epochs differ from MNE by relative RMS {rel}");
     assert!(d < 1e-4, "epochs differ from MNE by {d} uV");
 }

@@ -1,10 +1,11 @@
 //! Preprocessing: sample arithmetic, reference, baseline, parameters, the Parquet table.
 
-use arrow::datatypes::Schema;
+use arrow::datatypes::{DataType, Field, Schema};
 use eeg::preprocess::{Baseline, Epochs, PreprocessParams, epochs_from_recording, read_epochs_parquet, write_epochs_parquet};
 use eeg::schema::epochs_schema;
 use eeg::{Channel, ChannelKind, Event, Recording};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use std::sync::Arc;
 
 /// 3 EEG channels + 1 EOG at 100 Hz, 1000 samples; channel c at sample t holds 1000 c + t.
 fn ramp_recording() -> Recording {
@@ -39,7 +40,7 @@ fn epochs_follow_mne_sample_arithmetic() {
     assert_eq!(e.labels, vec![0, 1]);
     // Trial numbers count every feedback marker, so the dropped first one leaves a gap.
     assert_eq!(e.trial, vec![1, 2]);
-    assert_eq!(e.onset_sample, vec![100, 200]);
+    assert_eq!(e.event_sample, vec![100, 200]);
     assert_eq!(e.trace(0, 0)[0], 90.0);
     assert_eq!(e.trace(0, 0)[30], 120.0);
     assert_eq!(e.trace(1, 2)[0], 3190.0);
@@ -103,8 +104,13 @@ fn parquet_round_trips_with_the_schema_of_the_json_file() {
     let file = std::fs::File::open(&path).unwrap();
     let written = ParquetRecordBatchReaderBuilder::try_new(file).unwrap().schema().clone();
     let spec = epochs_schema().unwrap();
-    let want: Schema = spec.to_arrow().unwrap();
+    let want: Schema = spec.to_arrow_with(|k| written.metadata().get(k).cloned()).unwrap();
     assert_eq!(written.fields(), want.fields(), "fields differ from schemas/epochs.arrow.json");
+    // The layout: the marker column is event_sample, data one fixed-size list of
+    // n_channels * n_times = 27 * 128 Float32 per row, channel-major.
+    let item = Arc::new(Field::new("item", DataType::Float32, false));
+    assert_eq!(written.field_with_name("data").unwrap().data_type(), &DataType::FixedSizeList(item, 27 * 128));
+    assert_eq!(written.field_with_name("event_sample").unwrap().data_type(), &DataType::Int64);
     let mut keys: Vec<&String> = written.metadata().keys().collect();
     keys.sort();
     let want_keys: Vec<&String> = spec.metadata.keys().collect();
@@ -121,4 +127,21 @@ fn writing_is_deterministic() {
     write_epochs_parquet(&e, &a).unwrap();
     write_epochs_parquet(&e, &b).unwrap();
     assert_eq!(std::fs::read(a).unwrap(), std::fs::read(b).unwrap());
+}
+
+#[test]
+fn results_are_bit_identical_for_any_thread_count() {
+    let params = eeg::synthetic::SyntheticParams { trials_per_subject: 20, block_size: 10, ..Default::default() };
+    let rec = eeg::synthetic::generate_subject(&params, "s05").unwrap();
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| epochs_from_recording(&rec, "s05", &PreprocessParams::default()).unwrap())
+    };
+    let one = run(1);
+    let bits = |e: &Epochs| e.data.iter().map(|x| x.to_bits()).collect::<Vec<u32>>();
+    for threads in [2, 3, 8] {
+        let e = run(threads);
+        assert_eq!(bits(&e), bits(&one), "{threads} threads");
+        assert_eq!(e, one);
+    }
 }

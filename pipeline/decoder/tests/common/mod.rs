@@ -48,6 +48,6 @@ pub fn fixture_shape(
         data,
         labels,
         trial: (0..n as u32).map(|i| 2 * i).collect(),
-        onset_sample: (0..n as i64).map(|i| 100 * i).collect(),
+        event_sample: (0..n as i64).map(|i| 100 * i).collect(),
     }
 }
