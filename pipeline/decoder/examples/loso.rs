@@ -52,6 +52,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let mut prog = |e: usize, m: usize| eprint!("\r{} epoch {e}/{m}   ", all[i].subject);
         let o = train_fold(&train, &all[i], &p, &mut prog)?;
         eprintln!();
+        eprintln!(
+            "{} seconds per training epoch: {:.3?}",
+            all[i].subject, o.epoch_seconds
+        );
         let m = o.metrics();
         let spe = o.epoch_seconds.iter().sum::<f64>() / o.epoch_seconds.len() as f64;
         let f = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.3}"));
