@@ -14,11 +14,11 @@
 
 use crate::AgentError;
 use crate::config::SacConfig;
+use crate::feedback::RngState;
 use crate::mlp::Mlp;
 use crate::params::{Adam, to_vec};
 use crate::replay::Replay;
 use crate::sac::{Parts, Sac, check_dims, nets};
-use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use safetensors::tensor::{Dtype, SafeTensors, View};
 use serde::{Deserialize, Serialize};
@@ -186,7 +186,7 @@ fn push_adam<'a>(out: &mut Named<'a>, entries: &[Entry], opt: &'a Adam) {
 
 impl Sac {
     fn meta(&self) -> Meta {
-        let seed = self.rng.get_seed();
+        let rng = RngState::of(&self.rng);
         Meta {
             format: FORMAT.into(),
             version: VERSION,
@@ -198,9 +198,9 @@ impl Sac {
             updates: self.updates,
             replay_pos: self.replay.pos,
             adam_steps: [self.actor_opt.t, self.critic_opt.t, self.alpha_opt.t],
-            rng_seed: seed.iter().map(|b| format!("{b:02x}")).collect(),
-            rng_stream: self.rng.get_stream(),
-            rng_word_pos: self.rng.get_word_pos().to_string(),
+            rng_seed: rng.seed,
+            rng_stream: rng.stream,
+            rng_word_pos: rng.word_pos,
         }
     }
 
@@ -397,22 +397,5 @@ fn read_replay(st: &SafeTensors<'_>, m: &Meta) -> Result<Replay, String> {
 }
 
 fn restore_rng(m: &Meta) -> Result<ChaCha8Rng, String> {
-    let bad = || {
-        format!(
-            "bad generator state {:?} / {:?}",
-            m.rng_seed, m.rng_word_pos
-        )
-    };
-    if m.rng_seed.len() != 64 || !m.rng_seed.is_ascii() {
-        return Err(bad());
-    }
-    let mut seed = [0u8; 32];
-    for (i, b) in seed.iter_mut().enumerate() {
-        *b = u8::from_str_radix(&m.rng_seed[2 * i..2 * i + 2], 16).map_err(|_| bad())?;
-    }
-    let word_pos: u128 = m.rng_word_pos.parse().map_err(|_| bad())?;
-    let mut rng = ChaCha8Rng::from_seed(seed);
-    rng.set_stream(m.rng_stream);
-    rng.set_word_pos(word_pos);
-    Ok(rng)
+    RngState { seed: m.rng_seed.clone(), stream: m.rng_stream, word_pos: m.rng_word_pos.clone() }.generator()
 }

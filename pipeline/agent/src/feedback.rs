@@ -143,9 +143,9 @@ struct PoolState {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RngState {
-    seed: String,
-    stream: u64,
-    word_pos: String,
+    pub(crate) seed: String,
+    pub(crate) stream: u64,
+    pub(crate) word_pos: String,
 }
 
 impl RngState {
