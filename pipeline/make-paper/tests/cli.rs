@@ -507,3 +507,14 @@ fn a_reproduce_killed_during_the_rollouts_resumes_them_and_ends_with_the_same_by
     assert_eq!(resumed.len(), 4, "{resumed:?}");
     assert_eq!(resumed, whole, "a resumed rollout differs from the uninterrupted one");
 }
+
+#[test]
+fn bench_eegnet_json_reports_epoch_time_and_inference_rate() {
+    let sb = Sandbox::new();
+    let out = sb.ok(&["bench", "eegnet", "--epochs", "96", "--batch-size", "32", "--json"]);
+    let json: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!((json["epochs"].as_u64(), json["batch_size"].as_u64(), json["threads"].as_u64()), (Some(96), Some(32), Some(1)), "{json}");
+    assert!(json["train_epoch_s"].as_f64().unwrap() > 0.0 && json["inference_epochs_per_s"].as_f64().unwrap() > 0.0, "{json}");
+    let bad = sb.run(&["bench", "eegnet", "--threads", "0"]);
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("--threads"), "{}", String::from_utf8_lossy(&bad.stderr));
+}

@@ -48,6 +48,22 @@ pub enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// EEGNet-8,2 training and inference speed on random epochs of the decoder's shape:
+    /// one training epoch (forward, backward, Adam, max-norm, batch-norm statistics, in
+    /// shuffled batches) over `--epochs` epochs of 27 x 128, then inference over the same
+    /// epochs. braindecode's EEGNet on PyTorch CPU: 5.2 s per epoch of 5,500 with 1 thread,
+    /// 4.1 s with 2 (the side by side on a real fold: decoder/benches/peers/braindecode_eegnet.py).
+    Eegnet {
+        /// EEG epochs in the training set (a LOSO fold of the quick profile: ~5,500).
+        #[arg(long, default_value_t = 5_500)]
+        epochs: usize,
+        #[arg(long, default_value_t = 64)]
+        batch_size: usize,
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
+        #[arg(long)]
+        json: bool,
+    },
     /// blake3 throughput of the store's file hashing (mmap + rayon) on a scratch file.
     Hash {
         /// Size of the scratch file in MiB.
@@ -66,6 +82,16 @@ struct EnvBench {
     episodes: usize,
     seconds: f64,
     steps_per_s: f64,
+}
+
+#[derive(Serialize)]
+struct EegNetBench {
+    epochs: usize,
+    batch_size: usize,
+    threads: usize,
+    /// Seconds for one pass of training over all epochs.
+    train_epoch_s: f64,
+    inference_epochs_per_s: f64,
 }
 
 #[derive(Serialize)]
@@ -114,6 +140,17 @@ pub fn run(command: BenchCommand) -> Result<u8> {
                 );
             }
         }
+        BenchCommand::Eegnet { epochs, batch_size, threads, json } => {
+            let result = bench_eegnet(epochs, batch_size, threads)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&result)?);
+            } else {
+                println!(
+                    "EEGNet-8,2, {epochs} epochs of 27 x 128, batch {batch_size}, {threads} thread(s): training epoch {:.2} s, inference {:.0} epochs/s",
+                    result.train_epoch_s, result.inference_epochs_per_s
+                );
+            }
+        }
         BenchCommand::Hash { size_mib, json } => {
             let dir = tempfile::tempdir().context("creating a scratch directory")?;
             let path = dir.path().join("scratch.bin");
@@ -136,4 +173,50 @@ pub fn run(command: BenchCommand) -> Result<u8> {
         }
     }
     Ok(exit::OK)
+}
+
+/// One training epoch and one inference pass of the published EEGNet on seeded random data,
+/// the same steps as `decoder::train_fold` takes per batch.
+fn bench_eegnet(epochs: usize, batch_size: usize, threads: usize) -> Result<EegNetBench> {
+    use candle_core::{Device, Tensor};
+    use decoder::model::{Dropout, EegNet, EegNetConfig, weighted_cross_entropy};
+    use rand::seq::SliceRandom;
+    use rand::{RngExt, SeedableRng};
+
+    if epochs == 0 || batch_size == 0 || threads == 0 {
+        anyhow::bail!("--epochs, --batch-size and --threads must be >= 1");
+    }
+    decoder::tune_allocator();
+    let (channels, times) = (27, 128);
+    let per = channels * times;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let x: Vec<f32> = (0..epochs * per).map(|_| rng.random_range(-20.0f32..20.0)).collect();
+    let labels: Vec<u8> = (0..epochs).map(|i| (i % 3 == 0) as u8).collect();
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().context("building the thread pool")?;
+    let cfg = EegNetConfig::published(channels, times, 128.0)?;
+    let mut net = EegNet::new(cfg, 1)?;
+    let mut adam = decoder::train::Adam::new(1e-3, &net.vars());
+    let mut order: Vec<usize> = (0..epochs).collect();
+    order.shuffle(&mut rng);
+    let clock = Instant::now();
+    pool.install(|| -> Result<()> {
+        for batch in order.chunks(batch_size) {
+            let xb: Vec<f32> = batch.iter().flat_map(|&i| x[i * per..(i + 1) * per].iter().copied()).collect();
+            let yb: Vec<u8> = batch.iter().map(|&i| labels[i]).collect();
+            let xt = Tensor::from_vec(xb, (batch.len(), 1, channels, times), &Device::Cpu)?;
+            let mut dropout = Dropout { rate: 0.25, rng: &mut rng };
+            let (logits, stats) = net.forward(&xt, Some(&mut dropout))?;
+            let grads = weighted_cross_entropy(&logits, &yb, &[1.0, 2.0])?.backward()?;
+            adam.step(&net.vars(), &grads)?;
+            net.apply_max_norm()?;
+            net.update_running_stats(&stats)?;
+        }
+        Ok(())
+    })?;
+    let train_epoch_s = clock.elapsed().as_secs_f64();
+    let clock = Instant::now();
+    let p = pool.install(|| net.predict_error_proba(&x, epochs, 256))?;
+    let inference_s = clock.elapsed().as_secs_f64();
+    anyhow::ensure!(p.len() == epochs, "inference returned {} probabilities for {epochs} epochs", p.len());
+    Ok(EegNetBench { epochs, batch_size, threads, train_epoch_s, inference_epochs_per_s: epochs as f64 / inference_s })
 }
