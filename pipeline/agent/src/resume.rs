@@ -8,6 +8,7 @@
 //!                            replay buffer, generator)
 //! DIR/log-<n>.mcap           the log's messages between checkpoints n-1 and n, a finished
 //!                            MCAP each; the final log is the segments copied into one file
+//!                            (or segment 0 itself, moved, when the run never checkpointed)
 //! ```
 //!
 //! A file that `state.json` does not name comes from an attempt that died between two
@@ -22,6 +23,7 @@ use std::time::{Duration, Instant};
 use serde::{Deserialize, Serialize};
 
 use crate::feedback::SamplerState;
+use crate::log::RolloutLog;
 use crate::{AgentError, Sac};
 
 const FORMAT: &str = "make-paper/rollout-checkpoint";
@@ -147,6 +149,19 @@ impl Checkpointer {
         }
         self.last = Instant::now();
         Ok(())
+    }
+
+    /// Writes the whole log to `out` from segments `0..=last`. A run that never checkpointed
+    /// has one segment, which is the whole log already: it is moved, not copied.
+    pub fn assemble_log(&self, last: usize, out: &Path, control_dt: f64) -> Result<(), AgentError> {
+        if last == 0 && fs::rename(self.segment(0), out).is_ok() {
+            return Ok(());
+        }
+        let mut whole = RolloutLog::create(out, control_dt)?;
+        for k in 0..=last {
+            whole.append(&self.segment(k))?;
+        }
+        whole.finish()
     }
 
     /// Removes everything in the directory (a checkpoint that cannot be used).

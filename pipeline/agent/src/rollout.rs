@@ -325,11 +325,7 @@ pub fn run(
     };
     log.finish()?;
     if let Some(c) = &checkpoints {
-        let mut whole = RolloutLog::create(out, dt)?;
-        for k in 0..=at.segments {
-            whole.append(&c.segment(k))?;
-        }
-        whole.finish()?;
+        c.assemble_log(at.segments, out, dt)?;
     }
     Ok(summary)
 }

@@ -189,6 +189,9 @@ fn stopped_and_resumed(cfg: RolloutConfig) {
     assert!(!dir.path().join("ckpt/log-99.mcap").exists(), "the dead attempt's segment was not removed");
     let again = run(&cfg, &rlihf(0.3), Some(&bank()), &dir.path().join("again.mcap"), Some(&Resume { dir: dir.path().join("fresh"), every: Duration::from_secs(3600) }), &mut go).unwrap();
     assert_eq!(again, expected, "checkpointing changed the summary");
+    // No checkpoint was due: the one segment became the log.
+    assert_eq!(std::fs::read(&whole).unwrap(), std::fs::read(dir.path().join("again.mcap")).unwrap());
+    assert!(!dir.path().join("fresh/log-0.mcap").exists());
 }
 
 #[test]
