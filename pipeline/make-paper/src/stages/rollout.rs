@@ -20,9 +20,12 @@ pub const SUMMARY_FILE: &str = "summary.json";
 /// and that they never change a result: `agent::resume`.
 pub const CHECKPOINT_ENV: &str = "MAKE_PAPER_CHECKPOINT_SECS";
 
-fn checkpoint_interval() -> Duration {
-    let secs = std::env::var(CHECKPOINT_ENV).ok().and_then(|v| v.trim().parse::<f64>().ok()).filter(|s| s.is_finite() && *s >= 0.0);
-    Duration::from_secs_f64(secs.unwrap_or(60.0))
+fn checkpoint_interval() -> Result<Duration, StageFailure> {
+    let Ok(text) = std::env::var(CHECKPOINT_ENV) else { return Ok(Duration::from_secs(60)) };
+    match text.trim().parse::<f64>() {
+        Ok(secs) if secs.is_finite() && secs >= 0.0 => Ok(Duration::from_secs_f64(secs)),
+        _ => Err(format!("{CHECKPOINT_ENV}={text:?}: expected a number of seconds >= 0").into()),
+    }
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -71,7 +74,8 @@ impl Stage for Rollout {
         let id = agent::rollout::RunIdentity { condition, subject: p.subject.clone(), seed: p.seed };
         ctx.log(format!("{}: {} steps of {} (horizon {})", p.label(), p.rollout.total_steps, p.rollout.task, p.rollout.horizon));
         let out = ctx.out_dir().join(LOG_FILE);
-        let resume = ctx.resume_dir().map(|dir| agent::rollout::Resume { dir: dir.to_path_buf(), every: checkpoint_interval() });
+        let every = checkpoint_interval()?;
+        let resume = ctx.resume_dir().map(|dir| agent::rollout::Resume { dir: dir.to_path_buf(), every });
         let mut events = |event| {
             match event {
                 RunEvent::Progress { timestep, total } => ctx.progress(timestep, total),
