@@ -3,8 +3,8 @@
 
 use candle_core::{Device, Tensor};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use decoder::model::{Dropout, EegNet, EegNetConfig, weighted_cross_entropy};
-use decoder::train::Adam;
+use decoder::model::{Dropout, EegNet, EegNetConfig};
+use decoder::train::{Adam, train_step};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -31,16 +31,11 @@ fn bench(c: &mut Criterion) {
         g.bench_function("train_step_b64", |bch| {
             bch.iter(|| {
                 pool.install(|| {
-                    let mut d = Dropout {
+                    let d = Dropout {
                         rate: 0.25,
                         rng: &mut drng,
                     };
-                    let (logits, st) = net.forward(&xt, Some(&mut d)).unwrap();
-                    let loss = weighted_cross_entropy(&logits, &labels, &[1.0, 1.5]).unwrap();
-                    let grads = loss.backward().unwrap();
-                    adam.step(&net.vars(), &grads).unwrap();
-                    net.apply_max_norm().unwrap();
-                    net.update_running_stats(&st).unwrap();
+                    train_step(&mut net, &mut adam, &xt, &labels, &[1.0, 1.5], d).unwrap()
                 })
             })
         });

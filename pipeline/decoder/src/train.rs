@@ -177,6 +177,26 @@ fn evaluate(
     Ok((p_error, if n > 0 { loss / n as f64 } else { f64::NAN }))
 }
 
+/// One optimisation step on a batch: forward with dropout, class-weighted cross-entropy,
+/// backward, Adam, max-norm, then the batch-norm running statistics. Returns the batch's
+/// loss. Benchmarks call it too, so they time exactly what training does.
+pub fn train_step(
+    net: &mut EegNet,
+    adam: &mut Adam,
+    x: &Tensor,
+    y: &[u8],
+    class_weight: &[f32; 2],
+    mut dropout: Dropout,
+) -> Result<Tensor, DecoderError> {
+    let (logits, stats) = net.forward(x, Some(&mut dropout))?;
+    let loss = weighted_cross_entropy(&logits, y, class_weight)?;
+    let grads = loss.backward()?;
+    adam.step(&net.vars(), &grads)?;
+    net.apply_max_norm()?;
+    net.update_running_stats(&stats)?;
+    Ok(loss)
+}
+
 /// One pass over the training split (shuffled), then the validation forward: (train loss,
 /// seconds of the optimisation, validation p_error, validation loss).
 #[allow(clippy::too_many_arguments)]
@@ -197,16 +217,11 @@ fn run_epoch(
     let mut loss_sum = 0f64;
     for chunk in order.chunks(p.batch_size) {
         let (x, y) = pool.batch(chunk, cfg)?;
-        let mut drop = Dropout {
+        let drop = Dropout {
             rate: p.dropout,
             rng: train_rng,
         };
-        let (logits, stats) = net.forward(&x, Some(&mut drop))?;
-        let loss = weighted_cross_entropy(&logits, &y, cw)?;
-        let grads = loss.backward()?;
-        adam.step(&net.vars(), &grads)?;
-        net.apply_max_norm()?;
-        net.update_running_stats(&stats)?;
+        let loss = train_step(net, adam, &x, &y, cw, drop)?;
         loss_sum += loss.to_scalar::<f32>()? as f64 * chunk.len() as f64;
     }
     let train_loss = loss_sum / order.len().max(1) as f64;

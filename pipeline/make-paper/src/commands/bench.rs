@@ -176,10 +176,10 @@ pub fn run(command: BenchCommand) -> Result<u8> {
 }
 
 /// One training epoch and one inference pass of the published EEGNet on seeded random data,
-/// the same steps as `decoder::train_fold` takes per batch.
+/// each batch through `decoder::train::train_step`, as training does.
 fn bench_eegnet(epochs: usize, batch_size: usize, threads: usize) -> Result<EegNetBench> {
     use candle_core::{Device, Tensor};
-    use decoder::model::{Dropout, EegNet, EegNetConfig, weighted_cross_entropy};
+    use decoder::model::{Dropout, EegNet, EegNetConfig};
     use rand::seq::SliceRandom;
     use rand::{RngExt, SeedableRng};
 
@@ -204,12 +204,7 @@ fn bench_eegnet(epochs: usize, batch_size: usize, threads: usize) -> Result<EegN
             let xb: Vec<f32> = batch.iter().flat_map(|&i| x[i * per..(i + 1) * per].iter().copied()).collect();
             let yb: Vec<u8> = batch.iter().map(|&i| labels[i]).collect();
             let xt = Tensor::from_vec(xb, (batch.len(), 1, channels, times), &Device::Cpu)?;
-            let mut dropout = Dropout { rate: 0.25, rng: &mut rng };
-            let (logits, stats) = net.forward(&xt, Some(&mut dropout))?;
-            let grads = weighted_cross_entropy(&logits, &yb, &[1.0, 2.0])?.backward()?;
-            adam.step(&net.vars(), &grads)?;
-            net.apply_max_norm()?;
-            net.update_running_stats(&stats)?;
+            decoder::train::train_step(&mut net, &mut adam, &xt, &yb, &[1.0, 2.0], Dropout { rate: 0.25, rng: &mut rng })?;
         }
         Ok(())
     })?;
