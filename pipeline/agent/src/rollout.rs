@@ -9,8 +9,7 @@ use std::collections::VecDeque;
 use std::ops::ControlFlow;
 use std::path::Path;
 
-use robot::env::{Env, EnvConfig, Task};
-use robot::ArmKind;
+use robot::env::{Env, EnvConfig};
 use robot::foxglove;
 use robot::record::episode_seed;
 use serde::{Deserialize, Serialize};
@@ -57,20 +56,12 @@ impl Controller {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RolloutConfig {
-    pub task: Task,
-    /// How the arm is simulated (`robot::ArmKind`): `kinematic`, fast, or `dynamic`, a
-    /// multibody with joint motors (about 2.4x dearer per control step).
-    pub arm: ArmKind,
+    /// The environment: task, layout, rewards, success semantics, oracle, arm, horizon
+    /// (`[rollout.env]` of a profile; every field of `robot::EnvConfig`).
+    pub env: EnvConfig,
     pub controller: Controller,
     /// Environment steps of training.
     pub total_steps: usize,
-    /// Control steps per episode before truncation.
-    pub horizon: usize,
-    /// Success ends the episode (see `robot::EnvConfig::end_on_success`; robosuite does not
-    /// end it, and RLIHF's positive per-step term needs it not to).
-    pub end_on_success: bool,
-    /// The reach task succeeds within this distance of the cube centre (m).
-    pub reach_tolerance: f64,
     /// Evaluate the deterministic policy every this many steps (and at step 0).
     pub eval_every: usize,
     /// Episodes per periodic evaluation.
@@ -91,13 +82,9 @@ pub struct RolloutConfig {
 impl Default for RolloutConfig {
     fn default() -> Self {
         RolloutConfig {
-            task: Task::LiftPlace,
-            arm: ArmKind::Kinematic,
+            env: EnvConfig::default(),
             controller: Controller::OscPose,
             total_steps: 250_000,
-            horizon: 500,
-            end_on_success: true,
-            reach_tolerance: 0.02,
             eval_every: 10_000,
             eval_episodes: 5,
             final_episodes: 20,
@@ -112,8 +99,8 @@ impl Default for RolloutConfig {
 impl RolloutConfig {
     pub fn validate(&self) -> Result<(), AgentError> {
         let bad = |m: &str| Err(AgentError::Config(format!("rollout: {m}")));
-        if self.total_steps == 0 || self.horizon == 0 {
-            return bad("total_steps and horizon must be >= 1");
+        if self.total_steps == 0 {
+            return bad("total_steps must be >= 1");
         }
         if self.eval_every == 0 || self.eval_episodes == 0 || self.final_episodes == 0 {
             return bad("eval_every, eval_episodes and final_episodes must be >= 1");
@@ -121,7 +108,8 @@ impl RolloutConfig {
         if self.feedback_interval == 0 {
             return bad("feedback_interval must be >= 1");
         }
-        self.sac.validate()
+        self.sac.validate()?;
+        Env::new(self.env.clone()).map(|_| ()).map_err(|e| AgentError::Config(format!("rollout.env: {e}")))
     }
 }
 
@@ -192,7 +180,7 @@ pub fn run(
     events: &mut dyn FnMut(RunEvent) -> ControlFlow<()>,
 ) -> Result<RolloutSummary, AgentError> {
     cfg.validate()?;
-    let env_cfg = EnvConfig { task: cfg.task, arm: cfg.arm, horizon: cfg.horizon, end_on_success: cfg.end_on_success, reach_tolerance: cfg.reach_tolerance, ..EnvConfig::default() };
+    let env_cfg = cfg.env.clone();
     let mut env = Env::new(env_cfg.clone()).map_err(AgentError::from)?;
     let mut eval_env = Env::new(env_cfg.clone()).map_err(AgentError::from)?;
     let fresh = || -> Result<(Sac, Feedback), AgentError> {
@@ -358,11 +346,11 @@ fn run_message(cfg: &RolloutConfig, id: &RunIdentity) -> RunMessage {
         alpha,
         subject: id.subject.clone(),
         seed: id.seed,
-        task: cfg.task.name().to_string(),
+        task: cfg.env.task.name().to_string(),
         total_steps: cfg.total_steps as u64,
         eval_every: cfg.eval_every as u64,
         eval_episodes: cfg.eval_episodes as u64,
-        horizon: cfg.horizon as u64,
+        horizon: cfg.env.horizon as u64,
         feedback_interval: cfg.feedback_interval as u64,
         feedback_delay: cfg.feedback_delay as u64,
     }

@@ -13,10 +13,9 @@ use agent::SacConfig;
 
 fn tiny() -> RolloutConfig {
     RolloutConfig {
-        task: robot::Task::Reach,
+        env: robot::EnvConfig { horizon: 25, ..robot::EnvConfig::for_task(robot::Task::Reach) },
         controller: Controller::OscPosition,
         total_steps: 120,
-        horizon: 25,
         eval_every: 50,
         eval_episodes: 1,
         final_episodes: 2,
@@ -171,7 +170,7 @@ fn run_with_stops(cfg: &RolloutConfig, id: &RunIdentity, out: &Path, dir: &Path)
 #[test]
 fn a_run_stopped_at_every_checkpoint_and_resumed_writes_the_same_log() {
     for arm in [robot::ArmKind::Kinematic, robot::ArmKind::Dynamic] {
-        stopped_and_resumed(RolloutConfig { feedback_delay: 3, arm, ..tiny() });
+        stopped_and_resumed(RolloutConfig { feedback_delay: 3, env: robot::EnvConfig { arm, ..tiny().env }, ..tiny() });
     }
 }
 

@@ -109,7 +109,9 @@ fn add_rollouts(graph: &mut Graph, stages: &Stages, profile: &Profile, decoders:
         runs.push(add_run(graph, stages, &sparse, None)?);
     }
     for &alpha in &grid.alphas {
-        for (subject, decoder) in &chosen {
+        let subjects: Vec<&(String, NodeId)> =
+            if grid.all_subjects_at.contains(&alpha) { decoders.iter().collect() } else { chosen.clone() };
+        for (subject, decoder) in subjects {
             for &seed in &grid.seeds {
                 let run = RolloutInstance { alpha: Some(alpha), subject: Some(subject.clone()), seed, rollout: profile.rollout.clone() };
                 runs.push(add_run(graph, stages, &run, Some(*decoder))?);
@@ -146,7 +148,7 @@ fn add_report(
             DatasetSource::Synthetic => source.to_string(),
             DatasetSource::Directory(_) => format!("real HRI-ErrP recordings ({} subjects, hashed by content)", decoders.len()),
         },
-        task: profile.rollout.task.to_string(),
+        task: profile.rollout.env.task.to_string(),
         report: profile.report.clone(),
     };
     let roles: Vec<(String, NodeId)> = runs

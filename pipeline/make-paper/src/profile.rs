@@ -37,6 +37,9 @@ pub struct Profile {
     pub grid: Grid,
     #[serde(default)]
     pub report: crate::stages::report::ReportParams,
+    /// Where `[rollout.env] layout` came from (a built-in name or a file), for the report.
+    #[serde(skip)]
+    pub layout_source: String,
 }
 
 /// The experiment grid: rollout[sparse, seed] for each seed and rollout[alpha, subject, seed]
@@ -49,11 +52,14 @@ pub struct Grid {
     pub seeds: Vec<u64>,
     /// Subjects whose decoders give feedback; absent: every subject of the dataset.
     pub subjects: Option<Vec<String>>,
+    /// Weights run with every subject of the dataset whatever `subjects` says (Fig. 3's
+    /// weight, so its per-subject panels cover everyone while the sweep uses a few).
+    pub all_subjects_at: Vec<f64>,
 }
 
 impl Default for Grid {
     fn default() -> Self {
-        Grid { alphas: vec![0.1, 0.2, 0.3, 0.4, 0.5], seeds: vec![1, 2, 3, 4, 5], subjects: None }
+        Grid { alphas: vec![0.1, 0.2, 0.3, 0.4, 0.5], seeds: vec![1, 2, 3, 4, 5], subjects: None, all_subjects_at: Vec::new() }
     }
 }
 
@@ -64,6 +70,9 @@ impl Grid {
         }
         if let Some(a) = self.alphas.iter().find(|a| !(a.is_finite() && **a > 0.0)) {
             return Err(format!("alphas must be finite and > 0, got {a}"));
+        }
+        if let Some(a) = self.all_subjects_at.iter().find(|a| !self.alphas.contains(a)) {
+            return Err(format!("all_subjects_at lists {a}, which is not in alphas"));
         }
         let mut seen = std::collections::BTreeSet::new();
         if let Some(s) = self.seeds.iter().find(|s| !seen.insert(**s)) {
@@ -105,12 +114,61 @@ pub fn load(name_or_path: &str) -> Result<(Profile, ProfileSource)> {
 }
 
 fn parse(text: &str, path: &Path) -> Result<Profile> {
-    let profile: Profile = toml::from_str(text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let at = |e: &dyn std::fmt::Display| anyhow::anyhow!("{}: {e}", path.display());
+    let mut table: toml::Table = toml::from_str(text).map_err(|e| at(&e))?;
+    let layout_source = resolve_layout(&mut table, path)?;
+    let mut profile: Profile = toml::Value::Table(table).try_into().map_err(|e| at(&e))?;
+    profile.layout_source = layout_source;
     profile.synthetic.validate().map_err(|e| anyhow::anyhow!("{}: [synthetic] {e}", path.display()))?;
     profile.decoder.validate().map_err(|e| anyhow::anyhow!("{}: [decoder] {e}", path.display()))?;
     profile.rollout.validate().map_err(|e| anyhow::anyhow!("{}: [rollout] {e}", path.display()))?;
     profile.grid.validate().map_err(|e| anyhow::anyhow!("{}: [grid] {e}", path.display()))?;
     Ok(profile)
+}
+
+/// `[rollout.env] layout` names a scene: a shipped one (`robot::layout::BUILT_IN`) or a TOML
+/// file, relative to the profile's folder. The scene itself replaces the name before the
+/// profile is read, so the key holds the scene, not its file name. Without the key, the
+/// task's shipped scene. Returns where the scene came from.
+fn resolve_layout(table: &mut toml::Table, profile_path: &Path) -> Result<String> {
+    let env = table
+        .entry("rollout")
+        .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+        .as_table_mut()
+        .and_then(|r| r.entry("env").or_insert_with(|| toml::Value::Table(toml::Table::new())).as_table_mut());
+    let Some(env) = env else { return Ok(String::new()) };
+    let (layout, source) = match env.get("layout") {
+        None => {
+            let task = match env.get("task").and_then(|t| t.as_str()) {
+                Some(name) => name.parse::<robot::Task>().map_err(|e| anyhow::anyhow!("{}: [rollout.env] task: {e}", profile_path.display()))?,
+                None => robot::EnvConfig::default().task,
+            };
+            (robot::Layout::for_task(task), format!("the shipped scene of {task}"))
+        }
+        Some(toml::Value::String(name)) => load_layout(name, profile_path)?,
+        Some(_) => return Ok("inline [rollout.env.layout]".into()),
+    };
+    let value = toml::Value::try_from(&layout).context("layout to TOML")?;
+    env.insert("layout".into(), value);
+    Ok(source)
+}
+
+fn load_layout(name: &str, profile_path: &Path) -> Result<(robot::Layout, String)> {
+    if let Some(layout) = robot::Layout::built_in(name) {
+        return Ok((layout, format!("{name} (built in)")));
+    }
+    let file = profile_path.parent().unwrap_or(Path::new(".")).join(name);
+    if !file.exists() {
+        let names: Vec<&str> = robot::layout::BUILT_IN.iter().map(|(n, _, _)| *n).collect();
+        bail!(
+            "{}: [rollout.env] layout = {name:?}: not a built-in layout ({}) and no file {}",
+            profile_path.display(),
+            names.join(", "),
+            file.display()
+        );
+    }
+    let layout = robot::Layout::from_toml_path(&file).map_err(|e| anyhow::anyhow!("{}: [rollout.env] layout: {e}", profile_path.display()))?;
+    Ok((layout, file.display().to_string()))
 }
 
 #[cfg(test)]

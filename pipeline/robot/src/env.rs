@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 use crate::arm::{self, DOF, IkSettings, INIT_Q};
 use crate::layout::Layout;
 use crate::obs;
+use crate::oracle::{Observed, OracleConfig};
 use crate::path::{self, Box3};
 use crate::scene::{ArmKind, DynamicsConfig, FINGER_MAX, Pair, PhysicsSettings, RobotPose, Scene};
 use crate::RobotError;
@@ -62,7 +63,7 @@ pub struct EnvConfig {
     pub horizon: usize,
     /// Sparse reward of a step that ends in success.
     pub success_reward: f32,
-    /// Success ends the episode (the default). When false, as in robosuite, the episode runs
+    /// Success ends the episode. When false (the default, robosuite's Lift), the episode runs
     /// to the horizon and every step that ends in the success state earns `success_reward`;
     /// the episode counts as a success if it reached that state at all. A learner with a
     /// positive per-step shaping term needs this: otherwise ending the episode early by
@@ -70,8 +71,12 @@ pub struct EnvConfig {
     pub end_on_success: bool,
     /// Reward added per collision onset (negative).
     pub collision_penalty: f32,
-    /// The oracle calls a step erroneous when it moves away from the sub-goal by more than this (m).
-    pub oracle_tolerance: f64,
+    /// How the error oracle judges a step (see [`crate::oracle`]).
+    pub oracle: OracleConfig,
+    /// The reference route (path efficiency, the oracle's progress) keeps the grip site, or
+    /// the held cube's centre, this far from every obstacle (m): about the open fingers'
+    /// half-span, so following the route never touches.
+    pub path_clearance: f64,
     /// Reach succeeds when the grip site is this close to the cube centre (m).
     pub reach_tolerance: f64,
     /// Control period (s): 20 Hz.
@@ -101,9 +106,10 @@ impl Default for EnvConfig {
             layout: Layout::default_layout(),
             horizon: 500,
             success_reward: 1.0,
-            end_on_success: true,
+            end_on_success: false,
             collision_penalty: -0.1,
-            oracle_tolerance: 0.005,
+            oracle: OracleConfig::default(),
+            path_clearance: 0.05,
             reach_tolerance: 0.02,
             control_dt: 0.05,
             substeps: 25,
@@ -118,14 +124,21 @@ impl Default for EnvConfig {
 }
 
 impl EnvConfig {
-    /// The default configuration for a task.
+    /// The default configuration for a task, in the task's shipped layout.
     pub fn for_task(task: Task) -> EnvConfig {
-        EnvConfig { task, ..EnvConfig::default() }
+        EnvConfig { task, layout: Layout::for_task(task), ..EnvConfig::default() }
     }
 
     fn validate(&self) -> Result<(), RobotError> {
         let bad = |m: &str| Err(RobotError::Config(m.to_string()));
         self.layout.validate().map_err(|m| RobotError::Config(format!("layout: {m}")))?;
+        self.oracle.validate().map_err(RobotError::Config)?;
+        if !(self.success_reward.is_finite() && self.collision_penalty.is_finite() && self.collision_penalty <= 0.0) {
+            return Err(RobotError::Config(format!(
+                "success_reward must be finite and collision_penalty finite and <= 0, got {} and {}",
+                self.success_reward, self.collision_penalty
+            )));
+        }
         if self.horizon == 0 {
             return bad("horizon must be >= 1");
         }
@@ -151,7 +164,7 @@ impl EnvConfig {
             return bad("control_dt must be > 0");
         }
         for (name, v) in [
-            ("oracle_tolerance", self.oracle_tolerance),
+            ("path_clearance", self.path_clearance),
             ("reach_tolerance", self.reach_tolerance),
             ("max_translation", self.max_translation),
             ("max_rotation", self.max_rotation),
@@ -179,12 +192,11 @@ pub struct Step {
     pub collision_onset: bool,
     /// How many contact pairs started this step.
     pub collisions: u32,
-    /// The error oracle for ErrP emulation: a collision onset, or moving away from the
-    /// current sub-goal (the cube before the grasp, the goal after) by more than the tolerance.
+    /// The error oracle's verdict for ErrP emulation (see [`crate::oracle`]).
     pub erroneous: bool,
     pub success: bool,
-    /// Change of the distance to the sub-goal over the step (m; positive: away).
-    pub subgoal_delta: f64,
+    /// Change of the obstacle-aware remaining path over the step (m; positive: farther to go).
+    pub path_delta: f64,
     /// The cube is held by the gripper at the end of the step.
     pub grasped: bool,
 }
@@ -363,9 +375,9 @@ impl Env {
             let v = action[i] as f64;
             if v.is_nan() { 0.0 } else { v.clamp(-1.0, 1.0) }
         });
-        let held_at_start = self.grasp.is_some();
-        let d_before = self.subgoal_distance(held_at_start);
-        let tcp_before = self.robot_pose().frames.tcp.translation.vector;
+        let path_before = self.remaining_path();
+        let hand_before = self.robot_pose().frames.tcp;
+        let opening_before = self.opening;
         let q_goal = self.joint_goal(&a);
         let blocked = match self.cfg.arm {
             ArmKind::Kinematic => {
@@ -382,15 +394,23 @@ impl Env {
             }
         };
         let onsets = self.update_contacts(blocked);
-        let tcp_after = self.robot_pose().frames.tcp.translation.vector;
-        let d_after = self.subgoal_distance(held_at_start);
+        let hand_after = self.robot_pose().frames.tcp;
         let success = self.is_success();
-        self.finish_step(success, onsets, d_after - d_before, (tcp_after - tcp_before).norm())
+        let seen = Observed {
+            collision_onset: onsets > 0,
+            path_delta: if success { -path_before } else { self.remaining_path() - path_before },
+            moved: (hand_after.translation.vector - hand_before.translation.vector).norm(),
+            rotated: hand_after.rotation.angle_to(&hand_before.rotation),
+            fingers: (self.opening - opening_before).abs(),
+            success,
+        };
+        self.finish_step(onsets, &seen)
     }
 
-    fn finish_step(&mut self, success: bool, onsets: u32, delta: f64, moved: f64) -> Step {
+    fn finish_step(&mut self, onsets: u32, seen: &Observed) -> Step {
+        let success = seen.success;
         let collision_onset = onsets > 0;
-        let erroneous = collision_onset || delta > self.cfg.oracle_tolerance;
+        let erroneous = self.cfg.oracle.is_erroneous(seen);
         let mut reward = self.cfg.collision_penalty * onsets as f32;
         if success {
             reward += self.cfg.success_reward;
@@ -402,7 +422,7 @@ impl Env {
             self.m.length = self.t;
             self.m.collisions += onsets;
             self.m.sparse_return += reward as f64;
-            self.m.travelled += moved;
+            self.m.travelled += seen.moved;
             self.m.erroneous_steps += erroneous as usize;
             self.m.success |= success;
             self.ended = done || truncated;
@@ -416,7 +436,7 @@ impl Env {
             collisions: onsets,
             erroneous,
             success,
-            subgoal_delta: delta,
+            path_delta: seen.path_delta,
             grasped: self.grasp.is_some(),
         }
     }
@@ -623,16 +643,6 @@ impl Env {
         Vector3::from(self.cfg.layout.goal_point())
     }
 
-    /// Distance to the current sub-goal: the cube (reach, or before the grasp) or the goal.
-    fn subgoal_distance(&self, held: bool) -> f64 {
-        let cube = self.scene.cube_pose().translation.vector;
-        if self.cfg.task == Task::LiftPlace && held {
-            (self.goal_vector() - cube).norm()
-        } else {
-            (cube - self.tcp_position()).norm()
-        }
-    }
-
     fn is_success(&self) -> bool {
         let cube = self.scene.cube_pose().translation.vector;
         match self.cfg.task {
@@ -643,7 +653,7 @@ impl Env {
 
     /// Remaining reference path length from the current state (see [`crate::path`]).
     fn remaining_path(&self) -> f64 {
-        let clearance = self.cfg.layout.cube.half_size;
+        let clearance = self.cfg.path_clearance;
         let cube = self.scene.cube_pose().translation.vector;
         let tcp = self.tcp_position();
         let to_cube = path::feasible_length(&tcp, &cube, &self.obstacles, clearance);

@@ -13,6 +13,15 @@ use crate::RobotError;
 /// The default layout file, compiled in so the crate works from any working directory.
 pub const DEFAULT_LAYOUT_TOML: &str = include_str!("../../../datasets/robot/layout.toml");
 
+/// The reach task's scene: the cube behind a wall, seen from the hand's start.
+pub const REACH_LAYOUT_TOML: &str = include_str!("../../../datasets/robot/reach-over-wall.toml");
+
+/// The shipped layouts by the name a profile gives them (`layout = "NAME"`), with their files.
+pub const BUILT_IN: &[(&str, &str, &str)] = &[
+    ("lift-place", "datasets/robot/layout.toml", DEFAULT_LAYOUT_TOML),
+    ("reach-over-wall", "datasets/robot/reach-over-wall.toml", REACH_LAYOUT_TOML),
+];
+
 /// The table: an axis-aligned box centred on the origin in x and y.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -82,6 +91,20 @@ impl Layout {
     pub fn default_layout() -> Layout {
         Self::from_toml_str(DEFAULT_LAYOUT_TOML, "datasets/robot/layout.toml (embedded)")
             .expect("the embedded default layout is valid (tested)")
+    }
+
+    /// A shipped layout by name (see [`BUILT_IN`]).
+    pub fn built_in(name: &str) -> Option<Layout> {
+        let (_, file, text) = BUILT_IN.iter().find(|(n, _, _)| *n == name)?;
+        Some(Self::from_toml_str(text, &format!("{file} (embedded)")).expect("the embedded layouts are valid (tested)"))
+    }
+
+    /// The shipped layout of a task, whose obstacles stand in the task's way.
+    pub fn for_task(task: crate::Task) -> Layout {
+        match task {
+            crate::Task::Reach => Self::built_in("reach-over-wall").expect("built in"),
+            crate::Task::LiftPlace => Self::default_layout(),
+        }
     }
 
     /// Loads and validates a layout file.

@@ -18,7 +18,11 @@ use crate::{obs, RobotError};
 #[serde(rename_all = "kebab-case")]
 pub enum PolicyKind {
     Random,
+    /// Solves the task along an obstacle-aware route (over the obstacles).
     Scripted,
+    /// Heads straight from where it is to the target (the cube, then the goal), ignoring the
+    /// obstacles: the controller the obstacles are there to defeat.
+    Straight,
 }
 
 impl FromStr for PolicyKind {
@@ -27,6 +31,7 @@ impl FromStr for PolicyKind {
         match s {
             "random" => Ok(PolicyKind::Random),
             "scripted" => Ok(PolicyKind::Scripted),
+            "straight" => Ok(PolicyKind::Straight),
             other => Err(RobotError::UnknownPolicy(other.to_string())),
         }
     }
@@ -46,6 +51,7 @@ pub fn make(kind: PolicyKind, task: Task, layout: &Layout, seed: u64) -> BoxedPo
     match kind {
         PolicyKind::Random => Box::new(random(seed)),
         PolicyKind::Scripted => Box::new(scripted(task, layout)),
+        PolicyKind::Straight => Box::new(straight(task)),
     }
 }
 
@@ -104,14 +110,87 @@ fn orientation_error(o: &[f32]) -> Vector3<f64> {
 }
 
 /// The scripted policy for a task in a layout (it reads only the observation, plus the
-/// obstacle height of the layout for its carry height).
+/// obstacles of the layout for its route).
 pub fn scripted(task: Task, layout: &Layout) -> impl FnMut(&[f32]) -> [f32; 7] + use<> {
-    let carry_z = layout.obstacle_top() + 0.06;
-    let place_z = layout.table.top_z + layout.cube.half_size + 0.005;
+    let plan = CarryPlan {
+        carry_z: layout.obstacle_top() + CARRY_CLEARANCE,
+        place_z: layout.table.top_z + layout.cube.half_size + 0.005,
+        obstacles: layout.obstacles.iter().map(|o| Footprint::of(o, [CARRY_CLEARANCE; 3])).collect(),
+    };
+    let walls: Vec<Footprint> =
+        layout.obstacles.iter().map(|o| Footprint::of(o, [SIDE_CLEARANCE, SIDE_CLEARANCE, TOP_CLEARANCE])).collect();
+    let clear_z = layout.obstacle_top() + 2.5 * TOP_CLEARANCE;
+    let mut placing = false;
     move |o: &[f32]| match task {
-        Task::Reach => reach_action(o),
-        Task::LiftPlace => lift_place_action(o, carry_z, place_z),
+        Task::Reach => reach_over(o, &walls, clear_z),
+        Task::LiftPlace => lift_place_action(o, &plan, &mut placing),
     }
+}
+
+/// The straight-line policy: reach heads for the cube centre; lift-place grasps as the
+/// scripted policy does (the approach from the start is free), then carries the cube straight
+/// to the goal point at the height it was grasped.
+pub fn straight(task: Task) -> impl FnMut(&[f32]) -> [f32; 7] + use<> {
+    move |o: &[f32]| {
+        let eef = vec3(get::<3>(o, "eef_pos"));
+        let cube = vec3(get::<3>(o, "cube_pos"));
+        match task {
+            Task::Reach => servo(o, cube, -1.0),
+            Task::LiftPlace if get::<1>(o, "grasped")[0] > 0.5 => {
+                let goal = vec3(get::<3>(o, "goal_pos"));
+                servo(o, goal + (eef - cube), 1.0)
+            }
+            Task::LiftPlace => approach(o, eef, cube),
+        }
+    }
+}
+
+/// How far the grip site keeps from an obstacle on its way over (m): sideways, the hand's
+/// half-length (the hand may lie at 45 degrees to the wall); above, a margin.
+const SIDE_CLEARANCE: f64 = 0.1;
+const TOP_CLEARANCE: f64 = 0.02;
+
+/// How far the held cube's centre keeps from an obstacle (m): the environment's default
+/// `path_clearance`, so the carry follows the reference route.
+const CARRY_CLEARANCE: f64 = 0.05;
+
+/// An obstacle grown by the clearances.
+struct Footprint {
+    min: [f64; 3],
+    max: [f64; 3],
+}
+
+impl Footprint {
+    fn of(o: &crate::layout::Obstacle, grow: [f64; 3]) -> Footprint {
+        Footprint {
+            min: std::array::from_fn(|i| o.center[i] - o.half_extent[i] - grow[i]),
+            max: std::array::from_fn(|i| o.center[i] + o.half_extent[i] + grow[i]),
+        }
+    }
+
+    /// Whether the straight segment from `a` to `b` enters the grown box (sampled every
+    /// few millimetres, fine enough for boxes of centimetres).
+    fn crossed_by(&self, a: Vector3<f64>, b: Vector3<f64>) -> bool {
+        (0..=100).any(|i| {
+            let p = a + (b - a) * (i as f64 / 100.0);
+            (0..3).all(|k| p[k] >= self.min[k] && p[k] <= self.max[k])
+        })
+    }
+}
+
+/// Reach along the route over the obstacles: while an obstacle lies between the hand and the
+/// cube, first rise to the clearance height, then move over at that height; once past, the
+/// nearly straight approach of [`reach_action`].
+fn reach_over(o: &[f32], walls: &[Footprint], clear_z: f64) -> [f32; 7] {
+    let cube = vec3(get::<3>(o, "cube_pos"));
+    let eef = vec3(get::<3>(o, "eef_pos"));
+    if !walls.iter().any(|w| w.crossed_by(eef, cube)) {
+        return reach_action(o);
+    }
+    if eef.z < clear_z - 0.01 {
+        return servo(o, Vector3::new(eef.x, eef.y, clear_z), -1.0);
+    }
+    servo(o, Vector3::new(cube.x, cube.y, clear_z), -1.0)
 }
 
 /// Nearly straight to the cube with open fingers, turning the hand on the way: aim 3 cm
@@ -124,25 +203,39 @@ fn reach_action(o: &[f32]) -> [f32; 7] {
     servo(o, target, -1.0)
 }
 
-fn lift_place_action(o: &[f32], carry_z: f64, place_z: f64) -> [f32; 7] {
+/// Lift to the carry height, carry towards the goal until the straight line down to it is
+/// clear of the obstacles, then along that line into the goal (the route the reference path
+/// takes). Once descending it keeps descending: the dynamic arm's lag sways the cube, and
+/// turning back up at every sway is what a clumsy operator does.
+fn lift_place_action(o: &[f32], plan: &CarryPlan, placing: &mut bool) -> [f32; 7] {
     let eef = vec3(get::<3>(o, "eef_pos"));
     let cube = vec3(get::<3>(o, "cube_pos"));
     let goal = vec3(get::<3>(o, "goal_pos"));
     let grasped = get::<1>(o, "grasped")[0] > 0.5;
     if !grasped {
+        *placing = false;
         return approach(o, eef, cube);
     }
-    // Move the grip site so that the cube, not the hand, follows the plan.
-    let offset = eef - cube;
-    let xy_far = (goal.xy() - cube.xy()).norm() > 0.01;
-    let cube_target = if xy_far && cube.z < carry_z - 0.01 && (goal.xy() - cube.xy()).norm() > 0.05 {
-        Vector3::new(cube.x, cube.y, carry_z) // lift clear of the obstacles first
-    } else if xy_far {
-        Vector3::new(goal.x, goal.y, carry_z)
+    let place = Vector3::new(goal.x, goal.y, plan.place_z);
+    *placing = *placing || !plan.obstacles.iter().any(|w| w.crossed_by(cube, place));
+    let xy_err = (goal.xy() - cube.xy()).norm();
+    let cube_target = if *placing {
+        place
+    } else if cube.z < plan.carry_z - 0.01 && xy_err > 0.05 {
+        Vector3::new(cube.x, cube.y, plan.carry_z) // lift clear of the obstacles first
     } else {
-        Vector3::new(goal.x, goal.y, place_z)
+        Vector3::new(goal.x, goal.y, plan.carry_z)
     };
-    servo(o, cube_target + offset, 1.0)
+    // Move the grip site so that the cube, not the hand, follows the plan.
+    servo(o, cube_target + (eef - cube), 1.0)
+}
+
+/// What the scripted carry needs of the layout.
+struct CarryPlan {
+    carry_z: f64,
+    place_z: f64,
+    /// The obstacles grown by the held cube's clearance.
+    obstacles: Vec<Footprint>,
 }
 
 /// Above the cube, then down around it with open fingers, then close.

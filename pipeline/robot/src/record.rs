@@ -118,9 +118,10 @@ fn open(out: &Path) -> Result<Sink, RobotError> {
 pub fn record(opts: &RecordOptions, progress: &mut dyn FnMut(usize)) -> Result<RecordSummary, RobotError> {
     let layout = match &opts.layout {
         Some(p) => Layout::from_toml_path(p)?,
-        None => Layout::default_layout(),
+        None => Layout::for_task(opts.task),
     };
-    let cfg = EnvConfig { task: opts.task, layout: layout.clone(), horizon: opts.horizon, arm: opts.arm, ..EnvConfig::default() };
+    // A recording shows each episode up to its success, so success ends it here.
+    let cfg = EnvConfig { task: opts.task, layout: layout.clone(), horizon: opts.horizon, arm: opts.arm, end_on_success: true, ..EnvConfig::default() };
     let mut env = Env::new(cfg)?;
     let mut sink = open(&opts.out)?;
     let dt_ns = (env.config().control_dt * 1e9).round() as u64;
@@ -183,7 +184,7 @@ fn step_message(i: usize, env: &Env, action: &[f32; 7], s: &Step) -> serde_json:
         "episode": i, "t": env.elapsed(), "action": action, "reward": s.reward,
         "done": s.done, "truncated": s.truncated, "success": s.success,
         "collision_onset": s.collision_onset, "collisions": s.collisions, "erroneous": s.erroneous,
-        "subgoal_delta": s.subgoal_delta, "grasped": s.grasped,
+        "path_delta": s.path_delta, "grasped": s.grasped,
         "eef_pos": [eef.x, eef.y, eef.z], "cube_pos": [cube.x, cube.y, cube.z],
     })
 }

@@ -31,14 +31,24 @@ for_both_arms!(
     collision_onsets_are_counted_once_per_contact,
     path_efficiency_is_near_one_for_a_straight_reach_and_lower_for_a_detour,
     path_efficiency_of_a_failed_episode_counts_progress_only,
-    oracle_flags_moving_away_from_the_subgoal,
+    oracle_flags_losing_progress_and_moving_across_the_route,
+    oracle_flags_a_straight_move_into_a_post_before_contact,
+    oracle_flags_idling_when_the_setting_says_so,
+    scripted_policy_is_flagged_on_few_steps,
+    straight_line_controller_collides_and_the_scripted_policy_does_not,
     same_seed_and_actions_give_bit_identical_trajectories,
     horizon_truncates,
 );
 
-/// The default config of a task with the given arm.
+/// The default config of a task (in its shipped layout) with the given arm; success ends the
+/// episode, so an episode test stops when the task is done.
 fn config(arm: ArmKind, task: Task) -> EnvConfig {
-    EnvConfig { arm, ..EnvConfig::for_task(task) }
+    EnvConfig { arm, end_on_success: true, ..EnvConfig::for_task(task) }
+}
+
+/// The same in the lift-place scene, whose posts stand clear of the reach from the start.
+fn open_config(arm: ArmKind, task: Task) -> EnvConfig {
+    EnvConfig { layout: Layout::default_layout(), ..config(arm, task) }
 }
 
 fn get(o: &[f32], name: &str) -> Vec<f64> {
@@ -168,7 +178,7 @@ fn collision_onsets_are_counted_once_per_contact(arm: ArmKind) {
     let layout = Layout::default_layout();
     let post = layout.obstacles[1].clone();
     let top = post.center[2] + post.half_extent[2];
-    let mut env = Env::new(config(arm, Task::Reach)).unwrap();
+    let mut env = Env::new(open_config(arm, Task::Reach)).unwrap();
     let mut o = env.reset(0);
     let inside = [post.center[0], post.center[1], top - 0.08];
     let above = [post.center[0], post.center[1], top + 0.15];
@@ -197,8 +207,13 @@ fn collision_onsets_are_counted_once_per_contact(arm: ArmKind) {
 }
 
 fn reach_efficiency(arm: ArmKind, detour: Option<[f64; 3]>) -> (bool, f64) {
-    let mut env = Env::new(config(arm, Task::Reach)).unwrap();
-    let mut pi = policy::scripted(Task::Reach, &Layout::default_layout());
+    // The lift-place scene with its posts moved to the far edge: nothing near the reach.
+    let mut layout = Layout::default_layout();
+    for o in &mut layout.obstacles {
+        o.center[1] = 0.35;
+    }
+    let mut pi = policy::scripted(Task::Reach, &layout);
+    let mut env = Env::new(EnvConfig { layout, ..config(arm, Task::Reach) }).unwrap();
     let mut o = env.reset(5);
     let mut via = detour;
     loop {
@@ -235,7 +250,7 @@ fn path_efficiency_is_near_one_for_a_straight_reach_and_lower_for_a_detour(arm: 
 }
 
 fn path_efficiency_of_a_failed_episode_counts_progress_only(arm: ArmKind) {
-    let cfg = EnvConfig { horizon: 4, ..config(arm, Task::Reach) };
+    let cfg = EnvConfig { horizon: 4, ..open_config(arm, Task::Reach) };
     let mut env = Env::new(cfg).unwrap();
     let mut o = env.reset(2);
     // Moving straight away from the cube makes no progress.
@@ -248,24 +263,111 @@ fn path_efficiency_of_a_failed_episode_counts_progress_only(arm: ArmKind) {
     assert_eq!(m.path_efficiency, 0.0);
 }
 
-fn oracle_flags_moving_away_from_the_subgoal(arm: ArmKind) {
+/// Zero actions let the dynamic arm come to rest (the kinematic one does not move).
+fn settle(env: &mut Env) -> robot::Step {
+    (0..10).map(|_| env.step(&[0.0; 7])).last().unwrap()
+}
+
+/// The dynamic arm lags its commands, so a one-step probe of it is not clean: the probes away
+/// from and across the route run on the kinematic arm, where a command is the motion.
+fn oracle_flags_losing_progress_and_moving_across_the_route(arm: ArmKind) {
     let mut env = Env::new(config(arm, Task::LiftPlace)).unwrap();
     let o = env.reset(1);
     let cube = get(&o, "cube_pos");
     let toward = env.step(&towards(&o, [cube[0], cube[1], cube[2] + 0.05]));
-    assert!(!toward.erroneous && toward.subgoal_delta < 0.0);
-    // Zero actions let the dynamic arm come to rest (the kinematic one does not move).
-    let settle = |env: &mut Env| (0..4).map(|_| env.step(&[0.0; 7])).last().unwrap();
-    let rest = settle(&mut env);
-    let e = get(&rest.obs, "eef_pos");
-    let away = env.step(&towards(&rest.obs, [e[0], e[1], e[2] + 0.2]));
-    assert!(away.erroneous && away.subgoal_delta > 0.005, "delta {}", away.subgoal_delta);
-    // A tiny move away, under the 5 mm tolerance, is not an error.
-    let rest = settle(&mut env);
-    let e = get(&rest.obs, "eef_pos");
-    let tiny = env.step(&towards(&rest.obs, [e[0], e[1], e[2] + 0.002]));
-    assert!(!tiny.erroneous, "delta {}", tiny.subgoal_delta);
+    assert!(!toward.erroneous && toward.path_delta < 0.0, "delta {}", toward.path_delta);
     assert_eq!(toward.reward, 0.0);
+    if arm == ArmKind::Dynamic {
+        return;
+    }
+    let e = get(&toward.obs, "eef_pos");
+    let away = env.step(&towards(&toward.obs, [e[0], e[1], e[2] + 0.2]));
+    assert!(away.erroneous && away.path_delta > 0.005, "delta {}", away.path_delta);
+    // Sideways to the route: the remaining path barely changes, yet the hand moved 5 cm.
+    let (e, c) = (get(&away.obs, "eef_pos"), get(&away.obs, "cube_pos"));
+    let (dx, dy) = (c[0] - e[0], c[1] - e[1]);
+    let n = dx.hypot(dy);
+    let across = env.step(&towards(&away.obs, [e[0] - dy / n * 0.05, e[1] + dx / n * 0.05, e[2]]));
+    assert!(across.erroneous, "delta {}", across.path_delta);
+}
+
+/// The straight-line controller of the reach task heads for the cube through the wall: the
+/// oracle calls its steps erroneous before the hand touches the wall.
+fn oracle_flags_a_straight_move_into_a_post_before_contact(arm: ArmKind) {
+    let mut env = Env::new(config(arm, Task::Reach)).unwrap();
+    let mut pi = policy::straight(Task::Reach);
+    let mut o = env.reset(3);
+    let mut flagged_before_contact = false;
+    for _ in 0..40 {
+        let s = env.step(&pi(&o));
+        if s.collision_onset {
+            break;
+        }
+        flagged_before_contact |= s.erroneous;
+        o = s.obs;
+    }
+    assert!(env.episode_metrics().collisions > 0, "the straight move hits the wall");
+    assert!(flagged_before_contact, "no step was flagged before the contact");
+}
+
+fn oracle_flags_idling_when_the_setting_says_so(arm: ArmKind) {
+    for idle_is_error in [true, false] {
+        let oracle = robot::OracleConfig { idle_is_error, ..Default::default() };
+        let mut env = Env::new(EnvConfig { oracle, ..config(arm, Task::LiftPlace) }).unwrap();
+        env.reset(2);
+        settle(&mut env);
+        let idle = env.step(&[0.0; 7]);
+        assert_eq!(idle.erroneous, idle_is_error, "idle step with idle_is_error = {idle_is_error}");
+    }
+}
+
+/// Runs `policy` from 20 random starts; returns (episodes with a collision, flagged steps,
+/// steps), steps counted until success or the horizon.
+fn judge_policy(arm: ArmKind, task: Task, kind: policy::PolicyKind) -> (usize, usize, usize) {
+    let cfg = EnvConfig { horizon: 150, ..config(arm, task) };
+    let layout = cfg.layout.clone();
+    let mut env = Env::new(cfg).unwrap();
+    let (mut collided, mut flagged, mut steps) = (0, 0, 0);
+    for i in 0..20 {
+        let seed = robot::record::episode_seed(7, i);
+        let mut pi = policy::make(kind, task, &layout, seed);
+        let mut o = env.reset(seed);
+        loop {
+            let s = env.step(&pi(&o));
+            flagged += s.erroneous as usize;
+            steps += 1;
+            o = s.obs;
+            if s.done || s.truncated {
+                break;
+            }
+        }
+        collided += (env.episode_metrics().collisions > 0) as usize;
+    }
+    (collided, flagged, steps)
+}
+
+/// Under 5 % of the scripted policy's steps are flagged. The dynamic arm lags its servo
+/// targets and overshoots, and the oracle sees each correction of the sway while hovering
+/// over the cube as lost progress: there the bound is 20 %.
+fn scripted_policy_is_flagged_on_few_steps(arm: ArmKind) {
+    for task in [Task::Reach, Task::LiftPlace] {
+        let (_, flagged, steps) = judge_policy(arm, task, policy::PolicyKind::Scripted);
+        eprintln!("{arm} {task}: scripted flagged on {flagged} of {steps} steps");
+        let bound = if arm == ArmKind::Dynamic && task == Task::LiftPlace { 0.2 } else { 0.05 };
+        assert!((flagged as f64) < bound * steps as f64, "{task}: flagged on {flagged} of {steps} steps");
+    }
+}
+
+/// The obstacles stand in the way of every shipped task: heading straight for the target
+/// collides from at least 90 % of random starts, the obstacle-aware route from at most 5 %.
+fn straight_line_controller_collides_and_the_scripted_policy_does_not(arm: ArmKind) {
+    for task in [Task::Reach, Task::LiftPlace] {
+        let (straight, _, _) = judge_policy(arm, task, policy::PolicyKind::Straight);
+        let (scripted, _, _) = judge_policy(arm, task, policy::PolicyKind::Scripted);
+        eprintln!("{arm} {task}: collisions straight {straight}/20, scripted {scripted}/20");
+        assert!(straight >= 18, "{task}: the straight line collided from {straight} of 20 starts");
+        assert!(scripted <= 1, "{task}: the scripted policy collided from {scripted} of 20 starts");
+    }
 }
 
 fn same_seed_and_actions_give_bit_identical_trajectories(arm: ArmKind) {
@@ -322,6 +424,10 @@ fn task_and_config_parse() {
     let cfg: EnvConfig = serde_json::from_str(r#"{"task": "reach", "collision_penalty": -0.5}"#).unwrap();
     assert_eq!(cfg.task, Task::Reach);
     assert_eq!(cfg.horizon, 500);
+    assert!(!cfg.end_on_success, "robosuite's Lift semantics by default");
+    let cfg: EnvConfig = serde_json::from_str(r#"{"task": "reach", "collision_penalty": -0.5, "oracle": {"idle_is_error": false}}"#).unwrap();
+    assert!(!cfg.oracle.idle_is_error);
+    assert!(serde_json::from_str::<EnvConfig>(r#"{"oracle": {"idle": true}}"#).is_err());
     assert_eq!(cfg.collision_penalty, -0.5);
     assert_eq!(cfg.layout, Layout::default_layout());
     // The arm model: kinematic unless asked, by name; unknown names and fields are errors.
@@ -379,4 +485,19 @@ fn bad_layout_files_are_errors_naming_the_file() {
 
     let absent = dir.path().join("absent.toml");
     assert!(matches!(Layout::from_toml_path(&absent), Err(RobotError::LayoutRead { .. })));
+}
+
+#[test]
+fn every_shipped_layout_loads_and_the_arm_starts_clear_of_it() {
+    for (name, _, _) in robot::layout::BUILT_IN {
+        let layout = Layout::built_in(name).unwrap();
+        for arm in [ArmKind::Kinematic, ArmKind::Dynamic] {
+            let mut env = Env::new(EnvConfig { layout: layout.clone(), arm, ..EnvConfig::default() }).unwrap();
+            env.reset(0);
+            let still = env.step(&[0.0; 7]);
+            assert!(!still.collision_onset, "{name}: the arm touches the scene at its start ({arm})");
+        }
+    }
+    assert!(Layout::built_in("no-such-scene").is_none());
+    assert_eq!(Layout::for_task(Task::LiftPlace), Layout::default_layout());
 }

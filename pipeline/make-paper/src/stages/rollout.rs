@@ -72,7 +72,7 @@ impl Stage for Rollout {
             }
         };
         let id = agent::rollout::RunIdentity { condition, subject: p.subject.clone(), seed: p.seed };
-        ctx.log(format!("{}: {} steps of {} (horizon {})", p.label(), p.rollout.total_steps, p.rollout.task, p.rollout.horizon));
+        ctx.log(format!("{}: {} steps of {} (horizon {})", p.label(), p.rollout.total_steps, p.rollout.env.task, p.rollout.env.horizon));
         let out = ctx.out_dir().join(LOG_FILE);
         let every = checkpoint_interval()?;
         let resume = ctx.resume_dir().map(|dir| agent::rollout::Resume { dir: dir.to_path_buf(), every });
