@@ -1,7 +1,8 @@
 //! The statistics the report needs, implemented here rather than pulled in: a few dozen lines
 //! each, checked against scipy in the tests. Student's t distribution goes through the
 //! regularised incomplete beta function, the Wilcoxon signed-rank test is exact (the full
-//! permutation distribution of the rank sum), as scipy computes it for small samples.
+//! permutation distribution of the rank sum), as scipy computes it for small samples; so is the
+//! sign test (the binomial at 1/2).
 
 /// Arithmetic mean; `None` for no values.
 pub fn mean(x: &[f64]) -> Option<f64> {
@@ -243,4 +244,85 @@ pub fn wilcoxon_exact(x: &[f64], y: &[f64]) -> Option<Wilcoxon> {
 /// Trapezoidal area under (x, y), x increasing.
 pub fn trapezoid(x: &[f64], y: &[f64]) -> f64 {
     x.windows(2).zip(y.windows(2)).map(|(xs, ys)| (xs[1] - xs[0]) * (ys[0] + ys[1]) / 2.0).sum()
+}
+
+/// A mean with its 95 % t-interval and the one-sample t-test of mean = 0: the paired test when
+/// `x` holds differences (scipy.stats.ttest_1samp, t.interval).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MeanTest {
+    pub n: usize,
+    pub mean: f64,
+    /// Sample SD (ddof = 1); `None` with one value.
+    pub sd: Option<f64>,
+    /// The t-interval at the requested level; `None` with one value.
+    pub ci: Option<(f64, f64)>,
+    /// t statistic and two-sided p; `None` with one value or when every value is equal.
+    pub t: Option<f64>,
+    pub p: Option<f64>,
+}
+
+/// Mean, t-interval at `level` and two-sided one-sample t-test of mean = 0; `None` for no values.
+pub fn mean_test(x: &[f64], level: f64) -> Option<MeanTest> {
+    let (m, ci) = mean_ci(x, level)?;
+    let sd = std_dev(x, 1);
+    let df = x.len().saturating_sub(1) as f64;
+    // Equal values leave rounding noise in the SD (0.2 three times gives ~3e-17): no t then.
+    let t = sd.filter(|s| *s > 1e-12 * m.abs()).filter(|s| *s > 0.0).map(|s| m / (s / (x.len() as f64).sqrt()));
+    Some(MeanTest { n: x.len(), mean: m, sd, ci, t, p: t.map(|t| t_two_sided_p(t, df)) })
+}
+
+/// The smallest true mean difference a paired t-test of `n` pairs with difference SD `sd`
+/// detects with probability `power` at two-sided level `alpha`:
+/// (t_{1-alpha/2, n-1} + t_{power, n-1}) · sd / √n. The usual shifted-central-t
+/// approximation (the exact noncentral-t power at this difference is a little below `power`).
+/// `None` with fewer than two pairs.
+pub fn min_detectable_difference(sd: f64, n: usize, alpha: f64, power: f64) -> Option<f64> {
+    if n < 2 {
+        return None;
+    }
+    let df = (n - 1) as f64;
+    Some((t_quantile(1.0 - alpha / 2.0, df) + t_quantile(power, df)) * sd / (n as f64).sqrt())
+}
+
+/// Result of an exact sign test.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SignTest {
+    /// Non-zero differences (zeros are dropped).
+    pub n: usize,
+    pub positive: usize,
+    pub negative: usize,
+    /// Exact two-sided p (scipy.stats.binomtest(positive, n, 0.5)).
+    pub p: f64,
+}
+
+/// Two-sided exact binomial p of `k` successes in `n` at probability 1/2:
+/// min(1, 2 P(X >= max(k, n - k))); the distribution is symmetric, so this is scipy's rule.
+pub fn binomial_half_two_sided(k: usize, n: usize) -> f64 {
+    let hi = k.max(n.saturating_sub(k));
+    // P(X = j) = C(n, j) / 2^n, summed from the top in logs to stay finite for large n.
+    let ln_choose = |j: usize| ln_gamma(n as f64 + 1.0) - ln_gamma(j as f64 + 1.0) - ln_gamma((n - j) as f64 + 1.0);
+    let tail: f64 = (hi..=n).map(|j| (ln_choose(j) - n as f64 * std::f64::consts::LN_2).exp()).sum();
+    (2.0 * tail).min(1.0)
+}
+
+/// Exact two-sided sign test of the differences `d` against zero; `None` without a non-zero one.
+pub fn sign_test(d: &[f64]) -> Option<SignTest> {
+    let positive = d.iter().filter(|v| **v > 0.0).count();
+    let negative = d.iter().filter(|v| **v < 0.0).count();
+    let n = positive + negative;
+    (n > 0).then(|| SignTest { n, positive, negative, p: binomial_half_two_sided(positive, n) })
+}
+
+/// The fewest positive differences out of `n` that make the two-sided sign test significant at
+/// `alpha`; `None` when no outcome of `n` can (fewer than 6 at 0.05).
+pub fn sign_test_min_positive(n: usize, alpha: f64) -> Option<usize> {
+    (n.div_ceil(2)..=n).find(|&k| 2 * k > n && binomial_half_two_sided(k, n) < alpha)
+}
+
+/// Least-squares slope of y on x; `None` with fewer than two distinct x.
+pub fn ols_slope(x: &[f64], y: &[f64]) -> Option<f64> {
+    let (mx, my) = (mean(x)?, mean(y)?);
+    let sxx: f64 = x.iter().map(|v| (v - mx) * (v - mx)).sum();
+    let sxy: f64 = x.iter().zip(y).map(|(a, b)| (a - mx) * (b - my)).sum();
+    (sxx > 0.0).then(|| sxy / sxx)
 }

@@ -99,3 +99,65 @@ fn descriptive_statistics() {
     assert_eq!(mean_ci(&[1.0], 0.95), Some((1.0, None)));
     close(trapezoid(&[0.0, 1.0, 3.0], &[0.0, 2.0, 2.0]), 5.0, 1e-15);
 }
+
+#[test]
+fn power_quantiles_and_mean_test_match_scipy() {
+    for (df, want) in [(1.0, 1.3763819204711738), (2.0, 1.0606601717798214), (4.0, 0.9409645772351816), (11.0, 0.8755299780738819)] {
+        close(t_quantile(0.8, df), want, 1e-10);
+    }
+    let d = [0.12, -0.03, 0.25, 0.08, 0.19];
+    let r = mean_test(&d, 0.95).unwrap();
+    close(r.t.unwrap(), 2.547200456510936, 1e-10);
+    close(r.p.unwrap(), 0.06349369806753093, 1e-9);
+    let (lo, hi) = r.ci.unwrap();
+    close(lo, -0.010979837518601099, 1e-9);
+    close(hi, 0.2549798375186011, 1e-9);
+    let one = mean_test(&[0.4], 0.95).unwrap();
+    assert_eq!((one.n, one.sd, one.ci, one.t, one.p), (1, None, None, None, None));
+    let flat = mean_test(&[0.2, 0.2, 0.2], 0.95).unwrap();
+    assert_eq!((flat.t, flat.p), (None, None), "equal values: t undefined");
+    assert!(mean_test(&[], 0.95).is_none());
+}
+
+#[test]
+fn minimum_detectable_difference_is_the_t_sum_times_the_standard_error() {
+    // (t.ppf(0.975, n-1) + t.ppf(0.8, n-1)) * sd / sqrt(n), scipy; the exact noncentral-t power
+    // at the n = 5 value is 0.791 (scipy.stats.nct), the approximation's known shortfall.
+    let sd = std_dev(&[0.12, -0.03, 0.25, 0.08, 0.19], 1).unwrap();
+    close(min_detectable_difference(sd, 5, 0.05, 0.8).unwrap(), 0.1780480134955864, 1e-9);
+    close(min_detectable_difference(1.0, 2, 0.05, 0.8).unwrap(), 9.957892521561483, 1e-9);
+    close(min_detectable_difference(1.0, 3, 0.05, 0.8).unwrap(), 3.096510147446125, 1e-9);
+    assert!(min_detectable_difference(1.0, 1, 0.05, 0.8).is_none());
+}
+
+#[test]
+fn sign_test_matches_scipy_binomtest() {
+    for (k, n, want) in [
+        (10, 12, 0.03857421875),
+        (9, 12, 0.14599609375),
+        (6, 6, 0.03125),
+        (5, 5, 0.0625),
+        (3, 7, 1.0),
+        (0, 8, 0.0078125),
+        (4, 8, 1.0),
+        (11, 12, 0.00634765625),
+    ] {
+        close(binomial_half_two_sided(k, n), want, 1e-10);
+    }
+    let s = sign_test(&[0.3, -0.1, 0.0, 0.2, 0.5, 0.1, 0.4, 0.2]).unwrap();
+    assert_eq!((s.n, s.positive, s.negative), (7, 6, 1), "the zero is dropped");
+    close(s.p, 0.125, 1e-10);
+    assert!(sign_test(&[0.0, 0.0]).is_none());
+    // The fewest positives of n that reach p < 0.05 (scipy: smallest k > n/2 with binomtest < 0.05).
+    for (n, want) in [(5, None), (6, Some(6)), (8, Some(8)), (12, Some(10)), (20, Some(15))] {
+        assert_eq!(sign_test_min_positive(n, 0.05), want, "n = {n}");
+    }
+}
+
+#[test]
+fn least_squares_slope_matches_scipy_linregress() {
+    let x = [0.0, 0.1, 0.2, 0.3, 0.4, 0.5];
+    let y = [2.5, 3.0, 3.7, 2.4, 3.4, 1.9];
+    close(ols_slope(&x, &y).unwrap(), -0.8857142857142859, 1e-10);
+    assert!(ols_slope(&[0.3, 0.3], &[1.0, 2.0]).is_none(), "one distinct x: no slope");
+}
