@@ -4,12 +4,15 @@
 //! - `metrics[run]` ([`metrics::from_mcap`], [`metrics::RunMetrics::write`]): one rollout's
 //!   MCAP log to Parquet tables, so the report never has to reread the (large) logs;
 //! - `report` ([`build`]): every run's metrics and every decoder's held-out scores to Table I
-//!   (Markdown, LaTeX, CSV), Fig. 2, Fig. 3, the decoder figure, the learning-speed table and
-//!   REPORT.md, which sets our numbers beside the paper's. Missing runs shrink the report and
-//!   are named in it; they never stop it.
+//!   (Markdown, LaTeX, CSV), Fig. 2, Fig. 3, the decoder figure, the learning-speed table, the
+//!   statistics by run with a verdict per claim of the paper (`claims.csv`) and REPORT.md,
+//!   which sets our numbers beside the paper's. Missing runs shrink the report and are named
+//!   in it; they never stop it.
 //!
 //! All outputs are deterministic: the same inputs give byte-identical files.
 
+pub mod byrun;
+pub mod claims;
 pub mod data;
 mod error;
 pub mod figures;
@@ -25,6 +28,8 @@ pub mod table1;
 
 use std::path::{Path, PathBuf};
 
+use serde::{Deserialize, Serialize};
+
 pub use error::ReportError;
 pub use metrics::{RunInfo, RunMetrics};
 
@@ -38,6 +43,19 @@ pub struct ReportInputs {
     pub decoders: Vec<DecoderSummary>,
     pub provenance: Provenance,
     pub options: ReportOptions,
+    /// Where this reproduction's setting departs from the paper's (the profile says), shown as
+    /// a table so no number is read as the paper's setting when it is not.
+    pub deviations: Vec<Deviation>,
+}
+
+/// One way the reproduction departs from the paper: `aspect` (`task`, `timesteps per run`),
+/// what the paper did, what we did.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Deviation {
+    pub aspect: String,
+    pub paper: String,
+    pub ours: String,
 }
 
 /// One LOSO decoder's held-out scores (from the decoder stage's `metrics.json`).
@@ -101,9 +119,14 @@ pub fn build(inputs: &ReportInputs, out: &Path) -> Result<ReportOutputs, ReportE
     for name in figs.write_all(out)? {
         w.files.push(name);
     }
-    let tests = speed::paired_tests(&runs);
-    let report = markdown::report(inputs, &runs, &table, &speed, &tests, &decoders);
-    w.text("REPORT.md", &report)?;
+    let by_run = byrun::ByRun::new(&runs, inputs.options.return_threshold);
+    w.text("run_stats.csv", &by_run.csv())?;
+    let comparisons = sparse_comparisons(&by_run);
+    w.text("comparisons.csv", &byrun::comparisons_csv(&comparisons))?;
+    let claims = claims::claims(&by_run, inputs.options.fig3_alpha);
+    w.text("claims.csv", &claims::csv(&claims))?;
+    let parts = markdown::Parts { runs: &runs, table: &table, speed: &speed, by_run: &by_run, comparisons: &comparisons, claims: &claims, decoders: &decoders };
+    w.text("REPORT.md", &markdown::report(inputs, &parts))?;
     Ok(ReportOutputs {
         dir: out.to_path_buf(),
         files: w.files,
@@ -111,6 +134,16 @@ pub fn build(inputs: &ReportInputs, out: &Path) -> Result<ReportOutputs, ReportE
         runs: runs.len(),
         missing_runs: inputs.missing_runs.len(),
     })
+}
+
+/// Every RLIHF condition against sparse RL on every per-run metric, paired by seed.
+fn sparse_comparisons(by_run: &byrun::ByRun) -> Vec<byrun::Comparison> {
+    let alphas: Vec<data::CondKey> = by_run.keys().into_iter().filter(|k| *k != data::CondKey::Sparse).collect();
+    byrun::RunMetric::ALL
+        .iter()
+        .flat_map(|&m| alphas.iter().map(move |&k| (k, m)))
+        .map(|(k, m)| by_run.compare(k, data::CondKey::Sparse, m))
+        .collect()
 }
 
 struct Writer {

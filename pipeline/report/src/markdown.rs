@@ -2,11 +2,13 @@
 
 use std::collections::BTreeSet;
 
+use crate::byrun::{ByRun, Comparison, RunMetric};
+use crate::claims::{ClaimResult, Evidence};
 use crate::data::{CondKey, RunView, by_condition, fmt_alpha, parse_label};
-use crate::speed::{LearningSpeed, Metric, PairedTest};
-use crate::stats::{WILCOXON_MAX_N, mean};
+use crate::speed::LearningSpeed;
+use crate::stats::{MeanTest, mean};
 use crate::table1::{PAPER_TABLE1, Stat, Table1, cell, size};
-use crate::{DecoderSummary, ReportInputs};
+use crate::{DecoderSummary, Deviation, ReportInputs};
 
 /// Decoders sorted by subject (the order of every decoder table and figure).
 pub fn sorted_decoders(d: &[DecoderSummary]) -> Vec<DecoderSummary> {
@@ -129,28 +131,42 @@ fn header(inputs: &ReportInputs, runs: &[RunView]) -> String {
     s
 }
 
-fn table_section(table: &Table1) -> String {
+fn table_section(inputs: &ReportInputs, runs: &[RunView], table: &Table1) -> String {
     let mut s = String::from("## Table I: ours beside the paper's\n\n");
+    s.push_str(&setting_sentence(inputs, runs));
+    s.push_str("\n\n");
     s.push_str(
         "Ours: mean ± SD (population SD, ddof = 0) over **all final-evaluation episodes of all runs** of each \
          condition (N runs × K episodes, last column). Paper: its published Table I (mean ± std; the paper does not \
-         say over what, most likely subjects × seeds, 12 × 5 runs of 250,000 steps). Also in `table1.md`, \
-         `table1.tex`, `table1.csv`.\n\n",
+         say over what, most likely subjects × seeds, 12 × 5 runs of 250,000 steps). These SDs describe episodes, not how much a \
+         result moves between runs: for that, and for the tests, see Statistics by run. Also in `table1.md`, `table1.tex`, `table1.csv`.\n\n",
     );
     s.push_str(&side_by_side(table));
     s.push('\n');
     s
 }
 
-fn figures_section(o: &crate::ReportOptions) -> String {
+/// `RL sparse 2, RLIHF alpha = 0.1 24, ...`: the n of each Fig. 2 curve.
+fn runs_per_condition(runs: &[RunView]) -> String {
+    let groups = by_condition(runs);
+    if groups.is_empty() {
+        return "no runs".into();
+    }
+    groups.iter().map(|(k, rs)| format!("{} {}", k.method(), rs.len())).collect::<Vec<_>>().join(", ")
+}
+
+fn figures_section(o: &crate::ReportOptions, runs: &[RunView]) -> String {
     format!(
         "## Learning curves\n\n\
          ![Fig. 2](fig2_learning_curves.svg)\n\n\
-         Fig. 2: mean evaluation env return (deterministic policy) against training timesteps, per condition; \
-         the band is a 95 % t-interval across runs (mean ± t(0.975, n − 1) · SD / √n at each evaluation timestep), clipped to the range the runs span (with 2 seeds the t-interval is ±12.7 SD / √2).\n\n\
+         Fig. 2: mean evaluation env return (deterministic policy) against training timesteps, per condition, over n runs per condition \
+         ({}). Band: the 95 % t-interval across runs (mean ± t(0.975, n − 1) · SD / √n at each evaluation timestep) where n ≥ 3; \
+         the **min–max** of the runs where n = 2 (a 95 % t-interval from two runs is ±12.7 SD / √2, far outside what was observed); \
+         none for one run. The legend, below the plot, gives each curve's n and band.\n\n\
          ![Fig. 3](fig3_subjects.svg)\n\n\
-         Fig. 3: one panel per subject: sparse RL (mean over all sparse seeds; sparse runs read no decoder, so the same \
-         runs serve every subject) against RLIHF α = {} (that subject's seeds), bands as in Fig. 2.\n\n",
+         Fig. 3: one panel per subject, all on one y-axis: sparse RL (mean over all sparse seeds; sparse runs read no decoder, so the same \
+         runs serve every subject) against RLIHF α = {} (that subject's seeds, n in the panel's title), bands as in Fig. 2.\n\n",
+        runs_per_condition(runs),
         fmt_alpha(o.fig3_alpha)
     )
 }
@@ -195,54 +211,245 @@ fn p_fmt(p: f64) -> String {
     if p < 1e-4 { format!("{p:.2e}") } else { format!("{p:.4}") }
 }
 
-fn test_row(t: &PairedTest) -> String {
-    let diffs: Vec<f64> = t.pairs.iter().map(|p| p.alpha - p.sparse).collect();
-    let better = diffs.iter().filter(|d| **d > 0.0).count();
-    let (md, tt, pt) = match &t.t {
-        Some(x) => (format!("{:+.4}", x.mean_diff), format!("{:.3} ({})", x.t, x.df), p_fmt(x.p)),
-        None => (mean(&diffs).map_or("—".into(), |m| format!("{m:+.4}")), "—".into(), "—".into()),
-    };
-    let (w, pw) = match &t.wilcoxon {
-        Some(x) => (format!("{}{}", x.statistic, if x.ties { " (ties)" } else { "" }), p_fmt(x.p)),
-        None => ("—".into(), "—".into()),
-    };
-    format!("| {} | {} | {} | {} of {} | {} | {} | {} | {} | {} |\n", t.key.method(), t.metric.name(), t.pairs.len(), better, t.pairs.len(), md, tt, pt, w, pw)
+
+/// What the paper's columns come from (its methods section), for the sentence above Table I.
+pub const PAPER_SETTING: &str = "a modified robosuite Lift with obstacles and a goal region (MuJoCo), 250,000 timesteps per run, \
+12 subjects × 5 seeds";
+
+fn list_or(v: &[String], empty: &str) -> String {
+    if v.is_empty() { empty.to_string() } else { v.join(", ") }
 }
 
-fn tests_section(tests: &[PairedTest]) -> String {
+/// Our setting in a few words, from the runs themselves: task, steps per run, seeds, subjects.
+fn our_setting(task: &str, runs: &[RunView]) -> String {
+    let steps: BTreeSet<u64> = runs.iter().map(|r| r.info.run.total_steps).collect();
+    let seeds: BTreeSet<u64> = runs.iter().map(|r| r.info.run.seed).collect();
+    let subjects: BTreeSet<&str> = runs.iter().filter_map(|r| r.info.run.subject.as_deref()).collect();
+    let steps: Vec<String> = steps.iter().map(|s| thousands(*s)).collect();
+    format!(
+        "task `{task}`, {} timesteps per run, {} seed(s), {} subject(s)",
+        list_or(&steps, "no"),
+        seeds.len(),
+        subjects.len()
+    )
+}
+
+/// 250000 -> `250,000`.
+fn thousands(v: u64) -> String {
+    let s = v.to_string();
+    let mut out = String::new();
+    for (i, c) in s.chars().enumerate() {
+        if i > 0 && (s.len() - i) % 3 == 0 {
+            out.push(',');
+        }
+        out.push(c);
+    }
+    out
+}
+
+/// The one sentence above Table I that says how our columns' setting differs from the paper's.
+fn setting_sentence(inputs: &ReportInputs, runs: &[RunView]) -> String {
     let mut s = format!(
-        "## RLIHF vs sparse RL across subjects (paired tests)\n\n\
-         Pairing: for subject s and a given α, the subject's RLIHF runs are averaged over its seeds; its partner is the \
-         mean of the sparse runs **at the same seeds** (sparse runs have no subject, so each seed's sparse run is the \
-         baseline of every subject; seeds without a sparse run are left out of both means). The unit of the test is the \
-         subject, n = number of subjects. Two-sided paired t-test (p from Student's t CDF via the regularised \
-         incomplete beta function) and exact Wilcoxon signed-rank test (zero differences dropped; exact for n ≤ {}; \
-         with tied |differences| the exact distribution is conditional on the mid-ranks). Difference = α − sparse; \
-         \"α better\" counts subjects with a positive difference. With n subjects the smallest possible exact \
-         Wilcoxon p is 2 / 2^n (0.25 for 3 subjects, 0.00049 for 12).\n\n",
-        WILCOXON_MAX_N
+        "**Not the paper's setting:** our columns come from {}; the paper's from {}.",
+        our_setting(&inputs.provenance.task, runs),
+        PAPER_SETTING
     );
-    if tests.is_empty() {
-        s.push_str("No RLIHF runs: nothing to test.\n\n");
+    if !inputs.deviations.is_empty() {
+        let aspects: Vec<&str> = inputs.deviations.iter().map(|d| d.aspect.as_str()).collect();
+        s.push_str(&format!(" Declared deviations ({}): {}; see Deviations from the paper.", aspects.len(), aspects.join(", ")));
+    }
+    s
+}
+
+fn cell_text(s: &str) -> String {
+    s.replace('|', "\\|").replace('\n', " ")
+}
+
+fn deviations_section(d: &[Deviation]) -> String {
+    let mut s = String::from("## Deviations from the paper\n\n");
+    if d.is_empty() {
+        s.push_str("No deviations were declared by the profile (the setting line above Table I still says how the runs differ).\n\n");
         return s;
     }
-    s.push_str(
-        "| Method | Metric | Subjects | α better | Mean difference | t (df) | p (t-test) | W | p (Wilcoxon, exact) |\n\
-         |---|---|---|---|---|---|---|---|---|\n",
-    );
-    let mut ordered: Vec<&PairedTest> = tests.iter().collect();
-    ordered.sort_by_key(|t| (t.metric != Metric::AucNormalised, t.key));
-    for t in ordered {
-        s.push_str(&test_row(t));
+    s.push_str("| Aspect | Paper | Ours |\n|---|---|---|\n");
+    for x in d {
+        s.push_str(&format!("| {} | {} | {} |\n", cell_text(&x.aspect), cell_text(&x.paper), cell_text(&x.ours)));
     }
-    let unpaired: BTreeSet<String> = tests.iter().flat_map(|t| t.unpaired.iter().cloned()).collect();
-    if !unpaired.is_empty() {
+    s.push('\n');
+    s
+}
+
+fn num(v: f64, digits: usize) -> String {
+    format!("{v:.digits$}")
+}
+
+/// `0.412 [0.301, 0.523]`, `0.5 (n = 1)`, `—`.
+fn mean_interval(t: Option<&MeanTest>, digits: usize, signed: bool) -> String {
+    let f = |v: f64| if signed { format!("{v:+.digits$}") } else { num(v, digits) };
+    match t {
+        None => "—".into(),
+        Some(t) => match t.ci {
+            Some((lo, hi)) => format!("{} [{}, {}]", f(t.mean), f(lo), f(hi)),
+            None => format!("{} (n = 1)", f(t.mean)),
+        },
+    }
+}
+
+fn grid_section(by_run: &ByRun) -> String {
+    let mut s = String::from(
+        "### The cells that exist\n\nWhat the statistics below are computed from: the runs with metrics, by condition. A partial grid \
+         shrinks the comparisons; it does not stop them.\n\n| Method | Runs | Subjects | Seeds | Never reached the threshold |\n|---|---|---|---|---|\n",
+    );
+    let conds = by_run.conditions();
+    for c in &conds {
+        let subjects = if c.subjects.is_empty() { "—".to_string() } else { format!("{}: {}", c.subjects.len(), c.subjects.join(", ")) };
+        let seeds: Vec<String> = c.seeds.iter().map(u64::to_string).collect();
+        s.push_str(&format!("| {} | {} | {} | {} | {} |\n", c.key.method(), c.runs, subjects, seeds.join(", "), c.censored));
+    }
+    if conds.is_empty() {
+        s.push_str("| (no runs) | 0 | — | — | — |\n");
+    }
+    let sets: BTreeSet<&Vec<String>> = conds.iter().filter(|c| c.key != CondKey::Sparse).map(|c| &c.subjects).collect();
+    if sets.len() > 1 {
+        s.push_str("\nThe alphas do not all have the same subjects: a comparison of two alphas uses, per seed, the subjects both have; the collision slope uses the subjects every alpha has at that seed.\n");
+    }
+    s.push('\n');
+    s
+}
+
+fn conditions_section(by_run: &ByRun) -> String {
+    let mut s = format!(
+        "### Per condition: mean over runs, 95 % t-interval across runs\n\nEach run is one number per metric (final-evaluation means; AUC: area under \
+         the evaluation-return curve / total steps; timesteps to a return of **{}**, a run that never gets there counting at its total steps). The \
+         interval is mean ± t(0.975, n − 1) · SD / √n over the condition's n runs; it treats them as independent, while runs of different subjects \
+         at one seed share that seed's initial weights, so the seed-paired comparisons below are the tests. With 2 runs t(0.975, 1) = 12.7 \
+         makes the interval wide: that is what two runs can say. Per run in `run_stats.csv`.\n\n| Method | Runs |",
+        by_run.threshold
+    );
+    for m in RunMetric::ALL {
+        s.push_str(&format!(" {} |", m.name()));
+    }
+    s.push_str(&format!("\n|---|---|{}\n", "---|".repeat(RunMetric::ALL.len())));
+    for c in by_run.conditions() {
+        s.push_str(&format!("| {} | {} |", c.key.method(), c.runs));
+        for (m, t) in &c.metrics {
+            s.push_str(&format!(" {} |", mean_interval(t.as_ref(), m.digits(), false)));
+        }
+        s.push('\n');
+    }
+    s.push('\n');
+    s
+}
+
+fn t_df(t: Option<&MeanTest>) -> String {
+    match t.and_then(|t| t.t.map(|x| (x, t.n))) {
+        Some((x, n)) => format!("{x:.3} ({})", n - 1),
+        None => "—".into(),
+    }
+}
+
+fn comparisons_section(cs: &[Comparison]) -> String {
+    let mut s = String::from(
+        "### RLIHF against sparse RL, paired by seed\n\nFor alpha a and seed k (same seed: same initial weights and episode starts), \
+         d_k = mean over subjects s of metric(a, s, k) − metric(sparse, k). Over the n seeds that have both: the mean difference, its 95 % \
+         t-interval, the paired two-sided t-test (df = n − 1), and the smallest mean difference this design detects at 80 % power, \
+         (t(0.975, n − 1) + t(0.80, n − 1)) · SD_d / √n (a size, either sign; \
+         the usual approximation, the exact power there is a little under 80 %). Sparse RL's run-to-run variance is in every d_k. \
+         All in `comparisons.csv`.\n\n",
+    );
+    if cs.is_empty() {
+        s.push_str("No RLIHF runs: nothing to compare.\n\n");
+        return s;
+    }
+    s.push_str("| Method | Metric | Seeds | Mean difference [95 % t-interval] | t (df) | p | Detectable difference |\n|---|---|---|---|---|---|---|\n");
+    for c in cs {
+        let t = c.test.as_ref();
         s.push_str(&format!(
-            "\nSubjects without a sparse run at any of their seeds (left out): {}.\n",
-            unpaired.into_iter().collect::<Vec<_>>().join(", ")
+            "| {} | {} | {} | {} | {} | {} | {} |\n",
+            c.a.method(),
+            c.metric.name(),
+            c.diffs.len(),
+            mean_interval(t, c.metric.digits(), true),
+            t_df(t),
+            t.and_then(|t| t.p).map_or("—".into(), p_fmt),
+            c.mde.map_or("—".into(), |m| num(m, c.metric.digits()))
         ));
     }
     s.push('\n');
+    s
+}
+
+fn why_no_t(n: usize, unit: &str) -> String {
+    match n {
+        0 => format!("no {} has both cells", unit.trim_end_matches('s')),
+        1 => format!("needs ≥ 2 {unit}"),
+        _ => "all differences equal: t undefined".into(),
+    }
+}
+
+/// (estimate, p, smallest detectable effect) of a claim, as the claims table prints them.
+fn claim_cells(c: &ClaimResult) -> (String, String, String) {
+    let (n, unit) = c.n();
+    let p = c.p().map_or("—".into(), p_fmt);
+    match &c.evidence {
+        Evidence::T { test, mde, .. } => {
+            let digits = c.metric.digits().max(if c.comparison.starts_with("slope") { 2 } else { 0 });
+            let est = mean_interval(test.as_ref(), digits, true);
+            let det = match mde {
+                Some(m) if test.is_some_and(|t| t.t.is_some()) => num(*m, digits),
+                _ => why_no_t(n, unit),
+            };
+            (est, p, det)
+        }
+        Evidence::Sign { test, min_positive, subjects } => {
+            let est = test.map_or(format!("{subjects} subjects, no non-zero difference"), |t| {
+                format!("{} of {} positive ({} negative)", t.positive, t.n, t.negative)
+            });
+            let det = match (test, min_positive) {
+                (Some(t), Some(k)) => format!("≥ {k} of {} subjects positive", t.n),
+                (Some(t), None) => format!("none: no count of {} subjects reaches p < 0.05 (needs ≥ 6)", t.n),
+                (None, _) => why_no_t(*subjects, "subjects"),
+            };
+            (est, p, det)
+        }
+    }
+}
+
+fn claims_section(claims: &[ClaimResult]) -> String {
+    let mut s = format!(
+        "## The paper's claims, tested\n\nEach claim is one test with the run as the unit (paired by seed, see Statistics by run). \
+         **Reproduced**: significant (two-sided p < 0.05) in the claimed direction; **not reproduced**: significant in the opposite \
+         direction; otherwise **inconclusive at this n**, and the last column but one gives the smallest effect this design detects \
+         ({}; a smaller true effect would likely be missed). A non-significant estimate on the wrong side stays inconclusive. \
+         Also in `claims.csv`.\n\n\
+         | Claim | Compared | Metric | Claimed | Test | n | Estimate [95 % t-interval] | p | Smallest detectable effect | Verdict |\n\
+         |---|---|---|---|---|---|---|---|---|---|\n",
+        crate::claims::design_text()
+    );
+    for c in claims {
+        let (n, unit) = c.n();
+        let (est, p, det) = claim_cells(c);
+        s.push_str(&format!(
+            "| ({}) {} | {} | {} | {} | {} | {n} {unit} | {est} | {p} | {det} | **{}** |\n",
+            c.id,
+            c.claim,
+            c.comparison,
+            c.metric.name(),
+            c.claimed.symbol(),
+            c.test_name(),
+            c.verdict.as_str()
+        ));
+    }
+    s.push('\n');
+    s
+}
+
+
+fn by_run_section(by_run: &ByRun, comparisons: &[Comparison]) -> String {
+    let mut s = String::from("## Statistics by run\n\n");
+    s.push_str(&grid_section(by_run));
+    s.push_str(&conditions_section(by_run));
+    s.push_str(&comparisons_section(comparisons));
     s
 }
 
@@ -316,12 +523,12 @@ fn missing_line(label: &str, table: &Table1, fig3: CondKey, runs: &[RunView]) ->
     };
     let mut extra = String::new();
     if key == CondKey::Sparse {
-        extra.push_str("; the sparse curve of Fig. 2 and of every Fig. 3 panel, and the paired tests, lack this seed");
+        extra.push_str("; the sparse curve of Fig. 2 and of every Fig. 3 panel, and every seed-paired comparison, lack this seed");
     } else if let (true, Some(s)) = (key == fig3, &parts.subject) {
         if runs.iter().any(|r| r.key == key && r.info.run.subject.as_ref() == Some(s)) {
-            extra.push_str(&format!("; Fig. 3 panel {s} and the paired tests lack this seed"));
+            extra.push_str(&format!("; Fig. 3 panel {s} and the seed-paired comparisons lack this run"));
         } else {
-            extra.push_str(&format!("; Fig. 3 has no panel for {s} and the paired tests leave {s} out"));
+            extra.push_str(&format!("; Fig. 3 has no panel for {s} and the per-subject claim (d) leaves {s} out"));
         }
     }
     format!("- `{label}`: {cells}{extra}\n")
@@ -347,25 +554,31 @@ fn missing_section(inputs: &ReportInputs, table: &Table1, runs: &[RunView]) -> S
     s
 }
 
+/// What REPORT.md is built from, besides the inputs.
+pub struct Parts<'a> {
+    pub runs: &'a [RunView],
+    pub table: &'a Table1,
+    pub speed: &'a LearningSpeed,
+    pub by_run: &'a ByRun,
+    pub comparisons: &'a [Comparison],
+    pub claims: &'a [ClaimResult],
+    pub decoders: &'a [DecoderSummary],
+}
+
 /// The whole REPORT.md.
-pub fn report(
-    inputs: &ReportInputs,
-    runs: &[RunView],
-    table: &Table1,
-    speed: &LearningSpeed,
-    tests: &[PairedTest],
-    decoders: &[DecoderSummary],
-) -> String {
-    let mut s = header(inputs, runs);
-    s.push_str(&table_section(table));
-    s.push_str(&figures_section(&inputs.options));
-    s.push_str(&speed_section(speed));
-    s.push_str(&tests_section(tests));
+pub fn report(inputs: &ReportInputs, p: &Parts) -> String {
+    let mut s = header(inputs, p.runs);
+    s.push_str(&deviations_section(&inputs.deviations));
+    s.push_str(&table_section(inputs, p.runs, p.table));
+    s.push_str(&claims_section(p.claims));
+    s.push_str(&by_run_section(p.by_run, p.comparisons));
+    s.push_str(&figures_section(&inputs.options, p.runs));
+    s.push_str(&speed_section(p.speed));
     s.push_str("## Decoders\n\n");
-    s.push_str(&decoders_markdown(decoders));
+    s.push_str(&decoders_markdown(p.decoders));
     s.push_str("\n![Decoders](fig_decoders.svg)\n\n");
-    s.push_str(&feedback_section(runs));
+    s.push_str(&feedback_section(p.runs));
     s.push_str(&provenance_section(inputs));
-    s.push_str(&missing_section(inputs, table, runs));
+    s.push_str(&missing_section(inputs, p.table, p.runs));
     s
 }

@@ -1,16 +1,13 @@
-//! Learning speed (how soon and how much evaluation return a run collects) and the paired
-//! comparison of each alpha with sparse RL across subjects, the paper's Fig. 3 claim made
-//! testable.
+//! Learning speed: how soon and how much evaluation return a run collects (the tests of it are
+//! in [`crate::byrun`] and [`crate::claims`], with the run as the unit).
 //!
 //! Per run: the first evaluation timestep whose mean evaluation env return reaches the
 //! threshold (or "never"), and the area under the evaluation-return curve (trapezoids over the
 //! evaluation grid) divided by the run's total steps: the time-averaged evaluation return,
 //! larger for a run that learns sooner.
 
-use std::collections::{BTreeMap, BTreeSet};
-
 use crate::data::{CondKey, RunView, by_condition, fmt_alpha};
-use crate::stats::{PairedT, Wilcoxon, mean, paired_t, trapezoid, wilcoxon_exact};
+use crate::stats::{mean, trapezoid};
 
 /// One run's learning speed.
 #[derive(Debug, Clone, PartialEq)]
@@ -122,94 +119,4 @@ fn median(sorted: &[f64]) -> Option<f64> {
         _ if n % 2 == 1 => Some(sorted[n / 2]),
         _ => Some((sorted[n / 2 - 1] + sorted[n / 2]) / 2.0),
     }
-}
-
-/// The metric a paired test compares.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
-pub enum Metric {
-    /// Area under the evaluation-return curve / total steps (learning speed).
-    AucNormalised,
-    /// Final evaluation return.
-    FinalReturn,
-}
-
-impl Metric {
-    pub fn name(self) -> &'static str {
-        match self {
-            Metric::AucNormalised => "normalised AUC of eval return",
-            Metric::FinalReturn => "final eval return",
-        }
-    }
-
-    fn of(self, r: &RunSpeed) -> f64 {
-        match self {
-            Metric::AucNormalised => r.auc_normalised,
-            Metric::FinalReturn => r.final_return,
-        }
-    }
-}
-
-/// One subject's pair: its alpha runs averaged over seeds, and the sparse runs at the same seeds.
-#[derive(Debug, Clone, PartialEq)]
-pub struct SubjectPair {
-    pub subject: String,
-    pub seeds: Vec<u64>,
-    pub alpha: f64,
-    pub sparse: f64,
-}
-
-/// A paired test of one alpha against sparse RL across subjects.
-#[derive(Debug, Clone, PartialEq)]
-pub struct PairedTest {
-    pub key: CondKey,
-    pub metric: Metric,
-    pub pairs: Vec<SubjectPair>,
-    /// Subjects with alpha runs but no sparse run at any of their seeds.
-    pub unpaired: Vec<String>,
-    pub t: Option<PairedT>,
-    pub wilcoxon: Option<Wilcoxon>,
-}
-
-/// Pairs subject s's alpha runs, averaged over seeds, with the mean of the sparse runs at the
-/// same seeds (sparse runs have no subject: the same seeds serve every subject). Only seeds
-/// present in both conditions count.
-fn pairs(alpha_runs: &[&RunSpeed], sparse: &BTreeMap<u64, Vec<f64>>, metric: Metric) -> (Vec<SubjectPair>, Vec<String>) {
-    let mut by_subject: BTreeMap<String, Vec<&RunSpeed>> = BTreeMap::new();
-    for r in alpha_runs {
-        by_subject.entry(r.subject.clone().unwrap_or_default()).or_default().push(r);
-    }
-    let (mut out, mut unpaired) = (Vec::new(), Vec::new());
-    for (subject, runs) in by_subject {
-        let common: Vec<&RunSpeed> = runs.into_iter().filter(|r| sparse.contains_key(&r.seed)).collect();
-        let seeds: BTreeSet<u64> = common.iter().map(|r| r.seed).collect();
-        let a: Vec<f64> = common.iter().map(|r| metric.of(r)).collect();
-        let s: Vec<f64> = seeds.iter().filter_map(|seed| mean(&sparse[seed])).collect();
-        match (mean(&a), mean(&s)) {
-            (Some(alpha), Some(sp)) => out.push(SubjectPair { subject, seeds: seeds.into_iter().collect(), alpha, sparse: sp }),
-            _ => unpaired.push(subject),
-        }
-    }
-    (out, unpaired)
-}
-
-/// Paired t-test and exact Wilcoxon signed-rank test of every alpha against sparse RL, for
-/// each [`Metric`], across subjects.
-pub fn paired_tests(runs: &[RunView]) -> Vec<PairedTest> {
-    let speed = LearningSpeed::new(runs, f64::INFINITY);
-    let mut out = Vec::new();
-    let keys: BTreeSet<CondKey> = speed.runs.iter().map(|r| r.key).filter(|k| *k != CondKey::Sparse).collect();
-    for metric in [Metric::AucNormalised, Metric::FinalReturn] {
-        let mut sparse: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
-        for r in speed.runs.iter().filter(|r| r.key == CondKey::Sparse) {
-            sparse.entry(r.seed).or_default().push(metric.of(r));
-        }
-        for &key in &keys {
-            let alpha_runs: Vec<&RunSpeed> = speed.runs.iter().filter(|r| r.key == key).collect();
-            let (pairs, unpaired) = pairs(&alpha_runs, &sparse, metric);
-            let x: Vec<f64> = pairs.iter().map(|p| p.alpha).collect();
-            let y: Vec<f64> = pairs.iter().map(|p| p.sparse).collect();
-            out.push(PairedTest { key, metric, t: paired_t(&x, &y), wilcoxon: wilcoxon_exact(&x, &y), pairs, unpaired });
-        }
-    }
-    out
 }

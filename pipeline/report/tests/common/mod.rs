@@ -74,6 +74,7 @@ pub fn inputs(runs: Vec<RunMetrics>, missing: Vec<String>) -> ReportInputs {
             keys: vec![("sparse/seed1".into(), "ab12".into()), ("a0.3/s02/seed1".into(), "cd34".into()), ("sparse/seed2".into(), "ef56".into())],
         },
         options: ReportOptions { return_threshold: 0.45, fig3_alpha: 0.3 },
+        deviations: Vec::new(),
     }
 }
 
