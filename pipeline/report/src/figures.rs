@@ -1,8 +1,12 @@
 //! Fig. 2 (evaluation return per condition), Fig. 3 (sparse vs alpha = fig3_alpha per
 //! subject) and the decoder figure, each as SVG and PNG with plotters.
 //!
-//! Curves are the mean across runs with a 95 % **t-based** interval (mean ± t_{0.975, n-1}
-//! SD / sqrt(n), across runs, at each evaluation timestep; none where n < 2). PNG text is
+//! Curves are the mean across runs with a band that is labelled for what it is: the 95 %
+//! **t-interval** (mean ± t_{0.975, n-1} SD / sqrt(n), across runs, at each evaluation
+//! timestep) where n ≥ 3, the **min–max** of the runs where n = 2 (a 95 % t-interval from two
+//! runs is ±12.7 SD / √2, and cut to what was observed it is exactly the min–max), none for one
+//! run. Fig. 3's panels share one y-axis, so panels compare at a glance; legends sit below the
+//! plot area, where they cover no curve. PNG text is
 //! rasterised from DejaVu Sans embedded in the crate (`assets/`), so the images are the same on
 //! every machine; SVG text names the `sans-serif` family and is laid out with the same font's
 //! metrics. Nothing depends on time or hash order, so the same inputs give the same bytes.
@@ -16,7 +20,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use crate::data::{CondKey, RunView, by_condition, fmt_alpha};
-use crate::stats::mean_ci;
+use crate::stats::{mean, mean_ci};
 use crate::{DecoderSummary, ReportError};
 
 /// DejaVu Sans 2.37 (Bitstream Vera license, `assets/DejaVuSans-LICENSE.txt`).
@@ -65,18 +69,29 @@ fn band(name: String, color: RGBColor, runs: &[&RunView]) -> Band {
             at.entry(t as u64).or_default().push(y);
         }
     }
-    let points = at.into_iter().filter_map(|(t, ys)| clipped_point(t as f64, &ys)).collect();
+    let points = at.into_iter().filter_map(|(t, ys)| point(t as f64, &ys)).collect();
     Band { name, color, runs: runs.len(), points }
 }
 
-/// Mean and 95 % t-interval, the interval clipped to the range the runs span: with two seeds
-/// t(0.975, 1) = 12.7 puts the interval far outside anything observed, and it would set the
-/// axis instead of the curves.
-fn clipped_point(t: f64, ys: &[f64]) -> Option<CurvePoint> {
-    let lo_seen = ys.iter().copied().fold(f64::INFINITY, f64::min);
-    let hi_seen = ys.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    let (m, ci) = mean_ci(ys, 0.95)?;
-    Some((t, m, ci.map(|(lo, hi)| (lo.max(lo_seen), hi.min(hi_seen)))))
+/// What the band of a curve over `n` runs is, for its legend entry.
+pub fn band_kind(n: usize) -> &'static str {
+    match n {
+        0 | 1 => "no band",
+        2 => "band: min–max",
+        _ => "band: 95 % t-interval",
+    }
+}
+
+/// Mean and band at one timestep: min–max for two runs, the 95 % t-interval for more (see the
+/// module doc for why not a t-interval for two).
+fn point(t: f64, ys: &[f64]) -> Option<CurvePoint> {
+    let m = mean(ys)?;
+    let band = match ys.len() {
+        0 | 1 => None,
+        2 => Some((ys[0].min(ys[1]), ys[0].max(ys[1]))),
+        _ => mean_ci(ys, 0.95).and_then(|x| x.1),
+    };
+    Some((t, m, band))
 }
 
 fn color_of(key: CondKey, alphas: &[CondKey]) -> RGBColor {
@@ -93,12 +108,17 @@ pub struct Panel {
     pub bands: Vec<Band>,
 }
 
+/// A legend entry: text and the colour of its line (`None`: text only).
+pub type LegendEntry = (String, Option<RGBColor>);
+
 /// Everything the figures draw.
 #[derive(Debug, Clone)]
 pub struct Figures {
     pub fig2: Vec<Band>,
     pub fig3: Vec<Panel>,
     pub fig3_alpha: f64,
+    /// Fig. 3's legend, drawn once below the panels.
+    pub fig3_legend: Vec<LegendEntry>,
     pub decoders: Vec<DecoderSummary>,
 }
 
@@ -108,21 +128,25 @@ impl Figures {
         let alphas: Vec<CondKey> = groups.keys().copied().filter(|k| *k != CondKey::Sparse).collect();
         let fig2 = groups
             .iter()
-            .map(|(k, rs)| band(format!("{} (n = {})", k.legend(), rs.len()), color_of(*k, &alphas), rs))
+            .map(|(k, rs)| band(format!("{} (n = {}, {})", k.legend(), rs.len(), band_kind(rs.len())), color_of(*k, &alphas), rs))
             .collect();
-        let fig3 = panels(&groups, decoders, CondKey::alpha(fig3_alpha), &alphas);
-        Figures { fig2, fig3, fig3_alpha, decoders: decoders.to_vec() }
+        let key = CondKey::alpha(fig3_alpha);
+        let fig3 = panels(&groups, decoders, key, &alphas);
+        let fig3_legend = fig3_legend(&groups, key, &alphas);
+        Figures { fig2, fig3, fig3_alpha, fig3_legend, decoders: decoders.to_vec() }
     }
 
     /// Writes every figure as SVG and PNG; returns the file names.
     pub fn write_all(&self, out: &Path) -> Result<Vec<String>, ReportError> {
         register_font();
         let mut files = Vec::new();
-        let title2 = "Fig. 2: evaluation return per condition (mean, 95 % t-interval across runs, clipped to their range)".to_string();
+        let title2 = "Fig. 2: evaluation return per condition (mean across runs; n and band in the legend)".to_string();
         files.extend(render(&Curves { title: title2, bands: &self.fig2 }, out, "fig2_learning_curves", (960, 600))?);
         let (cols, rows) = grid(self.fig3.len());
-        let size = (cols as u32 * 330, rows as u32 * 270 + 50);
-        files.extend(render(&Fig3 { panels: &self.fig3, alpha: self.fig3_alpha }, out, "fig3_subjects", size)?);
+        // At least 560 wide so the legend's lines fit under a single panel.
+        let size = ((cols as u32 * 330).max(560), rows as u32 * 270 + 50 + legend_height(self.fig3_legend.len(), 1));
+        let fig3 = Fig3 { panels: &self.fig3, alpha: self.fig3_alpha, legend: &self.fig3_legend };
+        files.extend(render(&fig3, out, "fig3_subjects", size)?);
         let width = (70 * self.decoders.len() as u32 + 200).max(640);
         files.extend(render(&Decoders { rows: &self.decoders }, out, "fig_decoders", (width, 440))?);
         Ok(files)
@@ -140,8 +164,8 @@ fn panels(groups: &BTreeMap<CondKey, Vec<&RunView>>, decoders: &[DecoderSummary]
         .map(|(subject, rs)| {
             let ba = decoders.iter().find(|d| d.subject == subject).and_then(|d| d.balanced_accuracy);
             let title = match ba {
-                Some(b) => format!("{subject} (decoder BA {b:.2})"),
-                None => subject.clone(),
+                Some(b) => format!("{subject} (decoder BA {b:.2}; n = {})", rs.len()),
+                None => format!("{subject} (n = {})", rs.len()),
             };
             let mut bands = Vec::new();
             if !sparse.is_empty() {
@@ -151,6 +175,17 @@ fn panels(groups: &BTreeMap<CondKey, Vec<&RunView>>, decoders: &[DecoderSummary]
             Panel { title, bands }
         })
         .collect()
+}
+
+/// Fig. 3's legend: the sparse runs every panel shares, the alpha runs of each panel's subject
+/// (n in the panel's title), and what the bands are.
+fn fig3_legend(groups: &BTreeMap<CondKey, Vec<&RunView>>, key: CondKey, alphas: &[CondKey]) -> Vec<LegendEntry> {
+    let n_sparse = groups.get(&CondKey::Sparse).map_or(0, Vec::len);
+    vec![
+        (format!("sparse RL, every sparse seed, same in each panel (n = {n_sparse}, {})", band_kind(n_sparse)), Some(SPARSE_COLOR)),
+        (format!("RLIHF {}, the panel's subject's seeds (n in its title)", key.legend()), Some(color_of(key, alphas))),
+        ("bands: min–max of the runs where n = 2, 95 % t-interval where n ≥ 3".to_string(), None),
+    ]
 }
 
 /// Columns and rows of the Fig. 3 grid (at most 4 columns).
@@ -199,8 +234,8 @@ fn fmt_steps(v: f64) -> String {
 }
 
 /// Axis ranges covering every band's means and intervals, padded.
-fn ranges(bands: &[Band]) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
-    let pts = bands.iter().flat_map(|b| b.points.iter());
+fn ranges<'a>(bands: impl IntoIterator<Item = &'a Band>) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
+    let pts = bands.into_iter().flat_map(|b| b.points.iter());
     let (mut x1, mut y0, mut y1) = (0.0f64, f64::INFINITY, f64::NEG_INFINITY);
     for &(t, m, ci) in pts {
         x1 = x1.max(t);
@@ -248,14 +283,44 @@ struct Scale {
     caption: u32,
     label: u32,
     tick: u32,
-    legend: bool,
 }
 
-fn draw_bands<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, title: &str, bands: &[Band], s: Scale) -> DrawResult
+type Axes = (std::ops::Range<f64>, std::ops::Range<f64>);
+
+/// Height of a legend strip of `n` entries laid out in `per_row` columns.
+fn legend_height(n: usize, per_row: usize) -> u32 {
+    (n.div_ceil(per_row.max(1)) as u32) * LEGEND_ROW + 14
+}
+
+const LEGEND_ROW: u32 = 22;
+
+/// A legend below a plot: entries in `per_row` columns, each a line sample (with the band's
+/// tint) and its text.
+fn draw_legend<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, entries: &[LegendEntry], per_row: usize, size: u32) -> DrawResult
 where
     DB::ErrorType: 'static,
 {
-    let (xr, yr) = ranges(bands);
+    let width = area.dim_in_pixel().0 as i32 - 40;
+    let col = width / per_row.max(1) as i32;
+    for (i, (text, color)) in entries.iter().enumerate() {
+        let x = 20 + (i % per_row.max(1)) as i32 * col;
+        let y = 7 + (i / per_row.max(1)) as i32 * LEGEND_ROW as i32 + LEGEND_ROW as i32 / 2;
+        let mut tx = x;
+        if let Some(c) = color {
+            area.draw(&Rectangle::new([(x, y - 6), (x + 24, y + 6)], c.mix(0.18).filled()))?;
+            area.draw(&PathElement::new(vec![(x, y), (x + 24, y)], c.stroke_width(3)))?;
+            tx += 32;
+        }
+        area.draw(&Text::new(text.clone(), (tx, y - size as i32 / 2 - 1), (FAMILY, size)))?;
+    }
+    Ok(())
+}
+
+fn draw_bands<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, title: &str, bands: &[Band], s: Scale, axes: Axes) -> DrawResult
+where
+    DB::ErrorType: 'static,
+{
+    let (xr, yr) = axes;
     let mut chart = ChartBuilder::on(area)
         .caption(title, (FAMILY, s.caption))
         .margin(12)
@@ -283,20 +348,7 @@ where
         let fill = b.color.mix(0.18);
         chart.draw_series(interval_polygons(b).into_iter().map(|p| Polygon::new(p, fill.filled())))?;
         let line: Vec<(f64, f64)> = b.points.iter().map(|p| (p.0, p.1)).collect();
-        let color = b.color;
-        chart
-            .draw_series(LineSeries::new(line, color.stroke_width(2)))?
-            .label(b.name.clone())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(3)));
-    }
-    if s.legend {
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .label_font((FAMILY, s.tick))
-            .background_style(WHITE.mix(0.85))
-            .border_style(RGBColor(160, 160, 160))
-            .draw()?;
+        chart.draw_series(LineSeries::new(line, b.color.stroke_width(2)))?;
     }
     Ok(())
 }
@@ -312,13 +364,18 @@ impl Draw for Curves<'_> {
         DB::ErrorType: 'static,
     {
         root.fill(&WHITE)?;
-        draw_bands(root, &self.title, self.bands, Scale { caption: 20, label: 16, tick: 13, legend: true })
+        let entries: Vec<LegendEntry> = self.bands.iter().map(|b| (b.name.clone(), Some(b.color))).collect();
+        let legend_h = legend_height(entries.len(), 3);
+        let (plot, legend) = root.split_vertically(root.dim_in_pixel().1.saturating_sub(legend_h));
+        draw_bands(&plot, &self.title, self.bands, Scale { caption: 20, label: 16, tick: 13 }, ranges(self.bands))?;
+        draw_legend(&legend, &entries, 3, 13)
     }
 }
 
 struct Fig3<'a> {
     panels: &'a [Panel],
     alpha: f64,
+    legend: &'a [LegendEntry],
 }
 
 impl Draw for Fig3<'_> {
@@ -328,18 +385,22 @@ impl Draw for Fig3<'_> {
     {
         root.fill(&WHITE)?;
         let title = format!(
-            "Fig. 3: sparse RL vs RLIHF α = {} per subject (mean, 95 % t-interval across seeds, clipped to their range)",
+            "Fig. 3: sparse RL vs RLIHF α = {} per subject (mean across seeds; one y-axis for all panels)",
             fmt_alpha(self.alpha)
         );
         let body = root.titled(&title, (FAMILY, 18))?;
+        let legend_h = legend_height(self.legend.len(), 1);
+        let (body, legend) = body.split_vertically(body.dim_in_pixel().1.saturating_sub(legend_h));
+        draw_legend(&legend, self.legend, 1, 11)?;
         if self.panels.is_empty() {
             body.draw(&Text::new(format!("no RLIHF runs at α = {}", fmt_alpha(self.alpha)), (20, 40), (FAMILY, 16)))?;
             return Ok(());
         }
+        // One y-axis for every panel, so a taller curve is a higher return, not a rescaled axis.
+        let axes = ranges(self.panels.iter().flat_map(|p| p.bands.iter()));
         let (cols, rows) = grid(self.panels.len());
-        for (i, (area, panel)) in body.split_evenly((rows, cols)).iter().zip(self.panels).enumerate() {
-            let scale = Scale { caption: 14, label: 12, tick: 10, legend: i == 0 };
-            draw_bands(area, &panel.title, &panel.bands, scale)?;
+        for (area, panel) in body.split_evenly((rows, cols)).iter().zip(self.panels) {
+            draw_bands(area, &panel.title, &panel.bands, Scale { caption: 14, label: 12, tick: 10 }, axes.clone())?;
         }
         Ok(())
     }

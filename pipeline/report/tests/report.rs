@@ -109,7 +109,7 @@ fn missing_runs_are_named_not_fatal() {
     assert_eq!((outputs.missing_runs, outputs.runs, outputs.table1_rows), (4, 3, 3));
     assert!(md.contains("**4 run(s) of the grid failed or have no metrics.**"), "{md}");
     assert!(md.contains("- `a0.5/s02/seed1`: Table I row \"RLIHF alpha = 0.5\" has no run left: its three cells are empty"), "{md}");
-    assert!(md.contains("- `a0.3/s03/seed1`: Table I row \"RLIHF alpha = 0.3\" (success rate, path efficiency, mean collision) pools 1 of 2 runs; Fig. 3 has no panel for s03 and the paired tests leave s03 out"), "{md}");
+    assert!(md.contains("- `a0.3/s03/seed1`: Table I row \"RLIHF alpha = 0.3\" (success rate, path efficiency, mean collision) pools 1 of 2 runs; Fig. 3 has no panel for s03 and the per-subject claim (d) leaves s03 out"), "{md}");
     assert!(md.contains("- `sparse/seed3`: Table I row \"RL sparse\""), "{md}");
     assert!(md.contains("- `decoder[s04]`: not a run of Table I"), "{md}");
     assert!(table.contains("| RLIHF alpha = 0.5 | — | — | — | 0 runs, 0 episodes, 1 missing |"), "{table}");
@@ -144,7 +144,8 @@ fn same_inputs_give_byte_identical_outputs() {
     assert_eq!(a.files, b.files);
     for name in [
         "table1.md", "table1.tex", "table1.csv", "fig2_learning_curves.svg", "fig2_learning_curves.png", "fig3_subjects.svg",
-        "fig3_subjects.png", "decoders.md", "decoders.csv", "fig_decoders.svg", "fig_decoders.png", "learning_speed.csv", "REPORT.md",
+        "fig3_subjects.png", "decoders.md", "decoders.csv", "fig_decoders.svg", "fig_decoders.png", "learning_speed.csv", "run_stats.csv",
+        "comparisons.csv", "claims.csv", "REPORT.md",
     ] {
         assert!(a.files.iter().any(|f| f == name), "{name} not written");
         let x = std::fs::read(a.dir.join(name)).unwrap();
@@ -158,7 +159,9 @@ fn same_inputs_give_byte_identical_outputs() {
 fn png_figures_are_pngs_of_the_right_size() {
     let dir = tempfile::tempdir().unwrap();
     let out = build_fixture(&dir.path().join("r")).dir;
-    for (name, w, h) in [("fig2_learning_curves.png", 960u32, 600u32), ("fig3_subjects.png", 330, 320), ("fig_decoders.png", 640, 440)] {
+    // Fig. 3, one panel: at least 560 wide for its legend; 270 per panel row + 50 title + a
+    // legend of 3 rows (22 px each + 14).
+    for (name, w, h) in [("fig2_learning_curves.png", 960u32, 600u32), ("fig3_subjects.png", 560, 400), ("fig_decoders.png", 640, 440)] {
         let png = std::fs::read(out.join(name)).unwrap();
         assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "{name}");
         let be = |i: usize| u32::from_be_bytes([png[i], png[i + 1], png[i + 2], png[i + 3]]);
@@ -232,4 +235,87 @@ fn write_fixture_report_for_inspection() {
         })
         .collect();
     report::build(&inputs, &out.join("synthetic")).unwrap();
+}
+
+/// (y, text) of every `<text>` element of an SVG.
+fn svg_texts(svg: &str) -> Vec<(f64, String)> {
+    let mut out = Vec::new();
+    for (i, _) in svg.match_indices("<text") {
+        let rest = &svg[i..];
+        let open = &rest[..rest.find('>').unwrap()];
+        let y = open.split(" y=\"").nth(1).and_then(|v| v.split('"').next()).and_then(|v| v.parse().ok()).unwrap_or(f64::NAN);
+        let body = &rest[open.len() + 1..];
+        out.push((y, body[..body.find("</text>").unwrap()].trim().to_string()));
+    }
+    out
+}
+
+fn synthetic_report(dir: &Path) -> std::path::PathBuf {
+    std::fs::create_dir_all(dir.join("runs")).unwrap();
+    let inputs = common::inputs(common::synthetic_metrics(&dir.join("runs")), vec![]);
+    let out = dir.join("synthetic");
+    report::build(&inputs, &out).unwrap();
+    out
+}
+
+#[test]
+fn fig2_legend_sits_below_the_plot_and_names_each_band() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = synthetic_report(dir.path());
+    let texts = svg_texts(&std::fs::read_to_string(out.join("fig2_learning_curves.svg")).unwrap());
+    let axis_label = texts.iter().find(|t| t.1 == "timesteps").expect("x-axis label").0;
+    let legend: Vec<&(f64, String)> = texts.iter().filter(|t| t.1.contains("(n = ")).collect();
+    assert_eq!(legend.len(), 4, "{texts:?}");
+    assert!(legend.iter().all(|t| t.0 > axis_label), "legend inside the plot: {legend:?} vs x label at {axis_label}");
+    // 3 sparse seeds and 9 runs per alpha: t-intervals everywhere.
+    assert!(legend.iter().all(|t| t.1.contains("band: 95 % t-interval")), "{legend:?}");
+    let md = std::fs::read_to_string(out.join("REPORT.md")).unwrap();
+    assert!(md.contains("(RL sparse 3, RLIHF alpha = 0.1 9, RLIHF alpha = 0.3 9, RLIHF alpha = 0.5 9)"), "{md}");
+}
+
+#[test]
+fn fig3_panels_share_one_y_axis() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = synthetic_report(dir.path());
+    let texts = svg_texts(&std::fs::read_to_string(out.join("fig3_subjects.svg")).unwrap());
+    let is_y_tick = |s: &str| s.split_once('.').is_some_and(|(a, b)| a.trim_start_matches('-').bytes().all(|c| c.is_ascii_digit()) && b.len() == 2 && b.bytes().all(|c| c.is_ascii_digit()));
+    let mut counts: BTreeMap<&str, usize> = BTreeMap::new();
+    for (_, t) in texts.iter().filter(|t| is_y_tick(&t.1)) {
+        *counts.entry(t.as_str()).or_default() += 1;
+    }
+    assert!(counts.len() >= 3, "{texts:?}");
+    // Subjects s02-s04 learn at different speeds, yet every panel has the same y ticks.
+    assert!(counts.values().all(|c| *c == 3), "{counts:?}");
+}
+
+#[test]
+fn two_runs_get_a_min_max_band_labelled_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let views: Vec<RunView> = common::hand_metrics(dir.path()).iter().map(|m| RunView::new(m).unwrap()).collect();
+    let figs = report::figures::Figures::new(&views, &[], 0.3);
+    let sparse = &figs.fig2[0];
+    assert_eq!(sparse.name, "sparse (n = 2, band: min–max)");
+    // Sparse seeds' eval returns at t = 100: 0.2 and 0.1.
+    let at100 = sparse.points.iter().find(|p| p.0 == 100.0).unwrap();
+    assert_eq!(at100.2, Some((0.1, 0.2)));
+    assert_eq!(figs.fig2[1].name, "α = 0.3 (n = 1, no band)");
+    assert!(figs.fig2[1].points.iter().all(|p| p.2.is_none()));
+}
+
+#[test]
+fn deviations_are_a_table_and_the_setting_line_names_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut inputs = common::inputs(common::hand_metrics(dir.path()), vec![]);
+    inputs.deviations = vec![
+        report::Deviation { aspect: "timesteps per run".into(), paper: "250,000".into(), ours: "300".into() },
+        report::Deviation { aspect: "task".into(), paper: "Lift | obstacles".into(), ours: "lift-place".into() },
+    ];
+    let out = dir.path().join("r");
+    report::build(&inputs, &out).unwrap();
+    let md = std::fs::read_to_string(out.join("REPORT.md")).unwrap();
+    assert!(md.contains("## Deviations from the paper\n\n| Aspect | Paper | Ours |\n|---|---|---|\n| timesteps per run | 250,000 | 300 |\n| task | Lift \\| obstacles | lift-place |\n"), "{md}");
+    let table = &md[md.find("## Table I").unwrap()..];
+    let line = table.lines().nth(2).unwrap();
+    assert!(line.starts_with("**Not the paper's setting:** our columns come from task `lift-place`, 300 timesteps per run, 2 seed(s), 1 subject(s)"), "{line}");
+    assert!(line.contains("Declared deviations (2): timesteps per run, task"), "{line}");
 }
