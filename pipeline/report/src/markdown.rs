@@ -408,7 +408,8 @@ fn claim_cells(c: &ClaimResult) -> (String, String, String) {
             let det = match (test, min_positive) {
                 (Some(t), Some(k)) => format!("≥ {k} of {} subjects positive", t.n),
                 (Some(t), None) => format!("none: no count of {} subjects reaches p < 0.05 (needs ≥ 6)", t.n),
-                (None, _) => why_no_t(*subjects, "subjects"),
+                (None, _) if *subjects == 0 => why_no_t(0, "subjects"),
+                (None, _) => "every difference is 0: no sign to test".into(),
             };
             (est, p, det)
         }
