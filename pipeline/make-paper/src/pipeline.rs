@@ -148,6 +148,7 @@ fn add_report(
         },
         task: profile.rollout.task.to_string(),
         report: profile.report.clone(),
+        deviations: Vec::new(),
     };
     let roles: Vec<(String, NodeId)> = runs
         .iter()

@@ -35,6 +35,10 @@ pub struct ReportInstance {
     pub dataset: String,
     pub task: String,
     pub report: ReportParams,
+    /// Where the profile's setting departs from the paper's, for REPORT.md's table. Left out
+    /// of the parameters when empty, so a profile that declares none keeps its store keys.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub deviations: Vec<report::Deviation>,
 }
 
 pub struct Report;
@@ -89,6 +93,7 @@ pub fn assemble(p: &ReportInstance, given: &[ReportSource]) -> Result<report::Re
             keys: Vec::new(),
         },
         options: report::ReportOptions { return_threshold: p.report.return_threshold, fig3_alpha: p.report.fig3_alpha },
+        deviations: p.deviations.clone(),
     };
     for source in given {
         let Some(dir) = &source.dir else {
@@ -118,4 +123,38 @@ pub fn read_decoder(path: &std::path::Path) -> Result<report::DecoderSummary, St
         n_epochs: m.n_epochs,
         n_error: m.n_error,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn instance(deviations: Vec<report::Deviation>) -> ReportInstance {
+        ReportInstance {
+            profile: "p".into(),
+            description: "d".into(),
+            dataset: "synthetic".into(),
+            task: "reach".into(),
+            report: ReportParams::default(),
+            deviations,
+        }
+    }
+
+    #[test]
+    fn no_deviations_leave_the_parameters_as_they_were() {
+        let json = serde_json::to_value(instance(Vec::new())).unwrap();
+        assert!(json.get("deviations").is_none(), "{json}");
+        let back: ReportInstance = serde_json::from_value(json).unwrap();
+        assert!(back.deviations.is_empty());
+    }
+
+    #[test]
+    fn deviations_reach_the_report_inputs() {
+        let d = report::Deviation { aspect: "task".into(), paper: "Lift with obstacles".into(), ours: "reach".into() };
+        let p = instance(vec![d.clone()]);
+        let json = serde_json::to_value(&p).unwrap();
+        assert_eq!(json["deviations"][0]["ours"], "reach");
+        let inputs = assemble(&serde_json::from_value(json).unwrap(), &[]).unwrap();
+        assert_eq!(inputs.deviations, vec![d]);
+    }
 }
