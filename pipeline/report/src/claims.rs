@@ -97,19 +97,26 @@ fn decide(claimed: Claimed, estimate: Option<f64>, p: Option<f64>) -> Verdict {
 }
 
 impl ClaimResult {
-    fn from_t(id: &'static str, claim: String, comparison: String, metric: RunMetric, claimed: Claimed, n: usize, test: Option<MeanTest>, mde: Option<f64>) -> Self {
-        let verdict = decide(claimed, test.map(|t| t.mean), test.and_then(|t| t.p));
-        ClaimResult { id, claim, comparison, metric, claimed, evidence: Evidence::T { n, test, mde }, verdict }
+    fn t_evidence(n: usize, test: Option<MeanTest>, mde: Option<f64>) -> Evidence {
+        Evidence::T { n, test, mde }
+    }
+
+    fn new(id: &'static str, claim: String, comparison: String, metric: RunMetric, claimed: Claimed, evidence: Evidence) -> Self {
+        let (estimate, p) = match &evidence {
+            Evidence::T { test, .. } => (test.map(|t| t.mean), test.and_then(|t| t.p)),
+            Evidence::Sign { test, .. } => (test.map(|t| t.positive as f64 - t.negative as f64), test.map(|t| t.p)),
+        };
+        ClaimResult { id, claim, comparison, metric, claimed, verdict: decide(claimed, estimate, p), evidence }
     }
 
     fn from_comparison(id: &'static str, claim: String, c: &Comparison, claimed: Claimed) -> Self {
         let comparison = format!("{} − {}", c.a.method(), c.b.method());
-        Self::from_t(id, claim, comparison, c.metric, claimed, c.diffs.len(), c.test, c.mde)
+        Self::new(id, claim, comparison, c.metric, claimed, Self::t_evidence(c.diffs.len(), c.test, c.mde))
     }
 
     fn from_slope(id: &'static str, claim: String, s: &SlopeTest, claimed: Claimed) -> Self {
         let comparison = "slope on alpha (sparse RL at alpha 0)".to_string();
-        Self::from_t(id, claim, comparison, s.metric, claimed, s.slopes.len(), s.test, s.mde)
+        Self::new(id, claim, comparison, s.metric, claimed, Self::t_evidence(s.slopes.len(), s.test, s.mde))
     }
 
     /// Units of n: seeds for the t-tests, subjects for the sign test.
@@ -141,17 +148,15 @@ fn sign_claim(by_run: &ByRun, alpha: f64) -> ClaimResult {
     let key = CondKey::alpha(alpha);
     let diffs = by_run.subject_diffs(key, RunMetric::Auc);
     let test = sign_test(&diffs.iter().map(|d| d.d).collect::<Vec<_>>());
-    let estimate = test.map(|t| t.positive as f64 - t.negative as f64);
-    let verdict = decide(Claimed::Positive, estimate, test.map(|t| t.p));
-    ClaimResult {
-        id: "d",
-        claim: format!("RLIHF accelerates learning for most subjects at alpha = {}", fmt_alpha(alpha)),
-        comparison: format!("per subject: {} − RL sparse (seed-paired; mean over seeds)", key.method()),
-        metric: RunMetric::Auc,
-        claimed: Claimed::Positive,
-        evidence: Evidence::Sign { subjects: diffs.len(), test, min_positive: test.and_then(|t| sign_test_min_positive(t.n, ALPHA)) },
-        verdict,
-    }
+    let evidence = Evidence::Sign { subjects: diffs.len(), test, min_positive: test.and_then(|t| sign_test_min_positive(t.n, ALPHA)) };
+    ClaimResult::new(
+        "d",
+        format!("RLIHF accelerates learning for most subjects at alpha = {}", fmt_alpha(alpha)),
+        format!("per subject: {} − RL sparse (seed-paired; mean over seeds)", key.method()),
+        RunMetric::Auc,
+        Claimed::Positive,
+        evidence,
+    )
 }
 
 /// Every claim's test, in the order (a) per alpha, (b), (c), (d).
