@@ -114,6 +114,10 @@ fn collisions_slope_on_alpha_is_fitted_per_seed_and_tested_over_seeds() {
     let t = s.test.unwrap();
     close(t.t.unwrap(), -7.670552359488006, 1e-7);
     close(t.p.unwrap(), 0.016574623578329457, 1e-6);
+    // Claim (c), fewest collisions at the highest alpha: a significant negative slope.
+    let cs = claims(&ByRun::new(&collision_runs(), 0.5), 0.3);
+    let c = cs.iter().find(|c| c.id == "c" && c.metric == RunMetric::Collisions).unwrap();
+    assert_eq!((c.verdict, c.test_name()), (Verdict::Reproduced, "t over per-seed slopes"));
 }
 
 /// Three seeds. alpha 0.3 (subjects s02..s0{n+1}) learns sooner by 0.05 + 0.01 j + 0.01 k;
