@@ -5,16 +5,13 @@
 use crate::pipeline::DatasetSource;
 use crate::profile::Profile;
 
-/// One row: the aspect, the paper's setting (or "silent"), ours.
-pub type Row = (String, String, String);
-
-/// The rows for a profile run on a dataset.
-pub fn rows(p: &Profile, source: &DatasetSource, n_subjects: usize) -> Vec<Row> {
+/// The rows for a profile run on a dataset with `n_subjects` subjects.
+pub fn rows(p: &Profile, source: &DatasetSource, n_subjects: usize) -> Vec<report::Deviation> {
     let r = &p.rollout;
     let env = &r.env;
     let o = &env.oracle;
     let g = &p.grid;
-    let row = |aspect: &str, paper: &str, ours: String| (aspect.to_string(), paper.to_string(), ours);
+    let row = |aspect: &str, paper: &str, ours: String| report::Deviation { aspect: aspect.into(), paper: paper.into(), ours };
     let sweep_subjects = g.subjects.as_ref().map_or(n_subjects, Vec::len);
     let per_alpha: Vec<String> = g
         .alphas
@@ -35,7 +32,7 @@ pub fn rows(p: &Profile, source: &DatasetSource, n_subjects: usize) -> Vec<Row> 
         )),
         row("Task", "robosuite Lift with obstacles and a fixed goal area (lift-and-place)", format!("{} in the scene {}", env.task, p.layout_source)),
         row("Simulator and arm", "MuJoCo (robosuite), Panda", format!("rapier3d, Panda kinematics, {} arm", env.arm)),
-        row("Controller", "silent (robosuite default: OSC_POSE)", format!("{:?}", r.controller)),
+        row("Controller", "silent (robosuite default: OSC_POSE)", serde_json::to_value(r.controller).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default()),
         row("Steps per run", "250,000", r.total_steps.to_string()),
         row("Seeds", "5", g.seeds.len().to_string()),
         row("Subjects per weight", "12 (Fig. 3 at alpha 0.3); silent for the sweep", per_alpha.join(", ")),

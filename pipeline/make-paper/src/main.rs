@@ -6,6 +6,7 @@
 
 mod commands;
 mod compare;
+mod deviations;
 mod pipeline;
 mod profile;
 mod render;

@@ -150,7 +150,7 @@ fn add_report(
         },
         task: profile.rollout.env.task.to_string(),
         report: profile.report.clone(),
-        deviations: Vec::new(),
+        deviations: crate::deviations::rows(profile, source, decoders.len()),
     };
     let roles: Vec<(String, NodeId)> = runs
         .iter()
