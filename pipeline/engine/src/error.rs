@@ -25,6 +25,16 @@ pub enum EngineError {
     Slurm { message: String },
     #[error("`{query}` is ambiguous: it matches {candidates}")]
     Ambiguous { query: String, candidates: String },
+    /// A selection pattern (`--only`) that matches no instance, with the identities nearest to
+    /// matching it, so a typo is answered with what was probably meant.
+    #[error("`{pattern}` matches no instance{}", closest_hint(.closest))]
+    NoMatch { pattern: String, closest: Vec<String> },
+    #[error("node {id} is not in this graph of {len} instances")]
+    NoSuchNode { id: usize, len: usize },
+}
+
+fn closest_hint(closest: &[String]) -> String {
+    if closest.is_empty() { String::new() } else { format!("; the closest: {}", closest.join(", ")) }
 }
 
 impl EngineError {

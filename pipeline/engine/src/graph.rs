@@ -154,6 +154,58 @@ impl Graph {
         }
     }
 
+    /// `roots` and every instance they read, directly or through others, in topological order:
+    /// what must exist before the roots can run. An id from another graph is an error.
+    pub fn upstream_closure(&self, roots: &[NodeId]) -> Result<Vec<NodeId>> {
+        let mut needed = vec![false; self.nodes.len()];
+        for root in roots {
+            let slot = needed.get_mut(root.0).ok_or(EngineError::NoSuchNode { id: root.0, len: self.nodes.len() })?;
+            *slot = true;
+        }
+        // Inputs are added before their readers, so one pass from the end reaches everything.
+        for node in self.nodes.iter().rev() {
+            if needed[node.id.0] {
+                for input in node.inputs.values() {
+                    needed[input.0] = true;
+                }
+            }
+        }
+        Ok(self.nodes.iter().filter(|n| needed[n.id.0]).map(|n| n.id).collect())
+    }
+
+    /// A graph of `roots` and their upstream closure alone, with the same identities, key parts
+    /// and keys: planned and executed as any graph, it runs only what the roots need, and what
+    /// it commits is what a run of the whole graph would have committed.
+    pub fn needed_by(&self, roots: &[NodeId]) -> Result<Graph> {
+        let mut renumbered: Vec<Option<NodeId>> = vec![None; self.nodes.len()];
+        let mut graph = Graph::new();
+        for old in self.upstream_closure(roots)? {
+            let node = &self.nodes[old.0];
+            let inputs = node
+                .inputs
+                .iter()
+                .map(|(role, input)| {
+                    let id = renumbered[input.0]
+                        .ok_or_else(|| EngineError::UnknownInput { identity: node.identity.clone(), role: role.clone() })?;
+                    Ok((role.clone(), id))
+                })
+                .collect::<Result<BTreeMap<_, _>>>()?;
+            let id = NodeId(graph.nodes.len());
+            renumbered[old.0] = Some(id);
+            graph.by_identity.insert(node.identity.clone(), id);
+            graph.nodes.push(Node {
+                id,
+                stage: node.stage.clone(),
+                identity: node.identity.clone(),
+                parts: node.parts.clone(),
+                key: node.key,
+                inputs,
+                seeds: node.seeds.clone(),
+            });
+        }
+        Ok(graph)
+    }
+
     /// The instances that read `id`, directly or through others, in topological order.
     pub fn downstream_of(&self, id: NodeId) -> Vec<NodeId> {
         let mut reached = vec![false; self.nodes.len()];

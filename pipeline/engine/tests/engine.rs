@@ -478,3 +478,79 @@ fn a_stage_resume_dir_outlives_a_failed_attempt_and_goes_on_commit_or_gc() {
     assert!(!orphan.exists());
     assert!(store.is_committed(&key));
 }
+
+/// Two diamonds side by side (p -> q[x], q[y] -> r, and u -> v), to tell a closure from the whole.
+fn two_components(journal: &std::path::Path) -> Graph {
+    let stage = |name: &str| -> Arc<dyn Stage> {
+        Arc::new(Echo { name: name.into(), version: "v1".into(), behaviour: Behaviour::Normal, journal: Some(journal.to_path_buf()) })
+    };
+    let (p, q, r, u, v) = (stage("p"), stage("q"), stage("r"), stage("u"), stage("v"));
+    let mut g = Graph::new();
+    let root = g.add(spec(&p, "", json!({}), vec![])).unwrap();
+    let other = g.add(spec(&u, "", json!({}), vec![])).unwrap();
+    let x = g.add(spec(&q, "x", json!({"which": "x"}), vec![("src", root)])).unwrap();
+    let y = g.add(spec(&q, "y", json!({"which": "y"}), vec![("src", root)])).unwrap();
+    g.add(spec(&v, "", json!({}), vec![("src", other)])).unwrap();
+    g.add(spec(&r, "", json!({}), vec![("left", x), ("right", y)])).unwrap();
+    g
+}
+
+fn identities(g: &Graph, ids: &[engine::NodeId]) -> Vec<String> {
+    ids.iter().map(|id| g.node(*id).identity.clone()).collect()
+}
+
+#[test]
+fn upstream_closure_holds_the_roots_and_all_they_read_and_nothing_else() {
+    let dir = tempfile::tempdir().unwrap();
+    let g = two_components(&dir.path().join("journal"));
+    let id = |name: &str| g.by_identity(name).unwrap().id;
+    assert_eq!(identities(&g, &g.upstream_closure(&[id("r")]).unwrap()), ["p", "q[x]", "q[y]", "r"]);
+    assert_eq!(identities(&g, &g.upstream_closure(&[id("q[y]")]).unwrap()), ["p", "q[y]"]);
+    // A union, in topological order whatever the order of the roots; a source is its own closure.
+    assert_eq!(identities(&g, &g.upstream_closure(&[id("v"), id("q[x]")]).unwrap()), ["p", "u", "q[x]", "v"]);
+    assert_eq!(identities(&g, &g.upstream_closure(&[id("u")]).unwrap()), ["u"]);
+    assert!(g.upstream_closure(&[]).unwrap().is_empty());
+    let foreign = engine::NodeId(g.len());
+    assert!(matches!(g.upstream_closure(&[foreign]), Err(engine::EngineError::NoSuchNode { .. })));
+}
+
+#[test]
+fn a_graph_needed_by_some_roots_runs_only_them_and_commits_the_same_keys() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path().join("store")).unwrap();
+    let journal = dir.path().join("journal");
+    let g = two_components(&journal);
+    let sub = g.needed_by(&[g.by_identity("q[y]").unwrap().id]).unwrap();
+    let names: Vec<&str> = sub.nodes().iter().map(|n| n.identity.as_str()).collect();
+    assert_eq!(names, ["p", "q[y]"]);
+    for node in sub.nodes() {
+        assert_eq!(node.key, g.by_identity(&node.identity).unwrap().key, "{} changed key", node.identity);
+    }
+    assert!(run(&sub, &store, 2).succeeded());
+    let mut ran = journal_lines(&journal);
+    ran.sort();
+    assert_eq!(ran, ["p", "q[y]"]);
+    // The whole graph then finds those two cached and runs the other four.
+    let p = plan(&g, &store).unwrap();
+    let cached: Vec<&str> = p.iter().filter(|i| i.status == Decision::Cached).map(|i| i.identity.as_str()).collect();
+    assert_eq!(cached, ["p", "q[y]"]);
+    assert_eq!(run(&g, &store, 2).ran(), 4);
+}
+
+#[test]
+fn select_takes_stage_names_globs_and_key_prefixes_and_names_near_misses() {
+    let dir = tempfile::tempdir().unwrap();
+    let g = two_components(&dir.path().join("journal"));
+    let select = |patterns: &[&str]| {
+        let patterns: Vec<String> = patterns.iter().map(|p| p.to_string()).collect();
+        engine::select(&g, &patterns).map(|ids| identities(&g, &ids))
+    };
+    assert_eq!(select(&["q"]).unwrap(), ["q[x]", "q[y]"]);
+    assert_eq!(select(&["q[?]"]).unwrap(), ["q[x]", "q[y]"]);
+    assert_eq!(select(&["q[y]", "v", "q[*]"]).unwrap(), ["q[x]", "q[y]", "v"]);
+    let key = g.by_identity("v").unwrap().key.to_hex();
+    assert_eq!(select(&[&key[..8].to_ascii_uppercase()]).unwrap(), ["v"]);
+    let Err(engine::EngineError::NoMatch { pattern, closest }) = select(&["q", "q[z]"]) else { panic!("q[z] matched") };
+    assert_eq!(pattern, "q[z]");
+    assert_eq!(closest[..2], ["q[x]".to_string(), "q[y]".to_string()]);
+}
