@@ -69,7 +69,8 @@ pub struct Selection {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Run every stage of a profile that is not cached yet.
+    /// Run every stage of a profile that is not cached yet (with --only, just the instances
+    /// that match and what they need).
     ///
     /// Interrupted (Ctrl-C, a kill, a Slurm time limit)? Run it again: finished instances are
     /// cached, and each unfinished rollout continues from its last checkpoint (taken every
@@ -86,6 +87,8 @@ enum Command {
         /// Where Table I, the figures and REPORT.md are copied (default: reports/<profile>).
         #[arg(long, value_name = "DIR")]
         reports: Option<PathBuf>,
+        #[command(flatten)]
+        only: commands::run::OnlyArgs,
     },
     /// Run one instance by key and commit it (what each Slurm job runs).
     #[command(hide = true)]
@@ -94,13 +97,16 @@ enum Command {
         #[command(flatten)]
         selection: Selection,
     },
-    /// Dry run: list every instance, cached or to run, and why.
+    /// Dry run: list every instance (with --only, those that match and what they need),
+    /// cached or to run, and why.
     Plan {
         #[command(flatten)]
         selection: Selection,
         /// Print a JSON list of {stage, identity, key, status, reason, changes}.
         #[arg(long)]
         json: bool,
+        #[command(flatten)]
+        only: commands::run::OnlyArgs,
     },
     /// How far a profile is: per stage, instances done, to run and failed.
     Status {
@@ -190,11 +196,11 @@ fn main() -> ExitCode {
     }
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Reproduce { selection, jobs, cluster, reports } => {
-            commands::run::reproduce(&cli.global, &selection, jobs, &cluster, reports.as_deref())
+        Command::Reproduce { selection, jobs, cluster, reports, only } => {
+            commands::run::reproduce(&cli.global, &selection, jobs, &cluster, reports.as_deref(), &only)
         }
         Command::RunInstance { key, selection } => commands::run::run_instance(&cli.global, &selection, &key),
-        Command::Plan { selection, json } => commands::run::plan(&cli.global, &selection, json),
+        Command::Plan { selection, json, only } => commands::run::plan(&cli.global, &selection, json, &only),
         Command::Status { selection, json } => commands::run::status(&cli.global, &selection, json),
         Command::Why { instance, selection, json } => commands::audit::why(&cli.global, &selection, &instance, json),
         Command::Inspect { target, selection, json } => commands::audit::inspect(&cli.global, &selection, &target, json),

@@ -518,3 +518,109 @@ fn bench_eegnet_json_reports_epoch_time_and_inference_rate() {
     let bad = sb.run(&["bench", "eegnet", "--threads", "0"]);
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("--threads"), "{}", String::from_utf8_lossy(&bad.stderr));
 }
+
+/// The identities of `plan --json` with these arguments, and their statuses.
+fn planned(sb: &Sandbox, args: &[&str]) -> Vec<(String, String)> {
+    let mut full = vec!["plan", "--profile", "smoke", "--json"];
+    full.extend_from_slice(args);
+    let items: serde_json::Value = serde_json::from_str(&sb.ok(&full)).unwrap();
+    items.as_array().unwrap().iter().map(|i| (i["identity"].as_str().unwrap().to_string(), i["status"].as_str().unwrap().to_string())).collect()
+}
+
+fn names(items: &[(String, String)]) -> Vec<&str> {
+    items.iter().map(|(identity, _)| identity.as_str()).collect()
+}
+
+#[test]
+fn plan_only_lists_the_matches_and_their_upstream_only() {
+    let sb = Sandbox::new();
+    // The sparse baseline reads no decoder: nothing upstream of it.
+    assert_eq!(names(&planned(&sb, &["--only", "rollout[sparse/*]"])), ["rollout[sparse/seed1]"]);
+    // One RLIHF run needs its subject's decoder, which trains on every subject's epochs.
+    let one = planned(&sb, &["--only", "rollout[a0.3/s02/*]"]);
+    let mut expected = vec!["decoder[s02]".to_string(), "rollout[a0.3/s02/seed1]".to_string()];
+    for s in ["s02", "s03", "s04"] {
+        expected.extend([format!("dataset[{s}]"), format!("preprocess[{s}]")]);
+    }
+    let mut got = names(&one);
+    got.sort();
+    expected.sort();
+    assert_eq!(got, expected);
+    // Several patterns (a stage, a glob, a key prefix) are a union, in the graph's order.
+    let key = planned(&sb, &[]).iter().position(|(i, _)| i == "metrics[sparse/seed1]").unwrap();
+    let plan: serde_json::Value = serde_json::from_str(&sb.ok(&["plan", "--profile", "smoke", "--json"])).unwrap();
+    let prefix = plan[key]["key"].as_str().unwrap()[..10].to_string();
+    let union = planned(&sb, &["--only", "dataset", "preprocess[s0?]", "--only", &prefix]);
+    assert_eq!(
+        names(&union),
+        ["dataset[s02]", "preprocess[s02]", "dataset[s03]", "preprocess[s03]", "dataset[s04]", "preprocess[s04]", "rollout[sparse/seed1]", "metrics[sparse/seed1]"]
+    );
+    let text = sb.ok(&["plan", "--profile", "smoke", "--only", "rollout[sparse/*]"]);
+    assert!(text.starts_with("profile smoke (--only rollout[sparse/*]): 1 instances, 0 cached, 1 to run"), "{text}");
+}
+
+#[test]
+fn reproduce_only_computes_what_the_match_needs_and_nothing_else() {
+    let sb = Sandbox::new();
+    let out = sb.run(&["reproduce", "--profile", "smoke", "--only", "decoder[s02]"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("--only selects 7 of 24 instances, 0 cached, 7 to run"), "{stderr}");
+    assert!(stderr.contains("no report written"), "{stderr}");
+    assert_eq!(ran_count(&out.stderr), 7);
+    assert!(!sb.dir.path().join("reports").exists(), "--only without `report` wrote reports/");
+    let status = sb.ok(&["status", "--profile", "smoke", "--json"]);
+    let status: serde_json::Value = serde_json::from_str(&status).unwrap();
+    let done: Vec<(String, u64, u64)> = status["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|l| (l["stage"].as_str().unwrap().to_string(), l["done"].as_u64().unwrap(), l["to_run"].as_u64().unwrap()))
+        .collect();
+    let expected = [("dataset", 3, 0), ("preprocess", 3, 0), ("decoder", 1, 2), ("rollout", 0, 7), ("metrics", 0, 7), ("report", 0, 1)];
+    assert_eq!(done, expected.map(|(s, d, t)| (s.to_string(), d, t)));
+    // The rest is still to run, and the same pattern again finds it all cached.
+    let plan = planned(&sb, &[]);
+    let cached: Vec<&str> = plan.iter().filter(|(_, s)| s == "cached").map(|(i, _)| i.as_str()).collect();
+    assert_eq!(cached, ["dataset[s02]", "preprocess[s02]", "dataset[s03]", "preprocess[s03]", "dataset[s04]", "preprocess[s04]", "decoder[s02]"]);
+    let again = sb.run(&["reproduce", "--profile", "smoke", "--only", "decoder[s02]"]);
+    assert_eq!(ran_count(&again.stderr), 0);
+}
+
+#[test]
+fn reproduce_only_report_builds_a_partial_report_naming_the_missing_runs() {
+    let sb = Sandbox::new();
+    let plan = planned(&sb, &["--only", "metrics[sparse/*]", "report"]);
+    assert_eq!(names(&plan), ["rollout[sparse/seed1]", "metrics[sparse/seed1]", "report[smoke]"]);
+    let text = sb.ok(&["plan", "--profile", "smoke", "--only", "metrics[sparse/*]", "report"]);
+    assert!(text.contains("partial: 9 of its 10 inputs neither cached nor selected"), "{text}");
+    let out = sb.run(&["reproduce", "--profile", "smoke", "--only", "metrics[sparse/*]", "report", "--reports", "partial"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert_eq!(ran_count(&out.stderr), 2);
+    assert!(stderr.contains("a partial report, 9 inputs missing"), "{stderr}");
+    let report = std::fs::read_to_string(sb.dir.path().join("partial/REPORT.md")).unwrap();
+    assert!(report.contains("Missing") && report.contains("metrics[a0.3/s04/seed1]") && report.contains("decoder[s03]"), "{report}");
+    // Not cached: a report with gaps is never a result.
+    let status = sb.ok(&["status", "--profile", "smoke"]);
+    assert!(status.contains("2/24 instances done"), "{status}");
+}
+
+#[test]
+fn a_pattern_that_matches_nothing_exits_2_naming_it_and_the_closest() {
+    let sb = Sandbox::new();
+    for args in [&["plan", "--only", "decoder[s99]"][..], &["reproduce", "--only", "rollout[sparse/*]", "decoder[s99]"]] {
+        let mut args = args.to_vec();
+        args.extend(["--profile", "smoke"]);
+        let out = sb.run(&args);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("--only: `decoder[s99]` matches no instance; the closest: decoder[s02], decoder[s03], decoder[s04]"), "{err}");
+    }
+    assert!(!sb.store().join("objects").read_dir().map(|mut d| d.next().is_some()).unwrap_or(false), "a refused run computed something");
+    // Help wraps at the terminal's width: compare words, not lines.
+    let help = sb.ok(&["reproduce", "--help"]).split_whitespace().collect::<Vec<_>>().join(" ");
+    for words in ["--only <PATTERN>...", "rollout[a0.3/s02/*]", "brackets are literal", "a key prefix", "make-paper plan --only 'rollout[sparse/*]'"] {
+        assert!(help.contains(words), "{words} not in {help}");
+    }
+}

@@ -1,9 +1,10 @@
 //! `reproduce`, `plan` and `status`.
 
+use std::collections::HashSet;
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use engine::{Decision, Outcome, RunOptions};
+use engine::{Decision, Graph, NodeId, Outcome, PlanItem, RunOptions};
 use serde::Serialize;
 
 use super::{Session, crate_versions, session};
@@ -49,6 +50,111 @@ pub struct ClusterArgs {
     /// Seconds between two squeue polls (at least 1).
     #[arg(long, default_value_t = 2.0, help_heading = "Slurm")]
     pub poll_interval: f64,
+}
+
+/// `--only`, of `reproduce` and `plan`.
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct OnlyArgs {
+    /// Only the instances PATTERN matches, and what they need (their upstream instances,
+    /// computed or taken from the cache).
+    #[arg(
+        long,
+        num_args = 1..,
+        value_name = "PATTERN",
+        long_help = "Only the instances a PATTERN matches, and what they need: their upstream \
+instances, computed or taken from the cache. Several patterns (or --only given again) select their union.\n\n\
+A PATTERN is\n  \
+- a stage name: every instance of it (`decoder`, `rollout`)\n  \
+- an identity, with shell-style globs: `*` is any run of characters (`/` included), `?` one \
+character; brackets are literal (`rollout[a0.3/s02/*]`, `rollout[sparse/seed1]`, `decoder[s0?]`)\n  \
+- a key prefix of at least 6 hex digits, as `plan` and `inspect` show them\n\n\
+`report` (or `report[PROFILE]`) builds the report over whatever of its inputs exist when the \
+run ends, without pulling in the whole grid; it names the missing runs and is not cached unless \
+every input was there. Without it, nothing is written to the reports directory. A pattern that \
+matches nothing is an error (exit 2) that names the closest identities.\n\n\
+Examples:\n  \
+make-paper plan --only 'rollout[sparse/*]'\n  \
+make-paper reproduce --only 'decoder[s02]'\n  \
+make-paper reproduce --only 'metrics[a0.3/*]' 'metrics[sparse/*]' report"
+    )]
+    pub only: Vec<String>,
+}
+
+/// The part of the graph a `reproduce` or `plan` covers: all of it, or what `--only` selects.
+struct Target {
+    /// The selected instances and their upstream closure; `None` without `--only`.
+    graph: Option<Graph>,
+    patterns: Vec<String>,
+    /// The report is wanted: in the graph, or (`partial_report`) built afterwards.
+    report: bool,
+    /// The report was selected but some of its inputs are neither cached nor selected: it is
+    /// built after the run over what exists, outside the store, so a gap is never cached.
+    partial_report: bool,
+}
+
+impl Target {
+    fn new(s: &Session, patterns: &[String]) -> Result<Target> {
+        if patterns.is_empty() {
+            return Ok(Target { graph: None, patterns: Vec::new(), report: true, partial_report: false });
+        }
+        let full = &s.pipeline.graph;
+        let matched = engine::select(full, patterns).context("--only")?;
+        let report = matched.contains(&s.pipeline.report);
+        let others: Vec<NodeId> = matched.iter().copied().filter(|id| *id != s.pipeline.report).collect();
+        let needed: HashSet<NodeId> = full.upstream_closure(&others)?.into_iter().collect();
+        let inputs_there = full
+            .node(s.pipeline.report)
+            .inputs
+            .values()
+            .all(|i| needed.contains(i) || s.store.is_committed(&full.node(*i).key));
+        // The report reads every run: selecting it means "a report over what there is", not
+        // "the whole grid", so it joins the graph only when all its inputs will be there.
+        let roots = if report && inputs_there { matched } else { others };
+        Ok(Target {
+            graph: Some(full.needed_by(&roots)?),
+            patterns: patterns.to_vec(),
+            report,
+            partial_report: report && !inputs_there,
+        })
+    }
+
+    fn graph<'a>(&'a self, s: &'a Session) -> &'a Graph {
+        self.graph.as_ref().unwrap_or(&s.pipeline.graph)
+    }
+
+    /// `smoke`, or `smoke (--only decoder[s02])`: the profile as plan's header names it.
+    fn label(&self, profile: &str) -> String {
+        if self.patterns.is_empty() { profile.to_string() } else { format!("{profile} (--only {})", self.patterns.join(" ")) }
+    }
+
+    /// The plan line of a report built after the run over whatever exists.
+    fn partial_report_item(&self, s: &Session) -> Option<PlanItem> {
+        if !self.partial_report {
+            return None;
+        }
+        let (full, graph) = (&s.pipeline.graph, self.graph(s));
+        let node = full.node(s.pipeline.report);
+        let absent = node
+            .inputs
+            .values()
+            .map(|i| full.node(*i))
+            .filter(|i| graph.by_identity(&i.identity).is_none() && !s.store.is_committed(&i.key))
+            .count();
+        let cached = s.store.is_committed(&node.key);
+        Some(PlanItem {
+            node: node.id,
+            stage: node.parts.stage.clone(),
+            identity: node.identity.clone(),
+            key: node.key.to_hex(),
+            status: if cached { Decision::Cached } else { Decision::Run },
+            reason: if cached {
+                "cached".to_string()
+            } else {
+                format!("partial: {absent} of its {} inputs neither cached nor selected; built over the rest, not cached", node.inputs.len())
+            },
+            changes: Vec::new(),
+        })
+    }
 }
 
 /// The command line a Slurm job runs for one instance: this same binary, store and profile.
@@ -100,47 +206,43 @@ log: {}", node.identity, log.display());
     }
 }
 
-pub fn reproduce(global: &Global, selection: &Selection, jobs: Option<usize>, cluster: &ClusterArgs, reports: Option<&Path>) -> Result<u8> {
+pub fn reproduce(
+    global: &Global,
+    selection: &Selection,
+    jobs: Option<usize>,
+    cluster: &ClusterArgs,
+    reports: Option<&Path>,
+    only: &OnlyArgs,
+) -> Result<u8> {
     let s = session(global, selection)?;
-    let plan = engine::plan(&s.pipeline.graph, &s.store)?;
+    let target = Target::new(&s, &only.only)?;
+    let graph = target.graph(&s);
+    let plan = engine::plan(graph, &s.store)?;
     let to_run = plan.iter().filter(|p| p.status == Decision::Run).count();
     if cluster.executor == Executor::Slurm && cluster.dry_run {
-        print!("{}", engine::slurm::dry_run(&s.pipeline.graph, &plan, &s.store, &slurm_options(global, selection, cluster)?));
+        print!("{}", engine::slurm::dry_run(graph, &plan, &s.store, &slurm_options(global, selection, cluster)?));
         return Ok(exit::OK);
     }
     if !global.quiet {
+        let size = match target.graph {
+            None => format!("{} instances", plan.len()),
+            Some(_) => format!("--only selects {} of {} instances", plan.len(), s.pipeline.graph.len()),
+        };
         eprintln!(
-            "profile {} on {}: {} instances, {} cached, {to_run} to run (store {})",
+            "profile {} on {}: {size}, {} cached, {to_run} to run (store {})",
             s.profile_source,
             s.dataset,
-            plan.len(),
             plan.len() - to_run,
             s.store.root().display()
         );
     }
-    let opts = RunOptions {
-        jobs: jobs.unwrap_or_else(|| RunOptions::default().jobs).max(1),
-        progress: !global.quiet,
-        crate_versions: crate_versions(),
-    };
-    let report = match cluster.executor {
-        Executor::Local => engine::run_local(&s.pipeline.graph, &plan, &s.store, &opts)?,
-        Executor::Slurm => {
-            let slurm = slurm_options(global, selection, cluster)?;
-            let quiet = global.quiet;
-            engine::run_slurm(&s.pipeline.graph, &plan, &s.store, &slurm, &mut |line| {
-                if !quiet {
-                    eprintln!("{line}")
-                }
-            })?
-        }
-    };
+    let report = execute(&s, graph, &plan, global, selection, jobs, cluster)?;
     let failures = report.failures();
     let reports_dir = reports.map(Path::to_path_buf).unwrap_or_else(|| Path::new("reports").join(&s.profile.name));
-    let written = publish_report(&s, &reports_dir)?;
+    let written = if target.report { Some(publish_report(&s, &reports_dir)?) } else { None };
     if failures.is_empty() {
         if !global.quiet {
-            eprintln!("done: {} ran, {} cached; report in {}", report.ran(), plan.len() - to_run, reports_dir.display());
+            eprintln!("done: {} ran, {} cached; {}", report.ran(), plan.len() - to_run, published_note(written.as_ref(), &reports_dir));
         }
         return Ok(exit::OK);
     }
@@ -152,11 +254,51 @@ pub fn reproduce(global: &Global, selection: &Selection, jobs: Option<usize>, cl
             _ => {}
         }
     }
-    if let Published::Partial { missing } = written {
+    if let Some(Published::Partial { missing }) = written {
         eprintln!("A partial report with {missing} missing inputs is in {} (REPORT.md names them).", reports_dir.display());
     }
     eprintln!("What completed is cached; fix the cause and run `make-paper reproduce` again to resume.");
     Ok(exit::FAILURE)
+}
+
+/// Runs the plan's instances with the chosen executor.
+fn execute(
+    s: &Session,
+    graph: &Graph,
+    plan: &[PlanItem],
+    global: &Global,
+    selection: &Selection,
+    jobs: Option<usize>,
+    cluster: &ClusterArgs,
+) -> Result<engine::RunReport> {
+    let opts = RunOptions {
+        jobs: jobs.unwrap_or_else(|| RunOptions::default().jobs).max(1),
+        progress: !global.quiet,
+        crate_versions: crate_versions(),
+    };
+    Ok(match cluster.executor {
+        Executor::Local => engine::run_local(graph, plan, &s.store, &opts)?,
+        Executor::Slurm => {
+            let slurm = slurm_options(global, selection, cluster)?;
+            let quiet = global.quiet;
+            engine::run_slurm(graph, plan, &s.store, &slurm, &mut |line| {
+                if !quiet {
+                    eprintln!("{line}")
+                }
+            })?
+        }
+    })
+}
+
+/// The end of the `done:` line: where the report went, or why there is none.
+fn published_note(written: Option<&Published>, dir: &Path) -> String {
+    match written {
+        Some(Published::Complete) => format!("report in {}", dir.display()),
+        Some(Published::Partial { missing }) => {
+            format!("a partial report, {missing} inputs missing (REPORT.md names them), in {}", dir.display())
+        }
+        None => "no report written (--only did not select `report`)".to_string(),
+    }
 }
 
 enum Published {
@@ -201,13 +343,15 @@ fn copy_dir_files(from: &Path, to: &Path) -> Result<()> {
     Ok(())
 }
 
-pub fn plan(global: &Global, selection: &Selection, json: bool) -> Result<u8> {
+pub fn plan(global: &Global, selection: &Selection, json: bool, only: &OnlyArgs) -> Result<u8> {
     let s = session(global, selection)?;
-    let plan = engine::plan(&s.pipeline.graph, &s.store)?;
+    let target = Target::new(&s, &only.only)?;
+    let mut plan = engine::plan(target.graph(&s), &s.store)?;
+    plan.extend(target.partial_report_item(&s));
     if json {
         println!("{}", serde_json::to_string_pretty(&plan)?);
     } else {
-        print!("{}", render::plan(&s.profile.name, &plan));
+        print!("{}", render::plan(&target.label(&s.profile.name), &plan));
     }
     Ok(exit::OK)
 }
