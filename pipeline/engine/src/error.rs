@@ -23,6 +23,10 @@ pub enum EngineError {
     NotFound { query: String, hint: String },
     #[error("slurm: {message}")]
     Slurm { message: String },
+    /// An option that cannot go into a batch script as it is; `value` is shown escaped, so the
+    /// message itself prints on one line.
+    #[error("{option} {value:?}: {reason}")]
+    SlurmOption { option: String, value: String, reason: String },
     #[error("`{query}` is ambiguous: it matches {candidates}")]
     Ambiguous { query: String, candidates: String },
     /// A selection pattern (`--only`) that matches no instance, with the identities nearest to

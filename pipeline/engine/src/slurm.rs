@@ -118,13 +118,61 @@ fn queued(ours: &HashSet<String>) -> std::result::Result<HashMap<String, (String
     Ok(found)
 }
 
-/// The batch script of one array: task i runs the i-th key of `keys_file`.
+impl SlurmOptions {
+    /// Refuses a control character in any option before a script is written: a newline in
+    /// `--partition` would end its `#SBATCH` line and start a directive of the caller's choosing
+    /// (`--wrap=...`), and no option sbatch takes has one legitimately.
+    pub fn check(&self) -> Result<()> {
+        for (option, value) in [("--partition", &self.partition), ("--time", &self.time), ("--mem", &self.mem), ("--account", &self.account)] {
+            if let Some(value) = value {
+                check_value(option, value)?;
+            }
+        }
+        for (i, arg) in self.command.iter().enumerate() {
+            check_value(&format!("the instance command's argument {i}"), arg)?;
+        }
+        Ok(())
+    }
+}
+
+fn check_value(option: &str, value: &str) -> Result<()> {
+    if value.chars().any(char::is_control) {
+        return Err(EngineError::SlurmOption {
+            option: option.to_string(),
+            value: value.to_string(),
+            reason: "contains a control character (a newline would end the #SBATCH line)".to_string(),
+        });
+    }
+    Ok(())
+}
+
+/// The directory of the job logs, as sbatch's `--output` can name it: a control character
+/// cannot be written on a `#SBATCH` line at all, and a backslash turns off the `%A_%a`
+/// replacement the orchestrator finds each task's log by.
+fn check_log_dir(dir: &Path) -> Result<()> {
+    let text = dir.display().to_string();
+    check_value("--store", &text)?;
+    if text.contains('\\') {
+        return Err(EngineError::SlurmOption {
+            option: "--store".to_string(),
+            value: text,
+            reason: "contains a backslash, which makes sbatch ignore the %A_%a of the log file names".to_string(),
+        });
+    }
+    Ok(())
+}
+
+/// The batch script of one array: task i runs the i-th key of `keys_file`. Every value on a
+/// `#SBATCH` line goes through [`sbatch_quote`]; [`SlurmOptions::check`] has refused what no
+/// quoting can carry.
 pub fn batch_script(stage: &str, keys: &[String], keys_file: &Path, log_dir: &Path, dependencies: &[String], opts: &SlurmOptions) -> String {
     let mut s = String::from("#!/bin/bash\n");
-    let _ = writeln!(s, "#SBATCH --job-name=mp-{stage}");
+    let _ = writeln!(s, "#SBATCH --job-name={}", sbatch_quote(&format!("mp-{stage}")));
     let parallel = opts.max_parallel.map(|k| format!("%{k}")).unwrap_or_default();
     let _ = writeln!(s, "#SBATCH --array=0-{}{parallel}", keys.len().saturating_sub(1));
-    let _ = writeln!(s, "#SBATCH --output={}/{stage}-%A_%a.out", log_dir.display());
+    // `%` is sbatch's file name pattern character; `%%` is a literal one.
+    let log_dir = log_dir.display().to_string().replace('%', "%%");
+    let _ = writeln!(s, "#SBATCH --output={}", sbatch_quote(&format!("{log_dir}/{stage}-%A_%a.out")));
     for (flag, value) in [
         ("partition", &opts.partition),
         ("time", &opts.time),
@@ -133,7 +181,7 @@ pub fn batch_script(stage: &str, keys: &[String], keys_file: &Path, log_dir: &Pa
         ("cpus-per-task", &opts.cpus_per_task.map(|c| c.to_string())),
     ] {
         if let Some(v) = value {
-            let _ = writeln!(s, "#SBATCH --{flag}={v}");
+            let _ = writeln!(s, "#SBATCH --{flag}={}", sbatch_quote(v));
         }
     }
     if !dependencies.is_empty() {
@@ -147,6 +195,26 @@ pub fn batch_script(stage: &str, keys: &[String], keys_file: &Path, log_dir: &Pa
     s
 }
 
+/// A value as sbatch reads a `#SBATCH` line: whitespace separates arguments, quotes group
+/// them, a backslash escapes the next character and an unquoted `#` starts a comment. A plain
+/// word is written as it is; anything else in double quotes with `\` and `"` escaped, so it
+/// stays the value of its one option whatever it holds. (sbatch expands nothing there: `$( )`
+/// stays text.)
+pub fn sbatch_quote(value: &str) -> String {
+    if !value.is_empty() && value.chars().all(|c| c.is_ascii_alphanumeric() || "-_./=:,+@%".contains(c)) {
+        return value.to_string();
+    }
+    let mut quoted = String::from("\"");
+    for c in value.chars() {
+        if c == '\\' || c == '"' {
+            quoted.push('\\');
+        }
+        quoted.push(c);
+    }
+    quoted.push('"');
+    quoted
+}
+
 fn shell_quote(arg: &str) -> String {
     if !arg.is_empty() && arg.chars().all(|c| c.is_ascii_alphanumeric() || "-_./=:,+@".contains(c)) {
         arg.to_string()
@@ -157,7 +225,9 @@ fn shell_quote(arg: &str) -> String {
 
 /// The scripts a run would submit now, for `--dry-run`: dependencies on arrays of this same
 /// round are shown as `<stage>` placeholders.
-pub fn dry_run(graph: &Graph, plan: &[PlanItem], store: &Store, opts: &SlurmOptions) -> String {
+pub fn dry_run(graph: &Graph, plan: &[PlanItem], store: &Store, opts: &SlurmOptions) -> Result<String> {
+    check_log_dir(&slurm_dir(store).join("logs"))?;
+    opts.check()?;
     let to_run: Vec<&Node> = plan.iter().filter(|p| p.status == Decision::Run).map(|p| graph.node(p.node)).collect();
     let mut out = String::new();
     for (stage, nodes) in group_by_stage(&to_run) {
@@ -174,7 +244,7 @@ pub fn dry_run(graph: &Graph, plan: &[PlanItem], store: &Store, opts: &SlurmOpti
         out.push_str(&script);
         out.push('\n');
     }
-    out
+    Ok(out)
 }
 
 fn group_by_stage<'a>(nodes: &[&'a Node]) -> Vec<(String, Vec<&'a Node>)> {
@@ -192,6 +262,8 @@ fn group_by_stage<'a>(nodes: &[&'a Node]) -> Vec<(String, Vec<&'a Node>)> {
 /// `retries + 1` times. `say` receives one line per event (submissions, failures).
 pub fn run_slurm(graph: &Graph, plan: &[PlanItem], store: &Store, opts: &SlurmOptions, say: &mut dyn FnMut(String)) -> Result<RunReport> {
     let slurm_dir = slurm_dir(store);
+    check_log_dir(&slurm_dir.join("logs"))?;
+    opts.check()?;
     std::fs::create_dir_all(slurm_dir.join("logs")).at(&slurm_dir)?;
     let wanted: Vec<NodeId> = plan.iter().filter(|p| p.status == Decision::Run).map(|p| p.node).collect();
     let mut state = load_state(store);

@@ -145,3 +145,120 @@ fn a_failing_instance_is_retried_then_reported_with_its_job_and_log() {
     let status = String::from_utf8_lossy(&status.stdout);
     assert!(status.contains("dataset     2/2") && status.contains("preprocess  1/2"), "{status}");
 }
+
+/// The arguments sbatch reads from one `#SBATCH` line, as its `_get_argument` splits them:
+/// whitespace separates, single or double quotes group, a backslash escapes the next
+/// character, an unquoted `#` ends the line.
+fn sbatch_arguments(line: &str) -> Vec<String> {
+    let mut args = Vec::new();
+    let mut chars = line.trim_start_matches("#SBATCH").chars().peekable();
+    loop {
+        while chars.peek().is_some_and(|c| c.is_whitespace()) {
+            chars.next();
+        }
+        if chars.peek().is_none() {
+            return args;
+        }
+        let (mut arg, mut quote, mut escaped) = (String::new(), None, false);
+        while let Some(&c) = chars.peek() {
+            if quote.is_none() && c.is_whitespace() {
+                break;
+            }
+            chars.next();
+            match (escaped, c, quote) {
+                (true, _, _) => {
+                    escaped = false;
+                    arg.push(c);
+                }
+                (false, '\\', _) => escaped = true,
+                (false, _, Some(q)) if c == q => quote = None,
+                (false, _, Some(_)) => arg.push(c),
+                (false, '"' | '\'', None) => quote = Some(c),
+                (false, '#', None) => {
+                    args.push(arg);
+                    return args;
+                }
+                _ => arg.push(c),
+            }
+        }
+        args.push(arg);
+    }
+}
+
+/// `reproduce --executor slurm --dry-run` of the smoke profile on a fresh store at `store`.
+fn dry_run(cwd: &Path, store: &Path, extra: &[&str]) -> std::process::Output {
+    Command::new(BIN)
+        .args(["reproduce", "--profile", "smoke", "--quiet", "--executor", "slurm", "--dry-run", "--store"])
+        .arg(store)
+        .args(extra)
+        .current_dir(cwd)
+        .output()
+        .unwrap()
+}
+
+const HOSTILE: [&str; 5] = ["$(touch pwned)", "cpu' --wrap='touch pwned", "a \"b\" c", "with space", "x # --wrap=touch pwned"];
+
+#[test]
+fn a_control_character_in_any_slurm_option_or_the_store_is_refused_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    for option in ["--partition", "--time", "--mem", "--account"] {
+        for bad in ["cpu\n#SBATCH --wrap=touch pwned", "cpu\r", "a\tb"] {
+            let out = dry_run(dir.path(), &dir.path().join("store"), &[option, bad]);
+            assert_eq!(out.status.code(), Some(2), "{option} {bad:?}");
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert!(err.contains(option) && err.contains("control character"), "{option}: {err}");
+            assert!(out.stdout.is_empty(), "a script was printed for {option} {bad:?}");
+        }
+    }
+    let out = dry_run(dir.path(), &dir.path().join("new\nline"), &[]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--store") && err.contains("control character"), "{err}");
+    assert!(!dir.path().join("pwned").exists());
+}
+
+#[test]
+fn quotes_spaces_and_substitutions_stay_inside_their_one_sbatch_option() {
+    let dir = tempfile::tempdir().unwrap();
+    for hostile in HOSTILE {
+        // The store path carries it too: it is in every --output line and in the command.
+        let store = dir.path().join(format!("store {}", hostile.replace('/', "_")));
+        let args: Vec<&str> = ["--partition", "--time", "--mem", "--account"].iter().flat_map(|o| [*o, hostile]).collect();
+        let out = dry_run(dir.path(), &store, &args);
+        assert!(out.status.success(), "{hostile}: {}", String::from_utf8_lossy(&out.stderr));
+        let text = String::from_utf8(out.stdout).unwrap();
+        let scripts: Vec<&str> = text.split("# ---- array for stage ").skip(1).collect();
+        assert_eq!(scripts.len(), 6, "one array per stage of the smoke profile:\n{text}");
+        let logs = store.join("slurm/logs");
+        for script in scripts {
+            let stage = script.split(':').next().unwrap();
+            let directives: Vec<&str> = script.lines().filter(|l| l.starts_with("#SBATCH")).collect();
+            // sbatch reads directives up to the first command; each carries exactly one argument.
+            let header: Vec<&str> = script.lines().skip(1).take_while(|l| !l.starts_with("set -euo")).collect();
+            assert!(header.iter().all(|l| l.starts_with("#!") || l.starts_with("#SBATCH")), "{header:?}");
+            let arguments: Vec<Vec<String>> = directives.iter().map(|l| sbatch_arguments(l)).collect();
+            assert!(arguments.iter().all(|a| a.len() == 1), "{hostile}: {arguments:?}");
+            let flat: Vec<&str> = arguments.iter().map(|a| a[0].as_str()).collect();
+            for option in ["partition", "time", "mem", "account"] {
+                assert!(flat.contains(&format!("--{option}={hostile}").as_str()), "--{option} lost {hostile:?}: {flat:?}");
+            }
+            let output = format!("--output={}/{stage}-%A_%a.out", logs.display());
+            assert!(flat.contains(&output.as_str()), "{output} not in {flat:?}");
+            assert_eq!(flat.iter().filter(|a| a.starts_with("--wrap")).count(), 0);
+        }
+        // Task 0 of the dataset array, run as a Slurm node would run it: the quoted paths reach
+        // make-paper intact (it commits into this store) and nothing else is executed.
+        let plan = Command::new(BIN).args(["plan", "--profile", "smoke", "--json", "--store"]).arg(&store).output().unwrap();
+        let plan: serde_json::Value = serde_json::from_slice(&plan.stdout).unwrap();
+        let key = plan[0]["key"].as_str().unwrap();
+        std::fs::create_dir_all(store.join("slurm")).unwrap();
+        std::fs::write(store.join("slurm/dataset.keys"), format!("{key}\n")).unwrap();
+        let first = text.split("# ---- array for stage ").nth(1).unwrap();
+        let script = dir.path().join("script.sh");
+        std::fs::write(&script, first.split_once('\n').unwrap().1).unwrap();
+        let ran = Command::new("bash").arg(&script).env("SLURM_ARRAY_TASK_ID", "0").current_dir(dir.path()).output().unwrap();
+        assert!(ran.status.success(), "{hostile}: {}", String::from_utf8_lossy(&ran.stderr));
+        assert!(store.join("objects").join(key).join("manifest.json").is_file(), "{hostile}: not committed into {}", store.display());
+        assert!(!dir.path().join("pwned").exists(), "{hostile}: the script ran a substitution");
+    }
+}

@@ -173,7 +173,20 @@ fn instance_command(global: &Global, selection: &Selection) -> Result<Vec<String
     Ok(command)
 }
 
+/// The paths a batch script carries besides the store (which the engine checks): refused by
+/// name when they hold a control character, which no line of a script can carry safely.
+fn check_script_paths(selection: &Selection) -> Result<()> {
+    let dataset = selection.dataset.as_ref().map(|d| d.display().to_string());
+    for (option, value) in [("--profile", Some(&selection.profile)), ("--dataset", dataset.as_ref())] {
+        if let Some(value) = value.filter(|v| v.chars().any(char::is_control)) {
+            anyhow::bail!("{option} {value:?}: contains a control character, which cannot go into a Slurm batch script");
+        }
+    }
+    Ok(())
+}
+
 fn slurm_options(global: &Global, selection: &Selection, c: &ClusterArgs) -> Result<engine::SlurmOptions> {
+    check_script_paths(selection)?;
     Ok(engine::SlurmOptions {
         partition: c.partition.clone(),
         time: c.time.clone(),
@@ -220,7 +233,7 @@ pub fn reproduce(
     let plan = engine::plan(graph, &s.store)?;
     let to_run = plan.iter().filter(|p| p.status == Decision::Run).count();
     if cluster.executor == Executor::Slurm && cluster.dry_run {
-        print!("{}", engine::slurm::dry_run(graph, &plan, &s.store, &slurm_options(global, selection, cluster)?));
+        print!("{}", engine::slurm::dry_run(graph, &plan, &s.store, &slurm_options(global, selection, cluster)?)?);
         return Ok(exit::OK);
     }
     if !global.quiet {
