@@ -434,3 +434,42 @@ fn failure(node: &Node, store: &Store, job: Option<&(String, usize)>, logs: &Pat
 pub fn parse_key(text: &str) -> Result<Digest> {
     Digest::from_hex(text).ok_or_else(|| EngineError::NotFound { query: text.to_string(), hint: ": not a 64-digit key".to_string() })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn options() -> SlurmOptions {
+        SlurmOptions {
+            partition: None,
+            time: None,
+            mem: None,
+            cpus_per_task: None,
+            account: None,
+            max_parallel: None,
+            retries: 0,
+            poll_interval: Duration::from_secs(1),
+            command: vec!["make-paper".into()],
+        }
+    }
+
+    #[test]
+    fn sbatch_quote_leaves_plain_words_and_groups_everything_else() {
+        assert_eq!(sbatch_quote("4:00:00"), "4:00:00");
+        assert_eq!(sbatch_quote("/shared/store/dataset-%A_%a.out"), "/shared/store/dataset-%A_%a.out");
+        assert_eq!(sbatch_quote("a b"), "\"a b\"");
+        assert_eq!(sbatch_quote(r#"x"y\z"#), r#""x\"y\\z""#);
+        assert_eq!(sbatch_quote("# no comment"), "\"# no comment\"");
+        assert_eq!(sbatch_quote(""), "\"\"");
+    }
+
+    #[test]
+    fn check_names_the_option_with_a_control_character() {
+        assert!(options().check().is_ok());
+        let bad = SlurmOptions { account: Some("lab\n#SBATCH --wrap=id".into()), ..options() };
+        let Err(EngineError::SlurmOption { option, .. }) = bad.check() else { panic!("a newline in --account passed") };
+        assert_eq!(option, "--account");
+        assert!(check_log_dir(Path::new("/a b/$(x)/'q'")).is_ok());
+        assert!(check_log_dir(Path::new("/a\\b")).is_err());
+    }
+}
