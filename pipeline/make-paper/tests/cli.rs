@@ -233,6 +233,7 @@ fn diff_of_two_stores_and_of_two_profiles() {
     let out = Command::new(BIN)
         .args(["reproduce", "--quiet", "--profile", edited.to_str().unwrap(), "--store"])
         .arg(&other_store)
+        .current_dir(sb.dir.path())
         .output()
         .unwrap();
     assert!(out.status.success());
@@ -357,6 +358,8 @@ fn two_concurrent_reproduce_runs_compute_each_instance_once() {
         Command::new(BIN)
             .args(["reproduce", "--profile", "smoke", "--jobs", "2", "--store"])
             .arg(sb.store())
+            // The reports go into the sandbox, not the source tree.
+            .current_dir(sb.dir.path())
             .stdout(std::process::Stdio::null())
             .stderr(std::process::Stdio::piped())
             .spawn()
