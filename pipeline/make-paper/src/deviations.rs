@@ -41,6 +41,10 @@ pub fn rows(p: &Profile, source: &DatasetSource, n_subjects: usize) -> Vec<repor
             r.sac.hidden, r.sac.batch_size, r.sac.warmup_steps
         )),
         row("Horizon", "silent (robosuite default 500)", env.horizon.to_string()),
+        row("Success", "cube in the goal region", match env.task {
+            robot::Task::Reach => format!("the grip site within {} m of the cube centre", env.reach_tolerance),
+            robot::Task::LiftPlace => "the cube centre in the goal region".into(),
+        }),
         row("Success ends the episode", "silent (robosuite Lift: no)", yes_no(env.end_on_success)),
         row("Sparse reward", "success events and collision penalties; values silent", format!(
             "+{} per step in the success state, {} per collision onset",

@@ -28,7 +28,7 @@ pub enum RobotError {
     #[error("unknown arm {0:?}: expected \"kinematic\" or \"dynamic\"")]
     UnknownArm(String),
     /// An unknown policy name.
-    #[error("unknown policy {0:?}: expected \"random\" or \"scripted\"")]
+    #[error("unknown policy {0:?}: expected \"scripted\", \"straight\" or \"random\"")]
     UnknownPolicy(String),
     /// Writing the recording failed.
     #[error("cannot write {path}: {source}")]

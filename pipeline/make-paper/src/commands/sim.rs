@@ -10,7 +10,7 @@ use crate::{exit, render};
 
 #[derive(Subcommand)]
 pub enum SimCommand {
-    /// Run episodes of the task with a random or scripted policy, record them to MCAP
+    /// Run episodes of the task with a built-in policy, record them to MCAP
     /// (Foxglove-compatible: open the file in Foxglove to watch them) and print their metrics.
     Record {
         /// `lift-place` (the paper's task) or `reach`.
@@ -18,7 +18,8 @@ pub enum SimCommand {
         task: String,
         #[arg(long, default_value_t = 10)]
         episodes: usize,
-        /// `random` or `scripted`.
+        /// `scripted` (solves the task over the obstacles), `straight` (heads for the target
+        /// through them: what the obstacles are there to defeat) or `random`.
         #[arg(long, default_value = "scripted")]
         policy: String,
         #[arg(long, default_value_t = 0)]
