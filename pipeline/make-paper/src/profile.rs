@@ -123,7 +123,68 @@ fn parse(text: &str, path: &Path) -> Result<Profile> {
     profile.decoder.validate().map_err(|e| anyhow::anyhow!("{}: [decoder] {e}", path.display()))?;
     profile.rollout.validate().map_err(|e| anyhow::anyhow!("{}: [rollout] {e}", path.display()))?;
     profile.grid.validate().map_err(|e| anyhow::anyhow!("{}: [grid] {e}", path.display()))?;
+    cross_field_rules(&profile).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     Ok(profile)
+}
+
+/// Replay memory a run may ask for: far above any profile that fits this kind of machine,
+/// far below what would only fail hours into a run.
+const MAX_REPLAY_BYTES: u64 = 16 << 30;
+
+/// Rules that tie fields together or would only fail once instances run; each message names
+/// the section, the field and the rule.
+fn cross_field_rules(p: &Profile) -> Result<(), String> {
+    let pre = &p.preprocess;
+    let rate = pre.resample.unwrap_or(p.synthetic.sfreq);
+    if !(rate.is_finite() && rate > 0.0) {
+        return Err(format!("[preprocess] resample must be a positive rate in Hz, got {rate}"));
+    }
+    if let Some(l) = pre.l_freq
+        && !(l.is_finite() && l >= 0.0)
+    {
+        return Err(format!("[preprocess] l_freq must be >= 0 Hz, got {l}"));
+    }
+    if let Some(h) = pre.h_freq {
+        if !(h.is_finite() && h > 0.0 && h < rate / 2.0) {
+            return Err(format!("[preprocess] h_freq must lie in (0, resample / 2 = {}) Hz, got {h}", rate / 2.0));
+        }
+        if let Some(l) = pre.l_freq
+            && l >= h
+        {
+            return Err(format!("[preprocess] l_freq ({l} Hz) must be below h_freq ({h} Hz)"));
+        }
+    }
+    if !(pre.tmin.is_finite() && pre.tmax.is_finite() && pre.tmin < pre.tmax) {
+        return Err(format!("[preprocess] tmin ({}) must be below tmax ({})", pre.tmin, pre.tmax));
+    }
+    if p.grid.alphas.is_empty() {
+        return Err("[grid] alphas must list at least one RLIHF weight (the report compares them with sparse RL)".into());
+    }
+    if !p.grid.alphas.contains(&p.report.fig3_alpha) {
+        return Err(format!("[report] fig3_alpha = {} is not in [grid] alphas {:?}", p.report.fig3_alpha, p.grid.alphas));
+    }
+    if !p.report.return_threshold.is_finite() {
+        return Err(format!("[report] return_threshold must be finite, got {}", p.report.return_threshold));
+    }
+    replay_fits(&p.rollout)
+}
+
+/// The replay buffer of one run (obs, action, reward, next obs, done per transition, f32)
+/// must fit in memory: a run that cannot allocate it would fail only when it gets there.
+fn replay_fits(r: &agent::rollout::RolloutConfig) -> Result<(), String> {
+    let per_transition = (2 * robot::obs::OBS_DIM + r.controller.action_dim() + 2) as u64 * 4;
+    let transitions = r.sac.buffer_size.min(r.total_steps) as u64;
+    let bytes = transitions.saturating_mul(per_transition);
+    if bytes > MAX_REPLAY_BYTES {
+        return Err(format!(
+            "[rollout] total_steps = {} with [rollout.sac] buffer_size = {} needs a {:.1} GiB replay buffer per run, above the {} GiB limit: lower buffer_size",
+            r.total_steps,
+            r.sac.buffer_size,
+            bytes as f64 / (1u64 << 30) as f64,
+            MAX_REPLAY_BYTES >> 30
+        ));
+    }
+    Ok(())
 }
 
 /// `[rollout.env] layout` names a scene: a shipped one (`robot::layout::BUILT_IN`) or a TOML
@@ -199,6 +260,52 @@ mod tests {
         std::fs::write(&path, "name = \"x\"\ndescription = \"\"\n[decoder]\nbatch_size = 0\n").unwrap();
         let err = load(path.to_str().unwrap()).unwrap_err().to_string();
         assert!(err.contains("big.toml") && err.contains("[decoder]") && err.contains("batch_size"), "{err}");
+    }
+
+    /// Malformed profiles, each refused at load time with a message naming its field.
+    #[test]
+    fn malformed_profiles_are_refused_naming_the_field() {
+        let cases: &[(&str, &str)] = &[
+            ("[preprocess]\nl_freq = 30.0\nh_freq = 20.0\n", "l_freq"),
+            ("[preprocess]\nresample = 0.0\n", "resample"),
+            ("[preprocess]\nresample = -128.0\n", "resample"),
+            ("[preprocess]\nh_freq = 64.0\nresample = 128.0\n", "h_freq"),
+            ("[preprocess]\nh_freq = -1.0\n", "h_freq"),
+            ("[preprocess]\nl_freq = -0.5\n", "l_freq"),
+            ("[preprocess]\ntmin = 1.0\ntmax = 0.5\n", "tmin"),
+            ("[grid]\nalphas = []\n", "alphas"),
+            ("[grid]\nalphas = [0.0]\n", "alphas"),
+            ("[grid]\nseeds = []\n", "seeds"),
+            ("[grid]\nseeds = [1, 1]\n", "seed 1"),
+            ("[grid]\nall_subjects_at = [0.7]\n", "all_subjects_at"),
+            ("[report]\nfig3_alpha = 0.7\n", "fig3_alpha"),
+            ("[rollout]\ntotal_steps = 99999999999999\n[rollout.sac]\nbuffer_size = 99999999999999\n", "buffer_size"),
+            ("[rollout]\ntotal_steps = 0\n", "total_steps"),
+            ("[rollout]\neval_every = 0\n", "eval_every"),
+            ("[rollout]\nfeedback_interval = 0\n", "feedback_interval"),
+            ("[rollout]\ncontroller = \"osc\"\n", "controller"),
+            ("[rollout.env]\ntask = \"lift\"\n", "lift"),
+            ("[rollout.env]\nhorizon = 0\n", "horizon"),
+            ("[rollout.env]\nlayout = \"no-such-scene\"\n", "no-such-scene"),
+            ("[rollout.env]\ncollision_penalty = 0.5\n", "collision_penalty"),
+            ("[rollout.env]\nreach_tolerance = -1.0\n", "reach_tolerance"),
+            ("[rollout.env]\npath_clearance = -1.0\n", "path_clearance"),
+            ("[rollout.env.oracle]\nmin_alignment = 2.0\n", "min_alignment"),
+            ("[rollout.env.oracle]\ntolerance = -0.1\n", "tolerance"),
+            ("[rollout.env.oracle]\nidle = true\n", "idle"),
+            ("[rollout.sac]\nhidden = []\n", "hidden"),
+            ("[rollout.sac]\ngamma = 1.5\n", "gamma"),
+            ("[rollout.sac]\nbatch_size = 0\n", "batch_size"),
+            ("[decoder]\nbatch_size = 0\n", "batch_size"),
+            ("[synthetic]\nn_subjects = 13\n", "n_subjects"),
+        ];
+        let dir = tempfile::tempdir().unwrap();
+        for (i, (body, field)) in cases.iter().enumerate() {
+            let path = dir.path().join(format!("bad{i}.toml"));
+            std::fs::write(&path, format!("name = \"x\"\ndescription = \"\"\n{body}")).unwrap();
+            let err = format!("{:#}", load(path.to_str().unwrap()).unwrap_err());
+            assert!(err.contains(&format!("bad{i}.toml")) && err.contains(field), "case {i} ({body:?}): {err}");
+        }
     }
 
     #[test]
