@@ -12,15 +12,8 @@ pub fn rows(p: &Profile, source: &DatasetSource, n_subjects: usize) -> Vec<repor
     let o = &env.oracle;
     let g = &p.grid;
     let row = |aspect: &str, paper: &str, ours: String| report::Deviation { aspect: aspect.into(), paper: paper.into(), ours };
-    let sweep_subjects = g.subjects.as_ref().map_or(n_subjects, Vec::len);
-    let per_alpha: Vec<String> = g
-        .alphas
-        .iter()
-        .map(|a| {
-            let n = if g.all_subjects_at.contains(a) { n_subjects } else { sweep_subjects };
-            format!("{a}: {n}")
-        })
-        .collect();
+    let per_alpha: Vec<String> =
+        g.alphas.iter().map(|&a| format!("{a}: {}", g.subjects_at(a).map_or(n_subjects, <[String]>::len))).collect();
     vec![
         row("EEG", "HRI-ErrP recordings of 12 people", match source {
             DatasetSource::Synthetic => "synthetic HRI-ErrP (same layout and format; ErrP model in eeg::synthetic)".into(),

@@ -110,7 +110,7 @@ fn add_rollouts(graph: &mut Graph, stages: &Stages, profile: &Profile, decoders:
     }
     for &alpha in &grid.alphas {
         let subjects: Vec<&(String, NodeId)> =
-            if grid.all_subjects_at.contains(&alpha) { decoders.iter().collect() } else { chosen.clone() };
+            if grid.subjects_at(alpha).is_none() { decoders.iter().collect() } else { chosen.clone() };
         for (subject, decoder) in subjects {
             for &seed in &grid.seeds {
                 let run = RolloutInstance { alpha: Some(alpha), subject: Some(subject.clone()), seed, rollout: profile.rollout.clone() };

@@ -64,6 +64,11 @@ impl Default for Grid {
 }
 
 impl Grid {
+    /// The subjects the weight `alpha` runs with; `None`: every subject of the dataset.
+    pub fn subjects_at(&self, alpha: f64) -> Option<&[String]> {
+        if self.all_subjects_at.contains(&alpha) { None } else { self.subjects.as_deref() }
+    }
+
     fn validate(&self) -> Result<(), String> {
         if self.seeds.is_empty() {
             return Err("seeds must not be empty".into());
@@ -169,8 +174,9 @@ fn cross_field_rules(p: &Profile) -> Result<(), String> {
     replay_fits(&p.rollout)
 }
 
-/// The replay buffer of one run (obs, action, reward, next obs, done per transition, f32)
-/// must fit in memory: a run that cannot allocate it would fail only when it gets there.
+/// The replay buffer of one run must fit in memory: a run that cannot allocate it would fail
+/// only when it gets there. A transition is obs, action, reward and next obs in f32 and a
+/// one-byte done flag (`agent::replay`), counted here as 4 bytes: a slight overestimate.
 fn replay_fits(r: &agent::rollout::RolloutConfig) -> Result<(), String> {
     let per_transition = (2 * robot::obs::OBS_DIM + r.controller.action_dim() + 2) as u64 * 4;
     let transitions = r.sac.buffer_size.min(r.total_steps) as u64;
