@@ -39,10 +39,7 @@ pub fn rows(p: &Profile, source: &DatasetSource, n_subjects: usize) -> Vec<repor
             robot::Task::LiftPlace => "the cube centre in the goal region".into(),
         }),
         row("Success ends the episode", "silent (robosuite Lift: no)", yes_no(env.end_on_success)),
-        row("Sparse reward", "success events and collision penalties; values silent", format!(
-            "+{} per step in the success state, {} per collision onset",
-            env.success_reward, env.collision_penalty
-        )),
+        row("Sparse reward", "success events and collision penalties; values silent", sparse_reward(env)),
         row("Feedback", "a decoded EEG epoch at each timestep", format!(
             "every {} step(s), delay {} step(s); epoch drawn from the subject's bank by the oracle's class",
             r.feedback_interval, r.feedback_delay
@@ -55,6 +52,18 @@ pub fn rows(p: &Profile, source: &DatasetSource, n_subjects: usize) -> Vec<repor
         )),
         row("Final evaluation", "silent", format!("{} episodes per run from fixed starts", r.final_episodes)),
     ]
+}
+
+fn sparse_reward(env: &robot::EnvConfig) -> String {
+    let stages = if env.grasp_reward > 0.0 || env.lift_reward > 0.0 {
+        format!(
+            " (staged: +{} per step holding the cube, +{} holding it above the obstacles; a step earns its highest stage)",
+            env.grasp_reward, env.lift_reward
+        )
+    } else {
+        String::new()
+    };
+    format!("+{} per step in the success state{stages}, {} per collision onset", env.success_reward, env.collision_penalty)
 }
 
 fn yes_no(b: bool) -> String {

@@ -59,7 +59,7 @@ pub struct Global {
 /// Which profile and which raw data: shared by every command that expands the graph.
 #[derive(Args, Clone)]
 pub struct Selection {
-    /// A built-in profile (smoke, quick, paper) or the path of a profile TOML file.
+    /// A built-in profile (smoke, quick, lift, paper) or the path of a profile TOML file.
     #[arg(long, short, default_value = profile::DEFAULT_PROFILE)]
     pub profile: String,
     /// The real HRI-ErrP recordings (a directory of sXX_robot.set + .fdt) instead of the
@@ -88,6 +88,11 @@ enum Command {
         /// Where Table I, the figures and REPORT.md are copied (default: reports/<profile>).
         #[arg(long, value_name = "DIR")]
         reports: Option<PathBuf>,
+        /// Let a profile file named like a shipped profile write into that profile's
+        /// reports/<name>/ (refused without it: a copy of smoke.toml that keeps
+        /// `name = "smoke"` would overwrite the shipped profile's report).
+        #[arg(long)]
+        force: bool,
         #[command(flatten)]
         only: commands::run::OnlyArgs,
     },
@@ -197,8 +202,8 @@ fn main() -> ExitCode {
     }
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Reproduce { selection, jobs, cluster, reports, only } => {
-            commands::run::reproduce(&cli.global, &selection, jobs, &cluster, reports.as_deref(), &only)
+        Command::Reproduce { selection, jobs, cluster, reports, force, only } => {
+            commands::run::reproduce(&cli.global, &selection, jobs, &cluster, reports.as_deref(), force, &only)
         }
         Command::RunInstance { key, selection } => commands::run::run_instance(&cli.global, &selection, &key),
         Command::Plan { selection, json, only } => commands::run::plan(&cli.global, &selection, json, &only),

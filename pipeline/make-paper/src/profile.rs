@@ -11,6 +11,7 @@ use serde::Deserialize;
 pub const BUILT_IN: &[(&str, &str)] = &[
     ("smoke", include_str!("../../profiles/smoke.toml")),
     ("quick", include_str!("../../profiles/quick.toml")),
+    ("lift", include_str!("../../profiles/lift.toml")),
     ("paper", include_str!("../../profiles/paper.toml")),
 ];
 
@@ -317,6 +318,6 @@ mod tests {
     #[test]
     fn missing_profile_lists_the_built_in_ones() {
         let err = load("nope").unwrap_err().to_string();
-        assert!(err.contains("smoke, quick, paper"), "{err}");
+        assert!(err.contains("smoke, quick, lift, paper"), "{err}");
     }
 }

@@ -63,6 +63,16 @@ pub struct EnvConfig {
     pub horizon: usize,
     /// Sparse reward of a step that ends in success.
     pub success_reward: f32,
+    /// Lift-place only: reward of a step that ends with the cube held (0: pure sparse).
+    /// With `lift_reward`, robosuite's PickPlace staged rewards without their dense parts:
+    /// a step earns the highest stage it ends in (held, held above the obstacles, success),
+    /// so every stage pays for reaching the next one and a sparse learner can discover the
+    /// chain one link at a time.
+    pub grasp_reward: f32,
+    /// Lift-place only: reward of a step that ends with the cube held high enough to carry
+    /// it over the obstacles: its underside half of `path_clearance` above their top (the
+    /// reference route carries it a little higher, `path_clearance` for its centre).
+    pub lift_reward: f32,
     /// Success ends the episode. When false (the default, robosuite's Lift), the episode runs
     /// to the horizon and every step that ends in the success state earns `success_reward`;
     /// the episode counts as a success if it reached that state at all. A learner with a
@@ -106,6 +116,8 @@ impl Default for EnvConfig {
             layout: Layout::default_layout(),
             horizon: 500,
             success_reward: 1.0,
+            grasp_reward: 0.0,
+            lift_reward: 0.0,
             end_on_success: false,
             collision_penalty: -0.1,
             oracle: OracleConfig::default(),
@@ -138,6 +150,17 @@ impl EnvConfig {
                 "success_reward must be finite and collision_penalty finite and <= 0, got {} and {}",
                 self.success_reward, self.collision_penalty
             )));
+        }
+        for (name, v) in [("grasp_reward", self.grasp_reward), ("lift_reward", self.lift_reward)] {
+            if !(v.is_finite() && v >= 0.0 && v <= self.success_reward) {
+                return Err(RobotError::Config(format!(
+                    "{name} must be finite, >= 0 and <= success_reward ({}), got {v}",
+                    self.success_reward
+                )));
+            }
+            if v > 0.0 && self.task != Task::LiftPlace {
+                return Err(RobotError::Config(format!("{name} applies to the lift-place task only, got {v} with task {}", self.task)));
+            }
         }
         if self.horizon == 0 {
             return bad("horizon must be >= 1");
@@ -182,7 +205,8 @@ impl EnvConfig {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Step {
     pub obs: Vec<f32>,
-    /// Sparse reward: `success_reward` on success plus `collision_penalty` per collision onset.
+    /// Sparse reward: the stage reached (`success_reward` on success; `lift_reward`, `grasp_reward`)
+    /// plus `collision_penalty` per collision onset.
     pub reward: f32,
     /// The episode ended in success.
     pub done: bool,
@@ -411,10 +435,7 @@ impl Env {
         let success = seen.success;
         let collision_onset = onsets > 0;
         let erroneous = self.cfg.oracle.is_erroneous(seen);
-        let mut reward = self.cfg.collision_penalty * onsets as f32;
-        if success {
-            reward += self.cfg.success_reward;
-        }
+        let reward = self.cfg.collision_penalty * onsets as f32 + self.stage_reward(success);
         self.t += 1;
         let done = success && self.cfg.end_on_success;
         let truncated = !done && self.t >= self.cfg.horizon;
@@ -439,6 +460,20 @@ impl Env {
             path_delta: seen.path_delta,
             grasped: self.grasp.is_some(),
         }
+    }
+
+    /// The task part of the sparse reward: the highest stage the step ends in.
+    fn stage_reward(&self, success: bool) -> f32 {
+        if success {
+            return self.cfg.success_reward;
+        }
+        if self.grasp.is_none() {
+            return 0.0;
+        }
+        let cube = self.scene.cube_pose().translation.vector;
+        let underside = cube.z - self.cfg.layout.cube.half_size;
+        let lifted = underside > self.cfg.layout.obstacle_top() + 0.5 * self.cfg.path_clearance;
+        if lifted { self.cfg.lift_reward.max(self.cfg.grasp_reward) } else { self.cfg.grasp_reward }
     }
 
     /// OSC_POSE-like: the action's pose delta applied to the grip site, then damped least

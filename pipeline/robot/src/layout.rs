@@ -16,10 +16,14 @@ pub const DEFAULT_LAYOUT_TOML: &str = include_str!("../../../datasets/robot/layo
 /// The reach task's scene: the cube behind a wall, seen from the hand's start.
 pub const REACH_LAYOUT_TOML: &str = include_str!("../../../datasets/robot/reach-over-wall.toml");
 
+/// The lift profile's scene: the cube under the gripper's start, a low wall before the goal.
+pub const LIFT_SHORT_LAYOUT_TOML: &str = include_str!("../../../datasets/robot/lift-short.toml");
+
 /// The shipped layouts by the name a profile gives them (`layout = "NAME"`), with their files.
 pub const BUILT_IN: &[(&str, &str, &str)] = &[
     ("lift-place", "datasets/robot/layout.toml", DEFAULT_LAYOUT_TOML),
     ("reach-over-wall", "datasets/robot/reach-over-wall.toml", REACH_LAYOUT_TOML),
+    ("lift-short", "datasets/robot/lift-short.toml", LIFT_SHORT_LAYOUT_TOML),
 ];
 
 /// The table: an axis-aligned box centred on the origin in x and y.

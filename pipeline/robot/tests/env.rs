@@ -38,6 +38,7 @@ for_both_arms!(
     straight_line_controller_collides_and_the_scripted_policy_does_not,
     same_seed_and_actions_give_bit_identical_trajectories,
     horizon_truncates,
+    staged_rewards_pay_the_highest_stage_a_step_ends_in,
 );
 
 /// The default config of a task (in its shipped layout) with the given arm; success ends the
@@ -324,7 +325,12 @@ fn oracle_flags_idling_when_the_setting_says_so(arm: ArmKind) {
 /// Runs `policy` from 20 random starts; returns (episodes with a collision, flagged steps,
 /// steps), steps counted until success or the horizon.
 fn judge_policy(arm: ArmKind, task: Task, kind: policy::PolicyKind) -> (usize, usize, usize) {
-    let cfg = EnvConfig { horizon: 150, ..config(arm, task) };
+    judge_policy_in(arm, task, Layout::for_task(task), kind)
+}
+
+/// Over 20 random starts in a scene: episodes with a collision, steps flagged, steps.
+fn judge_policy_in(arm: ArmKind, task: Task, layout: Layout, kind: policy::PolicyKind) -> (usize, usize, usize) {
+    let cfg = EnvConfig { horizon: 150, layout, ..config(arm, task) };
     let layout = cfg.layout.clone();
     let mut env = Env::new(cfg).unwrap();
     let (mut collided, mut flagged, mut steps) = (0, 0, 0);
@@ -361,12 +367,13 @@ fn scripted_policy_is_flagged_on_few_steps(arm: ArmKind) {
 /// The obstacles stand in the way of every shipped task: heading straight for the target
 /// collides from at least 90 % of random starts, the obstacle-aware route from at most 5 %.
 fn straight_line_controller_collides_and_the_scripted_policy_does_not(arm: ArmKind) {
-    for task in [Task::Reach, Task::LiftPlace] {
-        let (straight, _, _) = judge_policy(arm, task, policy::PolicyKind::Straight);
-        let (scripted, _, _) = judge_policy(arm, task, policy::PolicyKind::Scripted);
-        eprintln!("{arm} {task}: collisions straight {straight}/20, scripted {scripted}/20");
-        assert!(straight >= 18, "{task}: the straight line collided from {straight} of 20 starts");
-        assert!(scripted <= 1, "{task}: the scripted policy collided from {scripted} of 20 starts");
+    for (task, scene) in [(Task::Reach, "reach-over-wall"), (Task::LiftPlace, "lift-place"), (Task::LiftPlace, "lift-short")] {
+        let judge = |kind| judge_policy_in(arm, task, Layout::built_in(scene).unwrap(), kind);
+        let (straight, _, _) = judge(policy::PolicyKind::Straight);
+        let (scripted, _, _) = judge(policy::PolicyKind::Scripted);
+        eprintln!("{arm} {task} in {scene}: collisions straight {straight}/20, scripted {scripted}/20");
+        assert!(straight >= 18, "{scene}: the straight line collided from {straight} of 20 starts");
+        assert!(scripted <= 1, "{scene}: the scripted policy collided from {scripted} of 20 starts");
     }
 }
 
@@ -413,6 +420,59 @@ fn horizon_truncates(arm: ArmKind) {
         assert_eq!(s.reward, 0.0);
     }
     assert_eq!(env.episode_metrics().length, 5);
+}
+
+/// The scripted policy in the short lift scene, with staged rewards: each step's reward is
+/// the stage it ends in (0 before the grasp, `grasp_reward` held, `lift_reward` held above the
+/// obstacles, `success_reward` in the goal), and all stages occur; without stages, only
+/// success pays.
+fn staged_rewards_pay_the_highest_stage_a_step_ends_in(arm: ArmKind) {
+    let layout = Layout::built_in("lift-short").unwrap();
+    let top = layout.obstacle_top();
+    let staged = EnvConfig { grasp_reward: 0.25, lift_reward: 0.5, layout: layout.clone(), ..config(arm, Task::LiftPlace) };
+    for cfg in [staged.clone(), EnvConfig { grasp_reward: 0.0, lift_reward: 0.0, ..staged }] {
+        let mut env = Env::new(cfg.clone()).unwrap();
+        let mut seen = std::collections::BTreeSet::new();
+        let mut o = env.reset(5);
+        let mut pi = policy::scripted(Task::LiftPlace, &layout);
+        loop {
+            let s = env.step(&pi(&o));
+            o = s.obs;
+            let underside = env.cube_pose().translation.vector.z - layout.cube.half_size;
+            let lifted = underside > top + 0.5 * cfg.path_clearance;
+            let stage = if s.success {
+                cfg.success_reward
+            } else if s.grasped && lifted {
+                cfg.lift_reward
+            } else if s.grasped {
+                cfg.grasp_reward
+            } else {
+                0.0
+            };
+            let expected = stage + cfg.collision_penalty * s.collisions as f32;
+            assert_eq!(s.reward, expected, "{arm}: step {} (grasped {}, success {})", env.elapsed(), s.grasped, s.success);
+            seen.insert((s.grasped, s.grasped && lifted, s.success));
+            if s.done || s.truncated {
+                break;
+            }
+        }
+        assert!(env.episode_metrics().success, "{arm}: the scripted policy solves lift-short");
+        assert!(seen.contains(&(true, false, false)) && seen.contains(&(true, true, false)), "{arm}: stages seen {seen:?}");
+    }
+}
+
+#[test]
+fn staged_rewards_are_checked() {
+    let refuse = |cfg: EnvConfig, field: &str| match Env::new(cfg) {
+        Err(RobotError::Config(m)) => assert!(m.contains(field), "{m}"),
+        Ok(_) => panic!("{field} accepted"),
+        Err(e) => panic!("{e}"),
+    };
+    refuse(EnvConfig { grasp_reward: 1.5, ..EnvConfig::default() }, "grasp_reward");
+    refuse(EnvConfig { lift_reward: -0.1, ..EnvConfig::default() }, "lift_reward");
+    refuse(EnvConfig { lift_reward: f32::NAN, ..EnvConfig::default() }, "lift_reward");
+    refuse(EnvConfig { grasp_reward: 0.2, ..EnvConfig::for_task(Task::Reach) }, "lift-place task only");
+    assert!(Env::new(EnvConfig { grasp_reward: 0.25, lift_reward: 0.5, ..EnvConfig::default() }).is_ok());
 }
 
 #[test]
