@@ -114,7 +114,11 @@ pub fn plan(graph: &Graph, store: &Store) -> Result<Vec<PlanItem>> {
     let mut items = Vec::with_capacity(graph.len());
     for node in graph.nodes() {
         if store.is_committed(&node.key) {
-            items.push(item(node, Decision::Cached, "cached".to_string(), Vec::new()));
+            let reason = match store.damage(&node.key) {
+                None => "cached".to_string(),
+                Some(damage) => format!("cached but DAMAGED: {damage} (`make-paper verify` hashes every file)"),
+            };
+            items.push(item(node, Decision::Cached, reason, Vec::new()));
             continue;
         }
         // Reading every manifest is only needed to explain a rerun, so it waits until one is.

@@ -122,6 +122,19 @@ impl Store {
         self.instance_dir(key).join(MANIFEST).is_file()
     }
 
+    /// A committed instance whose outputs no longer look as its manifest recorded them: the
+    /// first output that is missing or has another size (a stat per file, no hashing;
+    /// `verify` hashes). `None` when all are in place, or for an unreadable manifest.
+    pub fn damage(&self, key: &Digest) -> Option<String> {
+        let manifest = self.manifest(key).ok()?;
+        let out = self.out_dir(key);
+        manifest.outputs.iter().find_map(|o| match fs::metadata(out.join(&o.path)) {
+            Err(_) => Some(format!("{} is missing", o.path)),
+            Ok(m) if m.len() != o.size => Some(format!("{} is {} bytes, its manifest says {}", o.path, m.len(), o.size)),
+            Ok(_) => None,
+        })
+    }
+
     pub fn manifest(&self, key: &Digest) -> Result<Manifest> {
         Manifest::read(&self.instance_dir(key).join(MANIFEST))
     }

@@ -178,6 +178,24 @@ fn verify_catches_one_flipped_byte_and_an_extra_file() {
 }
 
 #[test]
+fn plan_flags_a_cached_instance_whose_outputs_are_missing_or_resized() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path()).unwrap();
+    let g = diamond(echo("src"), echo("a"), echo("b"), 1);
+    run(&g, &store, 2);
+    let reason = |id: &str| plan(&g, &store).unwrap().into_iter().find(|i| i.identity == id).unwrap().reason;
+    assert_eq!(reason("a[y]"), "cached");
+    let file = store.out_dir(&g.by_identity("a[y]").unwrap().key).join("out.txt");
+    let bytes = std::fs::read(&file).unwrap();
+    std::fs::write(&file, [&bytes[..], b"!"].concat()).unwrap();
+    let r = reason("a[y]");
+    assert!(r.contains("DAMAGED") && r.contains(&format!("out.txt is {} bytes, its manifest says {}", bytes.len() + 1, bytes.len())), "{r}");
+    std::fs::remove_file(&file).unwrap();
+    assert!(reason("a[y]").contains("out.txt is missing"));
+    assert_eq!(reason("a[x]"), "cached");
+}
+
+#[test]
 fn manifest_records_inputs_outputs_and_seeds() {
     let dir = tempfile::tempdir().unwrap();
     let store = Store::open(dir.path()).unwrap();

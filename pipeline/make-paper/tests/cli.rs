@@ -147,6 +147,7 @@ fn bad_input_exits_2_with_a_message_naming_it() {
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("bad.toml") && err.contains("n_subjects"), "{err}");
+    assert!(!sb.store().exists(), "a refused profile created the store");
     let out = sb.run(&["why", "preprocess[s99]", "--profile", "smoke"]);
     assert_eq!(out.status.code(), Some(2));
     let out = sb.run(&["eeg", "info", "missing.set"]);
@@ -159,7 +160,7 @@ fn gc_removes_only_what_no_profile_reaches() {
     let sb = Sandbox::new();
     sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
     let edited = sb.edited_profile();
-    sb.ok(&["reproduce", "--profile", edited.to_str().unwrap(), "--quiet"]);
+    sb.ok(&["reproduce", "--profile", edited.to_str().unwrap(), "--quiet", "--force"]);
     let dry = sb.ok(&["gc", "--profile", "smoke", "--dry-run"]);
     assert!(dry.starts_with("would remove 19 instances"), "{dry}");
     let done = sb.ok(&["gc", "--profile", "smoke"]);
@@ -231,7 +232,7 @@ fn diff_of_two_stores_and_of_two_profiles() {
     let edited = sb.edited_profile();
     let other_store = sb.dir.path().join("other");
     let out = Command::new(BIN)
-        .args(["reproduce", "--quiet", "--profile", edited.to_str().unwrap(), "--store"])
+        .args(["reproduce", "--quiet", "--force", "--profile", edited.to_str().unwrap(), "--store"])
         .arg(&other_store)
         .current_dir(sb.dir.path())
         .output()
@@ -313,9 +314,25 @@ fn a_failed_run_leaves_a_partial_report_that_names_the_gap() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("FAILED  rollout[a0.1/s03/seed1]") && stderr.contains("bank.parquet"), "{stderr}");
     assert!(stderr.contains("A partial report with 2 missing inputs"), "{stderr}");
+    let hint = stderr.lines().skip_while(|l| !l.contains("run the same command again")).nth(1).unwrap_or_default();
+    assert!(hint.contains("make-paper reproduce --quiet --profile") && hint.contains("shorter.toml --reports partial --store"), "{stderr}");
     let report = std::fs::read_to_string(sb.dir.path().join("partial/REPORT.md")).unwrap();
     assert!(report.contains("metrics[a0.1/s03/seed1]") && report.contains("metrics[a0.3/s03/seed1]"), "{report}");
     assert!(report.contains("Missing"), "{report}");
+}
+
+#[test]
+fn a_profile_file_named_like_a_shipped_profile_is_refused_unless_forced() {
+    let sb = Sandbox::new();
+    let copy = sb.dir.path().join("mine.toml");
+    std::fs::copy(concat!(env!("CARGO_MANIFEST_DIR"), "/../profiles/smoke.toml"), &copy).unwrap();
+    let out = sb.run(&["reproduce", "--quiet", "--profile", copy.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("mine.toml") && err.contains("name = \"smoke\"") && err.contains("--force"), "{err}");
+    assert!(!sb.dir.path().join("reports").exists(), "nothing is written");
+    let help = sb.ok(&["reproduce", "--help"]);
+    assert!(help.contains("--force"), "{help}");
 }
 
 #[test]

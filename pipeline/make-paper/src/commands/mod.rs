@@ -27,9 +27,11 @@ pub fn open_store(global: &Global) -> Result<Store> {
     Store::open(&global.store).with_context(|| format!("opening the store {}", global.store.display()))
 }
 
+/// Reads the profile before it opens (and so creates) the store: a bad profile leaves no
+/// trace on disk.
 pub fn session(global: &Global, selection: &Selection) -> Result<Session> {
-    let store = open_store(global)?;
     let (profile, profile_source) = profile::load(&selection.profile)?;
+    let store = open_store(global)?;
     let dataset = match &selection.dataset {
         Some(dir) => DatasetSource::Directory(dir.clone()),
         None => DatasetSource::Synthetic,

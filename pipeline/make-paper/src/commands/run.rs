@@ -9,6 +9,7 @@ use serde::Serialize;
 
 use super::{Session, crate_versions, session};
 use crate::stages::report::{ReportInstance, ReportSource, assemble};
+use crate::profile::ProfileSource;
 use crate::render;
 use crate::{Global, Selection, exit};
 
@@ -225,9 +226,13 @@ pub fn reproduce(
     jobs: Option<usize>,
     cluster: &ClusterArgs,
     reports: Option<&Path>,
+    force: bool,
     only: &OnlyArgs,
 ) -> Result<u8> {
     let s = session(global, selection)?;
+    if reports.is_none() && !force {
+        refuse_a_shipped_name(&s)?;
+    }
     let target = Target::new(&s, &only.only)?;
     let graph = target.graph(&s);
     let plan = engine::plan(graph, &s.store)?;
@@ -270,8 +275,37 @@ pub fn reproduce(
     if let Some(Published::Partial { missing }) = written {
         eprintln!("A partial report with {missing} missing inputs is in {} (REPORT.md names them).", reports_dir.display());
     }
-    eprintln!("What completed is cached; fix the cause and run `make-paper reproduce` again to resume.");
+    eprintln!("What completed is cached; fix the cause and run the same command again to resume:\n  {}", this_command());
     Ok(exit::FAILURE)
+}
+
+/// A profile file that takes a shipped profile's name would write over its reports/<name>/.
+fn refuse_a_shipped_name(s: &Session) -> Result<()> {
+    let name = &s.profile.name;
+    if let ProfileSource::File(path) = &s.profile_source {
+        if crate::profile::BUILT_IN.iter().any(|(n, _)| n == name) {
+            anyhow::bail!(
+                "{}: name = {name:?} is the shipped profile {name}'s, and its reports/{name}/ would be overwritten; \
+                 give the profile a name of its own, or pass --reports DIR or --force",
+                path.display()
+            );
+        }
+    }
+    Ok(())
+}
+
+/// The command line as typed, quoted for a POSIX shell, for a hint to paste.
+fn this_command() -> String {
+    let quote = |a: String| {
+        if !a.is_empty() && a.chars().all(|c| c.is_ascii_alphanumeric() || "-_./=:,@%+".contains(c)) {
+            a
+        } else {
+            format!("'{}'", a.replace('\'', "'\\''"))
+        }
+    };
+    let mut args = std::env::args();
+    let program = args.next().map(|p| Path::new(&p).file_name().map_or(p.clone(), |f| f.to_string_lossy().into_owned()));
+    program.into_iter().chain(args).map(quote).collect::<Vec<_>>().join(" ")
 }
 
 /// Runs the plan's instances with the chosen executor.
