@@ -215,7 +215,8 @@ pub fn sbatch_quote(value: &str) -> String {
     quoted
 }
 
-fn shell_quote(arg: &str) -> String {
+/// An argument as a POSIX shell reads it: a plain word as it is, anything else in single quotes.
+pub fn shell_quote(arg: &str) -> String {
     if !arg.is_empty() && arg.chars().all(|c| c.is_ascii_alphanumeric() || "-_./=:,+@".contains(c)) {
         arg.to_string()
     } else {

@@ -5,7 +5,7 @@
 //! over the goal area, and succeeded.
 //!
 //! `cargo run -p robot --example explore -- [layout.toml|name] [episodes] [horizon] [position|pose]`
-
+use rand::{RngExt, SeedableRng};
 use robot::{Env, EnvConfig, Layout, Task};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -20,7 +20,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let horizon: usize = arg(2, "200").parse()?;
     let pose = arg(3, "position") == "pose";
     let top = layout.obstacle_top();
-    let cfg = EnvConfig { task: Task::LiftPlace, horizon, layout: layout.clone(), ..EnvConfig::default() };
+    // The environment's own stages say whether the cube is held above the obstacles: with no
+    // collision penalty, a step's reward is exactly the stage it ends in.
+    let cfg = EnvConfig {
+        task: Task::LiftPlace,
+        horizon,
+        layout: layout.clone(),
+        grasp_reward: 0.25,
+        lift_reward: 0.5,
+        collision_penalty: 0.0,
+        ..EnvConfig::default()
+    };
+    let lift_reward = cfg.lift_reward;
     let mut env = Env::new(cfg)?;
     env.reset(0);
     let start = env.robot_pose().frames.tcp.translation.vector;
@@ -45,7 +56,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let tcp = env.robot_pose().frames.tcp.translation.vector;
             n |= (cube - tcp).norm() < 0.03;
             g |= step.grasped;
-            l |= step.grasped && cube.z - layout.cube.half_size > top;
+            l |= step.grasped && step.reward == lift_reward;
             let goal = &layout.goal;
             o |= (cube.x - goal.center[0]).abs() < goal.half_extent[0] && (cube.y - goal.center[1]).abs() < goal.half_extent[1];
             s |= step.success;
@@ -76,5 +87,3 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
     Ok(())
 }
-
-use rand::{RngExt, SeedableRng};

@@ -296,16 +296,9 @@ fn refuse_a_shipped_name(s: &Session) -> Result<()> {
 
 /// The command line as typed, quoted for a POSIX shell, for a hint to paste.
 fn this_command() -> String {
-    let quote = |a: String| {
-        if !a.is_empty() && a.chars().all(|c| c.is_ascii_alphanumeric() || "-_./=:,@%+".contains(c)) {
-            a
-        } else {
-            format!("'{}'", a.replace('\'', "'\\''"))
-        }
-    };
     let mut args = std::env::args();
     let program = args.next().map(|p| Path::new(&p).file_name().map_or(p.clone(), |f| f.to_string_lossy().into_owned()));
-    program.into_iter().chain(args).map(quote).collect::<Vec<_>>().join(" ")
+    program.into_iter().chain(args).map(|a| engine::slurm::shell_quote(&a)).collect::<Vec<_>>().join(" ")
 }
 
 /// Runs the plan's instances with the chosen executor.
