@@ -47,6 +47,21 @@ impl EngineError {
     }
 }
 
+/// What to do about the storage fault behind an error, recognised by the "(os error N)" that
+/// ends the text of an operating-system error at whatever layer it was wrapped: the user is
+/// told what to do about the disk, not only which call failed.
+pub fn storage_fault_hint(error: &str) -> Option<&'static str> {
+    if error.contains("(os error 28)") || error.contains("(os error 122)") {
+        Some("the disk is full (or over quota): free space and run again; finished instances are kept")
+    } else if error.contains("(os error 30)") {
+        Some("the store is on a read-only file system: pass a writable --store")
+    } else if error.contains("(os error 13)") {
+        Some("permission denied: this user cannot write into the store or read an input")
+    } else {
+        None
+    }
+}
+
 /// Why a stage's run failed: any error the stage returns, or a panic caught by the executor.
 pub type StageFailure = Box<dyn std::error::Error + Send + Sync + 'static>;
 

@@ -15,10 +15,11 @@ use serde::Serialize;
 
 use crate::error::{IoContext, Result};
 use crate::graph::{Graph, Node, NodeId};
+use crate::hash::Digest;
 use crate::manifest::{InputRecord, MANIFEST_FORMAT, Manifest, Status, outputs_digest};
 use crate::plan::{Decision, PlanItem};
 use crate::stage::{InputArtifact, ProgressSink, RunContext};
-use crate::store::Store;
+use crate::store::{Staging, Store};
 
 pub struct RunOptions {
     /// How many instances run at once.
@@ -145,7 +146,25 @@ pub fn run_local(graph: &Graph, plan: &[PlanItem], store: &Store, opts: &RunOpti
 pub fn run_instance(graph: &Graph, node: &Node, store: &Store, opts: &RunOptions, progress: &dyn ProgressSink) -> Outcome {
     match try_run_instance(graph, node, store, opts, progress) {
         Ok(outcome) => outcome,
-        Err(e) => Outcome::Failed { error: e.to_string(), log: store.failed_dir(&node.key).join("log.txt") },
+        Err(e) => Outcome::Failed { error: with_fault_hint(e.to_string(), store), log: store.failed_dir(&node.key).join("log.txt") },
+    }
+}
+
+/// Adds what to do about a storage fault (a full disk, a read-only store) to an error.
+fn with_fault_hint(error: String, store: &Store) -> String {
+    match crate::error::storage_fault_hint(&error) {
+        Some(hint) => format!("{error}; {hint} (the store is {})", store.root().display()),
+        None => error,
+    }
+}
+
+/// Records a failed attempt in `failed/<key>/`. When even that fails (the disk is full), the
+/// error still reaches the console, saying it could not be written down.
+fn fail(store: &Store, staging: Staging, key: &Digest, error: String) -> Outcome {
+    let error = with_fault_hint(error, store);
+    match store.record_failure(staging, key, &error) {
+        Ok(log) => Outcome::Failed { error, log },
+        Err(e) => Outcome::Failed { error: format!("{error} (not recorded in the store: {e})"), log: store.failed_dir(key).join("log.txt") },
     }
 }
 
@@ -173,6 +192,16 @@ fn try_run_instance(graph: &Graph, node: &Node, store: &Store, opts: &RunOptions
     let _ = writeln!(log, "{} key {}\n", node.identity, node.key);
     let started = SystemTime::now();
     let clock = Instant::now();
+    match verify_inputs(graph, node, store) {
+        Ok(checked) => {
+            let _ = writeln!(log, "inputs verified: {checked} in {:.3} s\n", clock.elapsed().as_secs_f64());
+        }
+        Err(error) => {
+            let _ = writeln!(log, "FAILED: {error}");
+            drop(log);
+            return Ok(fail(store, staging, &node.key, error));
+        }
+    }
     let ctx = RunContext {
         identity: &node.identity,
         params: &node.parts.params,
@@ -191,13 +220,15 @@ fn try_run_instance(graph: &Graph, node: &Node, store: &Store, opts: &RunOptions
     if let Some(error) = error {
         ctx.log(format!("\nFAILED: {error}"));
         drop(ctx);
-        let log = store.record_failure(staging, &node.key, &error)?;
-        return Ok(Outcome::Failed { error, log });
+        return Ok(fail(store, staging, &node.key, error));
     }
     let seconds = clock.elapsed().as_secs_f64();
     ctx.log(format!("\nfinished in {seconds:.3} s"));
     drop(ctx);
-    let outputs = Store::hash_outputs(&staging.out_dir())?;
+    let outputs = match Store::hash_outputs(&staging.out_dir()) {
+        Ok(outputs) => outputs,
+        Err(e) => return Ok(fail(store, staging, &node.key, e.to_string())),
+    };
     let manifest = Manifest {
         format: MANIFEST_FORMAT.to_string(),
         stage: node.parts.stage.clone(),
@@ -216,8 +247,36 @@ fn try_run_instance(graph: &Graph, node: &Node, store: &Store, opts: &RunOptions
         host: gethostname::gethostname().to_string_lossy().to_string(),
         status: Status::Complete,
     };
-    store.commit(staging, &manifest)?;
+    if let Err(e) = store.commit(&staging, &manifest) {
+        return Ok(fail(store, staging, &node.key, e.to_string()));
+    }
     Ok(Outcome::Ran { seconds })
+}
+
+/// Rehashes every file of every input against its producer's manifest before the stage reads
+/// any, so that a damaged artifact is named as such instead of surfacing as a strange error
+/// (or, if it still parses, being used). Returns what was checked, or the error naming each
+/// corrupt file.
+fn verify_inputs(graph: &Graph, node: &Node, store: &Store) -> std::result::Result<String, String> {
+    let mut files = 0;
+    let mut bytes = 0;
+    let mut corrupt = Vec::new();
+    for id in node.inputs.values() {
+        let key = graph.node(*id).key;
+        corrupt.extend(store.verify_instance(&key));
+        if let Ok(manifest) = store.manifest(&key) {
+            files += manifest.outputs.len();
+            bytes += manifest.outputs.iter().map(|o| o.size).sum::<u64>();
+        }
+    }
+    if corrupt.is_empty() {
+        return Ok(format!("{files} files, {bytes} bytes"));
+    }
+    let named: Vec<String> = corrupt.iter().map(|c| format!("input {c}")).collect();
+    Err(format!(
+        "{}; `make-paper verify --repair` sets corrupt instances aside, and the next run recomputes them",
+        named.join("; ")
+    ))
 }
 
 fn panic_text(panic: &Box<dyn std::any::Any + Send>) -> String {

@@ -19,7 +19,7 @@ pub mod stage;
 pub mod store;
 
 pub use diff::{DiffEntry, InstanceSet, diff, instances_of_graph, instances_of_store};
-pub use error::{EngineError, Result, StageFailure};
+pub use error::{EngineError, Result, StageFailure, storage_fault_hint};
 pub use exec::{Outcome, RunOptions, RunReport, run_instance, run_local};
 pub use graph::{Graph, InstanceSpec, KeyParts, Node, NodeId, identity_of};
 pub use hash::{Digest, canonical_json, hash_file};
@@ -29,4 +29,4 @@ pub use replay::{DifferingFile, FileDifference, ReplayResult, replay};
 pub use select::{glob_match, select};
 pub use stage::{CodeVersion, InputArtifact, NoProgress, ProgressSink, RunContext, Stage};
 pub use slurm::{SlurmOptions, run_slurm};
-pub use store::{DEFAULT_STORE_DIR, Store};
+pub use store::{Corruption, DEFAULT_STORE_DIR, Store};

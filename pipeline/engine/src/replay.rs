@@ -10,7 +10,7 @@ use serde::Serialize;
 use crate::error::{EngineError, IoContext, Result};
 use crate::manifest::Manifest;
 use crate::stage::{InputArtifact, RunContext, Stage};
-use crate::store::Store;
+use crate::store::{Corruption, Store};
 
 #[derive(Clone, Debug, Serialize, PartialEq)]
 #[serde(rename_all = "snake_case")]
@@ -40,6 +40,10 @@ pub struct ReplayResult {
     pub key: String,
     /// The stage's code version now differs from the one that made the artifact.
     pub code_changed: bool,
+    /// Stored files, of the instance or of its inputs, that no longer match their manifests:
+    /// damage in the store, told apart from a recomputation that differs. With a corrupt
+    /// input the instance is not replayed.
+    pub corruption: Vec<Corruption>,
     pub error: Option<String>,
     pub files_compared: usize,
     pub differences: Vec<DifferingFile>,
@@ -48,7 +52,7 @@ pub struct ReplayResult {
 
 impl ReplayResult {
     pub fn identical(&self) -> bool {
-        self.error.is_none() && self.differences.is_empty()
+        self.error.is_none() && self.differences.is_empty() && self.corruption.is_empty()
     }
 }
 
@@ -67,6 +71,20 @@ pub fn replay(stage: &dyn Stage, manifest: &Manifest, store: &Store, scratch: &P
             input.role.clone(),
             InputArtifact { identity: input.identity.clone(), key: input.key, dir: store.out_dir(&input.key) },
         );
+    }
+    let corrupt_inputs: Vec<Corruption> = manifest.inputs.iter().flat_map(|i| store.verify_instance(&i.key)).collect();
+    let corruption: Vec<Corruption> = corrupt_inputs.iter().cloned().chain(store.verify_instance(&manifest.key)).collect();
+    if !corrupt_inputs.is_empty() {
+        return Ok(ReplayResult {
+            identity: manifest.identity.clone(),
+            key: manifest.key.to_hex(),
+            code_changed: stage.code_version() != manifest.code_version,
+            corruption,
+            error: Some("not replayed: an input is corrupt".to_string()),
+            files_compared: 0,
+            differences: Vec::new(),
+            seconds: 0.0,
+        });
     }
     let out = scratch.join("out");
     if out.exists() {
@@ -87,6 +105,7 @@ pub fn replay(stage: &dyn Stage, manifest: &Manifest, store: &Store, scratch: &P
         identity: manifest.identity.clone(),
         key: manifest.key.to_hex(),
         code_changed: stage.code_version() != manifest.code_version,
+        corruption,
         error,
         files_compared: 0,
         differences: Vec::new(),

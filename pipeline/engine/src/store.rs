@@ -10,6 +10,8 @@
 //!                                     format); kept across attempts, removed on commit
 //! STORE/locks/<key>.lock              held while an instance runs (flock: released on crash)
 //! STORE/locks/store.lock              shared by runs, exclusive for gc
+//! STORE/quarantine/<key>.<unix-time>/  a corrupt instance set aside by `verify --repair`
+//!                                     (kept for inspection; nothing reads it)
 //! ```
 
 use std::collections::{BTreeMap, HashSet};
@@ -65,6 +67,12 @@ pub struct Corruption {
     pub identity: String,
     pub path: String,
     pub problem: String,
+}
+
+impl std::fmt::Display for Corruption {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} {} is corrupt ({})", self.identity, self.path, self.problem)
+    }
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -218,7 +226,7 @@ impl Store {
     /// Writes the manifest into the staging directory and renames it into `objects/`.
     /// If another process committed the same key meanwhile, ours is dropped: the key says the
     /// two are the same artifact.
-    pub fn commit(&self, staging: Staging, manifest: &Manifest) -> Result<()> {
+    pub fn commit(&self, staging: &Staging, manifest: &Manifest) -> Result<()> {
         let manifest_path = staging.dir.join(MANIFEST);
         fs::write(&manifest_path, manifest.to_json()).at(&manifest_path)?;
         File::open(&manifest_path).and_then(|f| f.sync_all()).at(&manifest_path)?;
@@ -234,18 +242,22 @@ impl Store {
         Ok(())
     }
 
-    /// Keeps the log and the error of a failed attempt, and drops its partial outputs.
+    /// Keeps the log and the error of a failed attempt, and drops its partial outputs first,
+    /// so that on a full disk the space they took is free for the error to be written.
     pub fn record_failure(&self, staging: Staging, key: &Digest, error: &str) -> Result<PathBuf> {
+        let _ = fs::remove_dir_all(staging.out_dir());
         let dir = self.failed_dir(key);
         let _ = fs::remove_dir_all(&dir);
-        fs::create_dir_all(&dir).at(&dir)?;
-        let log = dir.join(LOG);
-        if staging.log_path().exists() {
-            fs::rename(staging.log_path(), &log).at(&log)?;
-        }
-        fs::write(dir.join("error.txt"), error).at(dir.join("error.txt"))?;
-        fs::remove_dir_all(&staging.dir).at(&staging.dir)?;
-        Ok(log)
+        let kept = fs::create_dir_all(&dir).at(&dir).and_then(|()| {
+            let log = dir.join(LOG);
+            if staging.log_path().exists() {
+                fs::rename(staging.log_path(), &log).at(&log)?;
+            }
+            fs::write(dir.join("error.txt"), error).at(dir.join("error.txt"))?;
+            Ok(log)
+        });
+        let _ = fs::remove_dir_all(&staging.dir);
+        kept
     }
 
     /// Every committed instance's key, sorted.
@@ -289,7 +301,23 @@ impl Store {
         Ok((keys.len(), problems))
     }
 
-    fn verify_instance(&self, key: &Digest) -> Vec<Corruption> {
+    /// Moves a committed instance out of `objects/` into `quarantine/`, so that the store no
+    /// longer has it (the next run recomputes it) while its files stay for a look. Holds the
+    /// store exclusively, as `gc` does, so no run is reading it meanwhile.
+    pub fn quarantine(&self, key: &Digest) -> Result<PathBuf> {
+        let _lock = self.lock_exclusive()?;
+        let dir = self.root.join("quarantine");
+        fs::create_dir_all(&dir).at(&dir)?;
+        let since_epoch = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
+        let target = dir.join(format!("{}.{}", key.to_hex(), since_epoch.as_secs()));
+        let source = self.instance_dir(key);
+        fs::rename(&source, &target).at(&source)?;
+        Ok(target)
+    }
+
+    /// Rehashes one committed instance's outputs against its manifest: every file that is
+    /// unreadable, changed or not recorded. Empty when the instance is intact.
+    pub fn verify_instance(&self, key: &Digest) -> Vec<Corruption> {
         let problem = |identity: &str, path: &str, text: String| Corruption {
             key: key.to_hex(),
             identity: identity.to_string(),
@@ -328,9 +356,10 @@ impl Store {
     }
 
     /// Removes every committed instance whose key is not in `keep`, plus failure records and
-    /// stale staging directories. Holds the store exclusively, so no run is in progress.
+    /// stale staging directories. Holds the store exclusively, so no run is in progress; a dry
+    /// run removes nothing and only shares it, so it does not wait for runs to end.
     pub fn gc(&self, keep: &HashSet<Digest>, dry_run: bool) -> Result<Vec<GcEntry>> {
-        let _lock = self.lock_exclusive()?;
+        let _lock = if dry_run { self.lock_shared()? } else { self.lock_exclusive()? };
         let mut removed = Vec::new();
         for key in self.keys()? {
             if keep.contains(&key) {

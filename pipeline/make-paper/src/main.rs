@@ -169,6 +169,10 @@ enum Command {
     Verify {
         #[arg(long)]
         json: bool,
+        /// Move each corrupt instance into STORE/quarantine/ (kept, not deleted), so that the
+        /// next `reproduce` recomputes it; exits 0 once every one is set aside.
+        #[arg(long)]
+        repair: bool,
     },
     /// Remove every instance that none of the given profiles reaches.
     Gc {
@@ -214,7 +218,7 @@ fn main() -> ExitCode {
             commands::replay::replay(&cli.global, &selection, &target, downstream, json)
         }
         Command::Diff { a, b, selection, json } => commands::replay::diff(&cli.global, &selection, &a, &b, json),
-        Command::Verify { json } => commands::audit::verify(&cli.global, json),
+        Command::Verify { json, repair } => commands::audit::verify(&cli.global, json, repair),
         Command::Gc { profiles, dataset, dry_run } => commands::audit::gc(&cli.global, &profiles, dataset, dry_run),
         Command::Eeg(command) => commands::eeg::run(command),
         Command::Bench(command) => commands::bench::run(command),
@@ -224,6 +228,9 @@ fn main() -> ExitCode {
         Ok(code) => ExitCode::from(code),
         Err(e) => {
             eprintln!("error: {e:#}");
+            if let Some(hint) = engine::storage_fault_hint(&format!("{e:#}")) {
+                eprintln!("hint: {hint}");
+            }
             ExitCode::from(exit::ERROR)
         }
     }

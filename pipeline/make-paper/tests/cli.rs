@@ -122,17 +122,120 @@ fn flip_one_byte(path: &Path) {
 }
 
 #[test]
-fn verify_exits_1_and_names_the_corrupt_artifact() {
+fn a_corrupt_artifact_is_named_refused_as_an_input_and_repaired() {
     let sb = Sandbox::new();
     sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
     assert!(sb.ok(&["verify"]).contains("verified 24 instances"));
-    let json: serde_json::Value = serde_json::from_str(&sb.ok(&["inspect", "preprocess[s04]", "--profile", "smoke", "--json"])).unwrap();
-    let key = json["manifest"]["key"].as_str().unwrap();
-    flip_one_byte(&sb.store().join("objects").join(key).join("out/epochs.parquet"));
+    let manifest = |identity: &str| -> serde_json::Value {
+        let json: serde_json::Value = serde_json::from_str(&sb.ok(&["inspect", identity, "--profile", "smoke", "--json"])).unwrap();
+        json["manifest"].clone()
+    };
+    let (epochs, decoder) = (manifest("preprocess[s04]"), manifest("decoder[s02]"));
+    let objects = sb.store().join("objects");
+    let epochs_key = epochs["key"].as_str().unwrap();
+    flip_one_byte(&objects.join(epochs_key).join("out/epochs.parquet"));
+
     let out = sb.run(&["verify"]);
     assert_eq!(out.status.code(), Some(1));
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("1 problems") && text.contains("preprocess[s04]") && text.contains("epochs.parquet"), "{text}");
+    assert!(text.contains("verify --repair"), "{text}");
+
+    // replay tells damage in the store from a recomputation that differs
+    let out = sb.run(&["replay", "preprocess[s04]", "--profile", "smoke", "--quiet"]);
+    assert_eq!(out.status.code(), Some(1));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("CORRUPT    preprocess[s04]: stored preprocess[s04] epochs.parquet: content changed"), "{text}");
+    assert!(text.contains("identical  preprocess[s04]"), "the recomputation matches the manifest: {text}");
+    let out = sb.run(&["replay", "decoder[s02]", "--profile", "smoke", "--quiet"]);
+    assert_eq!(out.status.code(), Some(1));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("CORRUPT    decoder[s02]: stored preprocess[s04] epochs.parquet") && text.contains("not replayed"), "{text}");
+
+    // an instance that reads it refuses to run, naming the corrupt input
+    let decoder_key = decoder["key"].as_str().unwrap();
+    std::fs::remove_dir_all(objects.join(decoder_key)).unwrap();
+    let out = sb.run(&["reproduce", "--profile", "smoke", "--quiet"]);
+    assert_eq!(out.status.code(), Some(1));
+    let error = std::fs::read_to_string(sb.store().join("failed").join(decoder_key).join("error.txt")).unwrap();
+    assert!(error.starts_with("input preprocess[s04] epochs.parquet is corrupt (content changed: blake3 "), "{error}");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("input preprocess[s04] epochs.parquet is corrupt"));
+
+    let out = sb.run(&["verify", "--repair"]);
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stdout));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("set aside 1 corrupt instances"));
+    assert_eq!(std::fs::read_dir(sb.store().join("quarantine")).unwrap().count(), 1);
+    sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
+    assert!(sb.ok(&["verify"]).contains("verified 24 instances in"));
+    assert_eq!(manifest("preprocess[s04]")["outputs_digest"], epochs["outputs_digest"]);
+    assert_eq!(manifest("decoder[s02]")["outputs_digest"], decoder["outputs_digest"]);
+}
+
+/// A small tmpfs for the store, unmounted when dropped.
+struct SmallDisk {
+    dir: PathBuf,
+}
+
+impl SmallDisk {
+    /// `None` where this user cannot mount (only root can: CI runs as root).
+    fn mount(dir: PathBuf, size: &str) -> Option<SmallDisk> {
+        let uid = Command::new("id").arg("-u").output().ok()?;
+        if String::from_utf8_lossy(&uid.stdout).trim() != "0" {
+            return None;
+        }
+        std::fs::create_dir_all(&dir).unwrap();
+        let mounted = Command::new("mount").args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"]).arg(&dir).status().unwrap();
+        assert!(mounted.success(), "root could not mount a tmpfs at {}", dir.display());
+        Some(SmallDisk { dir })
+    }
+
+    fn remount(&self, options: &str) {
+        let status = Command::new("mount").args(["-o", &format!("remount,{options}")]).arg(&self.dir).status().unwrap();
+        assert!(status.success(), "remount {options}");
+    }
+}
+
+impl Drop for SmallDisk {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg("-l").arg(&self.dir).status();
+    }
+}
+
+#[test]
+fn a_full_disk_and_a_read_only_store_are_named_and_a_rerun_after_freeing_space_completes() {
+    let sb = Sandbox::new();
+    let Some(disk) = SmallDisk::mount(sb.dir.path().join("small"), "3m") else {
+        eprintln!("skipped: mounting a tmpfs needs root");
+        return;
+    };
+    let store = disk.dir.join("store");
+    let reproduce = |extra: &[&str]| {
+        Command::new(BIN).args(["reproduce", "--profile", "smoke", "--quiet", "--store"]).arg(&store).args(extra).current_dir(sb.dir.path()).output().unwrap()
+    };
+    let out = reproduce(&[]);
+    assert_eq!(out.status.code(), Some(1), "{}", String::from_utf8_lossy(&out.stderr));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("No space left on device") && err.contains("the disk is full"), "{err}");
+    let recorded: Vec<String> = std::fs::read_dir(store.join("failed"))
+        .unwrap()
+        .flatten()
+        .filter_map(|d| std::fs::read_to_string(d.path().join("error.txt")).ok())
+        .collect();
+    assert!(!recorded.is_empty() && recorded.iter().all(|e| e.contains("No space left on device")), "{recorded:?}");
+
+    disk.remount("size=200m");
+    let out = reproduce(&[]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let verify = Command::new(BIN).args(["verify", "--store"]).arg(&store).output().unwrap();
+    assert!(String::from_utf8_lossy(&verify.stdout).contains("verified 24 instances"), "{}", String::from_utf8_lossy(&verify.stdout));
+
+    disk.remount("ro");
+    let edited = sb.edited_profile();
+    let out = Command::new(BIN).args(["reproduce", "--quiet", "--force", "--profile"]).arg(&edited).arg("--store").arg(&store).current_dir(sb.dir.path()).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("Read-only file system") && err.contains(&store.display().to_string()), "{err}");
+    assert!(err.contains("hint: the store is on a read-only file system"), "{err}");
 }
 
 #[test]
@@ -466,6 +569,111 @@ fn real_dataset_directory_is_checked_named_and_hashed_by_content() {
 }
 
 /// `identity -> outputs digest` of every committed rollout in a store.
+/// Every committed instance's identity and output digest.
+fn output_digests(store: &Path) -> std::collections::BTreeMap<String, String> {
+    let mut out = std::collections::BTreeMap::new();
+    for entry in std::fs::read_dir(store.join("objects")).unwrap().flatten() {
+        let manifest: serde_json::Value = serde_json::from_slice(&std::fs::read(entry.path().join("manifest.json")).unwrap()).unwrap();
+        out.insert(manifest["identity"].as_str().unwrap().to_string(), manifest["outputs_digest"].as_str().unwrap().to_string());
+    }
+    out
+}
+
+/// The identities a reproducer's per-instance lines (`  done  X (1.2 s)`) say it computed.
+fn computed(stderr: &[u8]) -> Vec<String> {
+    let text = String::from_utf8_lossy(stderr);
+    text.lines()
+        .filter(|l| !l.ends_with("(committed by another run)"))
+        .filter_map(|l| l.trim_start().strip_prefix("done  "))
+        .map(|l| l.split(' ').next().unwrap().to_string())
+        .collect()
+}
+
+/// What one soak round saw.
+struct Soak {
+    kills: usize,
+    audits: usize,
+    computed: Vec<String>,
+}
+
+/// Three `reproduce --profile smoke` on `store`, `verify` and `gc --dry-run` in a loop beside
+/// them, and one of the three SIGKILLed `rounds` times at moments drawn from `seed` and
+/// started again, until all three have finished.
+fn soak_round(dir: &Path, store: &Path, rounds: usize, mut seed: u64) -> Soak {
+    let mut next = move || {
+        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        seed >> 33
+    };
+    let run = |args: &[&str]| Command::new(BIN).args(args).arg("--store").arg(store).current_dir(dir).output().unwrap();
+    let spawn = || {
+        Command::new(BIN)
+            .args(["reproduce", "--profile", "smoke", "--jobs", "1", "--store"])
+            .arg(store)
+            .current_dir(dir)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let mut steady = vec![spawn(), spawn()];
+    let mut victim = spawn();
+    let mut finished = Vec::new();
+    let mut soak = Soak { kills: 0, audits: 0, computed: Vec::new() };
+    for round in 0..=rounds {
+        if store.join("objects").is_dir() {
+            let verify = run(&["verify"]);
+            assert_eq!(verify.status.code(), Some(0), "verify beside the runs: {}", String::from_utf8_lossy(&verify.stdout));
+            let gc = run(&["gc", "--profile", "smoke", "--dry-run"]);
+            let listed = String::from_utf8_lossy(&gc.stdout).to_string();
+            assert!(gc.status.success() && listed.starts_with("would remove 0 instances"), "{listed}");
+            soak.audits += 1;
+        }
+        if round == rounds {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(150 + next() % 900));
+        if victim.try_wait().unwrap().is_none() {
+            victim.kill().unwrap();
+            soak.kills += 1;
+        }
+        finished.push(victim.wait_with_output().unwrap());
+        victim = spawn();
+    }
+    for child in steady.drain(..).chain([victim]) {
+        let out = child.wait_with_output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        finished.push(out);
+    }
+    soak.computed = finished.iter().flat_map(|o| computed(&o.stderr)).collect();
+    soak
+}
+
+#[test]
+fn a_soak_of_three_reproducers_with_audits_beside_them_and_random_kills_computes_each_instance_once() {
+    let quiet = Sandbox::new();
+    quiet.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
+    let expected = output_digests(&quiet.store());
+    assert_eq!(expected.len(), 24);
+    let sb = Sandbox::new();
+    let started = std::time::Instant::now();
+    let (mut kills, mut audits, mut rounds) = (0, 0, 0);
+    while rounds < 3 && started.elapsed().as_secs() < 90 {
+        let store = sb.dir.path().join(format!("store-{rounds}"));
+        let soak = soak_round(sb.dir.path(), &store, 4, 0x9e37_79b9_7f4a_7c15 + rounds as u64);
+        let mut unique = soak.computed.clone();
+        unique.sort();
+        unique.dedup();
+        assert_eq!(unique.len(), soak.computed.len(), "an instance was computed twice: {:?}", soak.computed);
+        assert_eq!(output_digests(&store), expected, "the soaked store differs from a quiet run");
+        assert_eq!(std::fs::read_dir(store.join("staging")).unwrap().count(), 0);
+        let verify = Command::new(BIN).args(["verify", "--store"]).arg(&store).output().unwrap();
+        assert!(String::from_utf8_lossy(&verify.stdout).contains("verified 24 instances in"));
+        (kills, audits, rounds) = (kills + soak.kills, audits + soak.audits, rounds + 1);
+    }
+    assert!(kills >= 2, "only {kills} kills landed in {rounds} rounds");
+    eprintln!("soak: {rounds} rounds, {kills} kills, {audits} verify + gc rounds, {:.0} s", started.elapsed().as_secs_f64());
+}
+
 fn rollout_digests(store: &Path) -> std::collections::BTreeMap<String, String> {
     let mut out = std::collections::BTreeMap::new();
     for entry in std::fs::read_dir(store.join("objects")).unwrap().flatten() {

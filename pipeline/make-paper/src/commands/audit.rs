@@ -161,11 +161,21 @@ pub fn inspect(global: &Global, selection: &Selection, target: &str, json: bool)
     Ok(exit::OK)
 }
 
-pub fn verify(global: &Global, json: bool) -> Result<u8> {
+pub fn verify(global: &Global, json: bool, repair: bool) -> Result<u8> {
     let store = open_store(global)?;
     let (checked, problems) = store.verify()?;
+    let mut corrupt_keys: Vec<&str> = problems.iter().map(|p| p.key.as_str()).collect();
+    corrupt_keys.dedup();
+    let mut quarantined = Vec::new();
+    if repair {
+        for hex in &corrupt_keys {
+            let key = Digest::from_hex(hex).with_context(|| format!("{hex} is not a store key"))?;
+            quarantined.push(store.quarantine(&key)?);
+        }
+    }
     if json {
-        println!("{}", serde_json::to_string_pretty(&serde_json::json!({ "checked": checked, "problems": problems }))?);
+        let moved: Vec<String> = quarantined.iter().map(|p| p.display().to_string()).collect();
+        println!("{}", serde_json::to_string_pretty(&serde_json::json!({ "checked": checked, "problems": problems, "quarantined": moved }))?);
     } else if problems.is_empty() {
         println!("verified {checked} instances in {}: every output matches its manifest", store.root().display());
     } else {
@@ -173,8 +183,17 @@ pub fn verify(global: &Global, json: bool) -> Result<u8> {
         for p in &problems {
             println!("  {} {} {}: {}", p.identity, &p.key[..12], p.path, p.problem);
         }
+        if repair {
+            println!("set aside {} corrupt instances; the next `make-paper reproduce` recomputes them:", quarantined.len());
+            for dir in &quarantined {
+                println!("  {}", dir.display());
+            }
+        } else {
+            println!("`make-paper verify --repair` sets the corrupt instances aside (in {}), and the next `reproduce` recomputes them", store.root().join("quarantine").display());
+        }
     }
-    Ok(if problems.is_empty() { exit::OK } else { exit::FAILURE })
+    let repaired = repair && quarantined.len() == corrupt_keys.len();
+    Ok(if problems.is_empty() || repaired { exit::OK } else { exit::FAILURE })
 }
 
 pub fn gc(global: &Global, profiles: &[String], dataset: Option<PathBuf>, dry_run: bool) -> Result<u8> {

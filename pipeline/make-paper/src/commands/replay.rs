@@ -109,6 +109,9 @@ fn render_replay(entries: &[ReplayEntry]) -> String {
     let mut out = String::new();
     for e in entries {
         let r = &e.result;
+        for c in &r.corruption {
+            out.push_str(&format!("CORRUPT    {}: stored {} {}: {}\n", r.identity, c.identity, c.path, c.problem));
+        }
         if let Some(error) = &r.error {
             out.push_str(&format!("FAILED     {}: {error}\n", r.identity));
         } else if r.differences.is_empty() {
@@ -122,6 +125,9 @@ fn render_replay(entries: &[ReplayEntry]) -> String {
     }
     let same = entries.iter().filter(|e| e.result.identical()).count();
     out.push_str(&format!("{same} of {} instances replayed byte for byte\n", entries.len()));
+    if entries.iter().any(|e| !e.result.corruption.is_empty()) {
+        out.push_str("the store is damaged (CORRUPT above): `make-paper verify --repair` sets corrupt instances aside, and the next `reproduce` recomputes them\n");
+    }
     out
 }
 
