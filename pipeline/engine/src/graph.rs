@@ -8,6 +8,7 @@ use serde_json::Value;
 
 use crate::error::{EngineError, Result};
 use crate::hash::{Digest, FieldHasher, canonical_json};
+use crate::select::MIN_KEY_PREFIX;
 use crate::stage::{CodeVersion, Stage};
 
 /// Index of an instance in its [`Graph`].
@@ -130,27 +131,40 @@ impl Graph {
         self.by_identity.get(identity).map(|id| &self.nodes[id.0])
     }
 
-    /// Finds an instance by exact identity, by key prefix (at least 6 hex digits), or by stage
+    /// Finds an instance by exact identity, by key prefix (at least [`MIN_KEY_PREFIX`] hex digits), or by stage
     /// name when the stage has a single instance.
     pub fn find(&self, query: &str) -> Result<&Node> {
         if let Some(node) = self.by_identity(query) {
             return Ok(node);
         }
-        let mut matches: Vec<&Node> = if query.len() >= 6 && query.chars().all(|c| c.is_ascii_hexdigit()) {
+        let hex = !query.is_empty() && query.chars().all(|c| c.is_ascii_hexdigit());
+        let mut matches: Vec<&Node> = if hex && query.len() >= MIN_KEY_PREFIX {
             self.nodes.iter().filter(|n| n.key.to_hex().starts_with(&query.to_ascii_lowercase())).collect()
         } else {
             self.nodes.iter().filter(|n| n.parts.stage == query).collect()
         };
         match matches.len() {
             1 => Ok(matches.remove(0)),
-            0 => Err(EngineError::NotFound {
-                query: query.to_string(),
-                hint: format!(" in this profile (try `make-paper plan` to list its {} instances)", self.nodes.len()),
-            }),
+            0 => Err(EngineError::NotFound { query: query.to_string(), hint: self.not_found_hint(query, hex) }),
             _ => Err(EngineError::Ambiguous {
                 query: query.to_string(),
                 candidates: matches.iter().take(5).map(|n| n.identity.as_str()).collect::<Vec<_>>().join(", "),
             }),
+        }
+    }
+
+    /// What to tell a user whose query matched nothing: the shortest key prefix, or the
+    /// identities nearest to what they typed.
+    fn not_found_hint(&self, query: &str, hex: bool) -> String {
+        if hex && query.len() < MIN_KEY_PREFIX {
+            return format!(" (a key prefix needs at least {MIN_KEY_PREFIX} hex digits)");
+        }
+        let closest = crate::select::closest(self, query);
+        let listing = format!("`make-paper plan` lists its {} instances", self.nodes.len());
+        if closest.is_empty() {
+            format!(" in this profile ({listing})")
+        } else {
+            format!(" in this profile; did you mean {}? ({listing})", closest.join(", "))
         }
     }
 

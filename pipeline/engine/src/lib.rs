@@ -26,7 +26,7 @@ pub use hash::{Digest, canonical_json, hash_file};
 pub use manifest::Manifest;
 pub use plan::{Change, Decision, PlanItem, compare, compare_parts, plan};
 pub use replay::{DifferingFile, FileDifference, ReplayResult, replay};
-pub use select::{glob_match, select};
+pub use select::{MIN_KEY_PREFIX, glob_match, select};
 pub use stage::{CodeVersion, InputArtifact, NoProgress, ProgressSink, RunContext, Stage};
 pub use slurm::{SlurmOptions, run_slurm};
 pub use store::{Corruption, DEFAULT_STORE_DIR, Store};

@@ -9,7 +9,8 @@ use crate::graph::{Graph, NodeId};
 const SUGGESTIONS: usize = 3;
 
 /// The shortest key prefix taken as one: shorter hex strings are too likely to be meant as names.
-const MIN_KEY_PREFIX: usize = 6;
+/// The fewest hex digits a key prefix may have, wherever an instance can be named by one.
+pub const MIN_KEY_PREFIX: usize = 6;
 
 /// The instances any of `patterns` matches, each once, in the graph's (topological) order.
 /// A pattern that matches nothing is an error naming it and its closest identities, so that a
@@ -29,7 +30,7 @@ pub fn select(graph: &Graph, patterns: &[String]) -> Result<Vec<NodeId>> {
 }
 
 /// The instances one pattern matches: all of a stage (`decoder`), those whose key starts with
-/// it (at least 6 hex digits), and those whose identity it matches as a glob.
+/// it (at least [`MIN_KEY_PREFIX`] hex digits), and those whose identity it matches as a glob.
 pub fn matching(graph: &Graph, pattern: &str) -> Vec<NodeId> {
     let prefix = is_key_prefix(pattern).then(|| pattern.to_ascii_lowercase());
     graph
@@ -82,7 +83,7 @@ pub fn distance(pattern: &str, text: &str) -> usize {
 }
 
 /// The identities (and stage names) fewest edits away from matching `pattern`.
-fn closest(graph: &Graph, pattern: &str) -> Vec<String> {
+pub(crate) fn closest(graph: &Graph, pattern: &str) -> Vec<String> {
     let mut candidates: Vec<String> = graph.nodes().iter().map(|n| n.identity.clone()).collect();
     for node in graph.nodes() {
         if !candidates.contains(&node.parts.stage) {

@@ -93,6 +93,17 @@ impl Store {
         Ok(Store { root })
     }
 
+    /// A store at `root` for reading only: nothing is created, and a store that does not
+    /// exist yet reads as empty (what `plan` sees before the first run).
+    pub fn at(root: impl Into<PathBuf>) -> Store {
+        Store { root: root.into() }
+    }
+
+    /// Whether a store has been created at this root.
+    pub fn exists(&self) -> bool {
+        self.root.join("objects").is_dir()
+    }
+
     pub fn root(&self) -> &Path {
         &self.root
     }
@@ -183,8 +194,17 @@ impl Store {
         Ok(StoreLock { _file: file })
     }
 
-    /// A fresh staging directory for `key`. Call with the instance lock held.
+    /// A fresh staging directory for `key`. Call with the instance lock held: any other
+    /// staging directory of `key` is then a dead attempt's (a live one would hold the lock),
+    /// and is removed here, since `clean_stale` skips keys whose lock is taken.
     pub fn begin(&self, key: &Digest) -> Result<Staging> {
+        let staging = self.root.join("staging");
+        let prefix = format!("{}.", key.to_hex());
+        for entry in fs::read_dir(&staging).at(&staging)?.flatten() {
+            if entry.file_name().to_string_lossy().starts_with(&prefix) {
+                fs::remove_dir_all(entry.path()).at(entry.path())?;
+            }
+        }
         let n = STAGING_COUNTER.fetch_add(1, Ordering::Relaxed);
         let dir = self.root.join("staging").join(format!("{}.{}.{n}", key.to_hex(), std::process::id()));
         let out = dir.join(OUT);
@@ -264,6 +284,9 @@ impl Store {
     pub fn keys(&self) -> Result<Vec<Digest>> {
         let objects = self.root.join("objects");
         let mut keys = Vec::new();
+        if !self.exists() {
+            return Ok(keys);
+        }
         for entry in fs::read_dir(&objects).at(&objects)? {
             let entry = entry.at(&objects)?;
             if let Some(key) = Digest::from_hex(&entry.file_name().to_string_lossy()) {
@@ -439,6 +462,9 @@ impl Store {
             }
         }
         let (blake3, _) = hash_file(&path)?;
+        if !self.exists() {
+            return Ok(blake3);
+        }
         cache.insert(name, StatEntry { size, mtime_ns, inode, blake3 });
         let tmp = self.root.join(format!("statcache.json.{}", std::process::id()));
         let text = serde_json::to_string_pretty(&cache).unwrap_or_default();

@@ -178,6 +178,52 @@ fn verify_catches_one_flipped_byte_and_an_extra_file() {
 }
 
 #[test]
+fn a_corrupt_input_fails_its_reader_by_name_and_quarantine_lets_it_be_recomputed() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path()).unwrap();
+    let g = diamond(echo("src"), echo("a"), echo("b"), 1);
+    run(&g, &store, 2);
+    let (src, b) = (g.nodes()[0].key, g.by_identity("b").unwrap().key);
+    let original = store.manifest(&src).unwrap().outputs_digest;
+    let file = store.out_dir(&src).join("out.txt");
+    let mut bytes = std::fs::read(&file).unwrap();
+    bytes[0] ^= 0x01;
+    std::fs::write(&file, &bytes).unwrap();
+    // a reader of the damaged instance runs again: it refuses the input instead of reading it
+    std::fs::remove_dir_all(store.instance_dir(&g.by_identity("a[x]").unwrap().key)).unwrap();
+    let report = run(&g, &store, 1);
+    let failed = report.outcomes.iter().find(|(id, _)| id == "a[x]").unwrap();
+    match &failed.1 {
+        Outcome::Failed { error, .. } => assert!(error.starts_with("input src out.txt is corrupt (content changed: blake3 "), "{error}"),
+        other => panic!("{other:?}"),
+    }
+    assert!(store.is_committed(&b), "what is cached downstream stays");
+    let moved = store.quarantine(&src).unwrap();
+    assert!(moved.join("out/out.txt").is_file() && !store.is_committed(&src));
+    let report = run(&g, &store, 1);
+    assert!(report.succeeded());
+    assert_eq!(store.manifest(&src).unwrap().outputs_digest, original);
+    assert_eq!(store.verify().unwrap().1, vec![]);
+}
+
+#[test]
+fn a_dead_attempts_staging_directory_goes_when_its_key_runs_again() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path()).unwrap();
+    let g = diamond(echo("src"), echo("a"), echo("b"), 1);
+    let key = g.nodes()[0].key;
+    let dead = store.root().join("staging").join(format!("{}.999999.0", key.to_hex()));
+    std::fs::create_dir_all(dead.join("out")).unwrap();
+    // held, as when another live process runs the key: `clean_stale` leaves it alone...
+    let lock = store.lock_instance(&key).unwrap();
+    assert_eq!(store.clean_stale().unwrap(), 0);
+    // ...but whoever holds the lock knows it is a dead attempt's
+    let staging = store.begin(&key).unwrap();
+    assert!(!dead.exists() && staging.dir.exists());
+    drop(lock);
+}
+
+#[test]
 fn plan_flags_a_cached_instance_whose_outputs_are_missing_or_resized() {
     let dir = tempfile::tempdir().unwrap();
     let store = Store::open(dir.path()).unwrap();

@@ -4,6 +4,7 @@
 //! This binary is thin: it parses the command line, loads a profile, expands it into the stage
 //! graph (`pipeline.rs`) and hands that to the engine or to a stage family's crate.
 
+mod choices;
 mod commands;
 mod compare;
 mod deviations;
@@ -56,6 +57,17 @@ pub struct Global {
     pub quiet: bool,
 }
 
+#[derive(Subcommand)]
+enum ProfileCommand {
+    /// Print a profile (built in or a file) with every field resolved, as TOML (or --json).
+    Show {
+        #[command(flatten)]
+        selection: Selection,
+        #[arg(long)]
+        json: bool,
+    },
+}
+
 /// Which profile and which raw data: shared by every command that expands the graph.
 #[derive(Args, Clone)]
 pub struct Selection {
@@ -66,6 +78,12 @@ pub struct Selection {
     /// built-in synthetic dataset.
     #[arg(long, value_name = "DIR")]
     pub dataset: Option<PathBuf>,
+    /// Override one profile field, checked like the file: `--set rollout.total_steps=20000`,
+    /// `--set 'grid.seeds=[1, 2]'`, `--set rollout.env.layout=lift-short` (repeatable). A
+    /// built-in profile changed this way does not write its reports/<name>/ unless --reports
+    /// or --force says where.
+    #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
+    pub set: Vec<String>,
 }
 
 #[derive(Subcommand)]
@@ -85,14 +103,8 @@ enum Command {
         jobs: Option<usize>,
         #[command(flatten)]
         cluster: commands::run::ClusterArgs,
-        /// Where Table I, the figures and REPORT.md are copied (default: reports/<profile>).
-        #[arg(long, value_name = "DIR")]
-        reports: Option<PathBuf>,
-        /// Let a profile file named like a shipped profile write into that profile's
-        /// reports/<name>/ (refused without it: a copy of smoke.toml that keeps
-        /// `name = "smoke"` would overwrite the shipped profile's report).
-        #[arg(long)]
-        force: bool,
+        #[command(flatten)]
+        output: commands::run::OutputArgs,
         #[command(flatten)]
         only: commands::run::OnlyArgs,
     },
@@ -136,8 +148,12 @@ enum Command {
         target: String,
         #[command(flatten)]
         selection: Selection,
+        /// The whole manifest and the full lineage as JSON.
         #[arg(long)]
         json: bool,
+        /// Levels of inputs the lineage tree shows (the JSON has all of them).
+        #[arg(long, default_value_t = 3)]
+        depth: usize,
     },
     /// Run a cached instance again from its recorded inputs and compare every output byte for byte
     /// (exit 1 on a difference).
@@ -185,6 +201,19 @@ enum Command {
         /// Only list what would be removed.
         #[arg(long)]
         dry_run: bool,
+        /// Print what was (or would be) removed as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Profiles: `profile show` prints one with every default filled in and the --set
+    /// overrides applied, as the pipeline reads it.
+    #[command(subcommand)]
+    Profile(ProfileCommand),
+    /// Print a shell completion script: `make-paper completions bash > ~/.local/share/bash-completion/completions/make-paper`
+    /// (zsh: into a directory on $fpath as _make-paper; fish: ~/.config/fish/completions/make-paper.fish).
+    Completions {
+        #[arg(value_enum)]
+        shell: clap_complete::Shell,
     },
     /// EEG files: inspect recordings in EEGLAB, BrainVision or EDF/BDF format.
     #[command(subcommand)]
@@ -206,20 +235,25 @@ fn main() -> ExitCode {
     }
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Reproduce { selection, jobs, cluster, reports, force, only } => {
-            commands::run::reproduce(&cli.global, &selection, jobs, &cluster, reports.as_deref(), force, &only)
+        Command::Reproduce { selection, jobs, cluster, output, only } => {
+            commands::run::reproduce(&cli.global, &selection, jobs, &cluster, &output, &only)
         }
         Command::RunInstance { key, selection } => commands::run::run_instance(&cli.global, &selection, &key),
         Command::Plan { selection, json, only } => commands::run::plan(&cli.global, &selection, json, &only),
         Command::Status { selection, json } => commands::run::status(&cli.global, &selection, json),
         Command::Why { instance, selection, json } => commands::audit::why(&cli.global, &selection, &instance, json),
-        Command::Inspect { target, selection, json } => commands::audit::inspect(&cli.global, &selection, &target, json),
+        Command::Inspect { target, selection, json, depth } => commands::audit::inspect(&cli.global, &selection, &target, json, depth),
         Command::Replay { target, downstream, selection, json } => {
             commands::replay::replay(&cli.global, &selection, &target, downstream, json)
         }
         Command::Diff { a, b, selection, json } => commands::replay::diff(&cli.global, &selection, &a, &b, json),
         Command::Verify { json, repair } => commands::audit::verify(&cli.global, json, repair),
-        Command::Gc { profiles, dataset, dry_run } => commands::audit::gc(&cli.global, &profiles, dataset, dry_run),
+        Command::Gc { profiles, dataset, dry_run, json } => commands::audit::gc(&cli.global, &profiles, dataset, dry_run, json),
+        Command::Profile(ProfileCommand::Show { selection, json }) => commands::profiles::show(&selection, json),
+        Command::Completions { shell } => {
+            clap_complete::generate(shell, &mut <Cli as clap::CommandFactory>::command(), "make-paper", &mut std::io::stdout());
+            Ok(exit::OK)
+        }
         Command::Eeg(command) => commands::eeg::run(command),
         Command::Bench(command) => commands::bench::run(command),
         Command::Sim(command) => commands::sim::run(command, cli.global.quiet),
@@ -227,11 +261,26 @@ fn main() -> ExitCode {
     match result {
         Ok(code) => ExitCode::from(code),
         Err(e) => {
-            eprintln!("error: {e:#}");
-            if let Some(hint) = engine::storage_fault_hint(&format!("{e:#}")) {
+            let text = error_text(&e);
+            eprintln!("error: {text}");
+            if let Some(hint) = engine::storage_fault_hint(&text) {
                 eprintln!("hint: {hint}");
             }
             ExitCode::from(exit::ERROR)
         }
     }
+}
+
+/// The error and its causes, outermost first, each once: a library whose message already
+/// includes its source (`reading x: No such file (os error 2)` over that same io::Error) would
+/// otherwise print the cause twice.
+fn error_text(e: &anyhow::Error) -> String {
+    let mut parts: Vec<String> = Vec::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if !parts.iter().any(|p| p.contains(&text)) {
+            parts.push(text);
+        }
+    }
+    parts.join(": ")
 }

@@ -17,7 +17,7 @@ pub const BUILT_IN: &[(&str, &str)] = &[
 
 pub const DEFAULT_PROFILE: &str = "quick";
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Profile {
     pub name: String,
@@ -41,6 +41,13 @@ pub struct Profile {
     /// Where `[rollout.env] layout` came from (a built-in name or a file), for the report.
     #[serde(skip)]
     pub layout_source: String,
+    /// The `--set section.key=value` overrides applied over the file, as typed.
+    #[serde(skip)]
+    pub overrides: Vec<String>,
+    /// `[rollout.env] layout` as written: a name (built in or a file), or none (inline, or
+    /// left out for the task's shipped scene). `profile show` writes it back as it was.
+    #[serde(skip)]
+    pub layout_written: Option<toml::Value>,
 }
 
 /// The experiment grid: rollout[sparse, seed] for each seed and rollout[alpha, subject, seed]
@@ -105,9 +112,11 @@ impl std::fmt::Display for ProfileSource {
 }
 
 /// Loads a profile by built-in name (`smoke`) or by path (`my.toml`, `./smoke.toml`).
-pub fn load(name_or_path: &str) -> Result<(Profile, ProfileSource)> {
+/// Reads a built-in profile or a profile file, applies `overrides` (`section.key=value`, as
+/// `--set` takes them) over it, and checks the result as a whole.
+pub fn load(name_or_path: &str, overrides: &[String]) -> Result<(Profile, ProfileSource)> {
     if let Some((name, text)) = BUILT_IN.iter().find(|(n, _)| *n == name_or_path) {
-        let profile = parse(text, Path::new(&format!("pipeline/profiles/{name}.toml")))?;
+        let profile = parse(text, Path::new(&format!("pipeline/profiles/{name}.toml")), overrides)?;
         return Ok((profile, ProfileSource::BuiltIn(name)));
     }
     let path = PathBuf::from(name_or_path);
@@ -116,21 +125,61 @@ pub fn load(name_or_path: &str) -> Result<(Profile, ProfileSource)> {
         bail!("no profile `{name_or_path}`: not a built-in profile ({}) and no such file", names.join(", "));
     }
     let text = std::fs::read_to_string(&path).with_context(|| format!("reading profile {}", path.display()))?;
-    Ok((parse(&text, &path)?, ProfileSource::File(path)))
+    Ok((parse(&text, &path, overrides)?, ProfileSource::File(path)))
 }
 
-fn parse(text: &str, path: &Path) -> Result<Profile> {
-    let at = |e: &dyn std::fmt::Display| anyhow::anyhow!("{}: {e}", path.display());
+fn parse(text: &str, path: &Path, overrides: &[String]) -> Result<Profile> {
+    let with_sets = if overrides.is_empty() { String::new() } else { format!(" with --set {}", overrides.join(" ")) };
+    let at = |e: &dyn std::fmt::Display| anyhow::anyhow!("{}{with_sets}: {e}", path.display());
     let mut table: toml::Table = toml::from_str(text).map_err(|e| at(&e))?;
+    for assignment in overrides {
+        apply_override(&mut table, assignment)?;
+    }
+    // Like every other field, the name and description may be left out: the file's name, and none.
+    let stem = path.file_stem().map_or("profile".into(), |s| s.to_string_lossy().into_owned());
+    table.entry("name").or_insert(toml::Value::String(stem));
+    table.entry("description").or_insert(toml::Value::String(String::new()));
+    let layout_written = table.get("rollout").and_then(|r| r.get("env")).and_then(|e| e.get("layout")).filter(|l| l.is_str()).cloned();
     let layout_source = resolve_layout(&mut table, path)?;
     let mut profile: Profile = toml::Value::Table(table).try_into().map_err(|e| at(&e))?;
     profile.layout_source = layout_source;
+    profile.layout_written = layout_written;
+    profile.overrides = overrides.to_vec();
     profile.synthetic.validate().map_err(|e| anyhow::anyhow!("{}: [synthetic] {e}", path.display()))?;
     profile.decoder.validate().map_err(|e| anyhow::anyhow!("{}: [decoder] {e}", path.display()))?;
     profile.rollout.validate().map_err(|e| anyhow::anyhow!("{}: [rollout] {e}", path.display()))?;
     profile.grid.validate().map_err(|e| anyhow::anyhow!("{}: [grid] {e}", path.display()))?;
     cross_field_rules(&profile).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     Ok(profile)
+}
+
+/// Sets `section.key=value` in a profile's table. The value is read as TOML (`1e5`, `true`,
+/// `[1, 2]`, `"text"`); anything that is not TOML is taken as a string, so that
+/// `--set rollout.env.layout=lift-short` needs no quotes. Whether the key exists and the value
+/// fits is checked with the whole profile afterwards, as for the file.
+fn apply_override(table: &mut toml::Table, assignment: &str) -> Result<()> {
+    let Some((path, text)) = assignment.split_once('=') else {
+        bail!("--set {assignment}: expected section.key=value (for example rollout.total_steps=20000)");
+    };
+    let keys: Vec<&str> = path.trim().split('.').map(str::trim).collect();
+    if keys.iter().any(|k| k.is_empty()) {
+        bail!("--set {assignment}: `{path}` is not a dotted field name such as rollout.env.horizon");
+    }
+    let value = toml::from_str::<toml::Table>(&format!("v = {text}"))
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(text.to_string()));
+    let (last, sections) = keys.split_last().expect("split gives at least one key");
+    let mut here = table;
+    for (depth, key) in sections.iter().enumerate() {
+        let entry = here.entry(key.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        here = match entry {
+            toml::Value::Table(t) => t,
+            _ => bail!("--set {assignment}: `{}` is a value, not a section", keys[..=depth].join(".")),
+        };
+    }
+    here.insert(last.to_string(), value);
+    Ok(())
 }
 
 /// Replay memory a run may ask for: far above any profile that fits this kind of machine,
@@ -246,7 +295,7 @@ mod tests {
     #[test]
     fn every_built_in_profile_parses() {
         for (name, _) in BUILT_IN {
-            let (profile, _) = load(name).unwrap();
+            let (profile, _) = load(name, &[]).unwrap();
             assert_eq!(&profile.name, name);
         }
     }
@@ -256,7 +305,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("bad.toml");
         std::fs::write(&path, "name = \"x\"\ndescription = \"\"\n[preprocess]\nl_freqq = 2.0\n").unwrap();
-        let err = load(path.to_str().unwrap()).unwrap_err().to_string();
+        let err = load(path.to_str().unwrap(), &[]).unwrap_err().to_string();
         assert!(err.contains("bad.toml") && err.contains("l_freqq"), "{err}");
     }
 
@@ -265,7 +314,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("big.toml");
         std::fs::write(&path, "name = \"x\"\ndescription = \"\"\n[decoder]\nbatch_size = 0\n").unwrap();
-        let err = load(path.to_str().unwrap()).unwrap_err().to_string();
+        let err = load(path.to_str().unwrap(), &[]).unwrap_err().to_string();
         assert!(err.contains("big.toml") && err.contains("[decoder]") && err.contains("batch_size"), "{err}");
     }
 
@@ -310,14 +359,14 @@ mod tests {
         for (i, (body, field)) in cases.iter().enumerate() {
             let path = dir.path().join(format!("bad{i}.toml"));
             std::fs::write(&path, format!("name = \"x\"\ndescription = \"\"\n{body}")).unwrap();
-            let err = format!("{:#}", load(path.to_str().unwrap()).unwrap_err());
+            let err = format!("{:#}", load(path.to_str().unwrap(), &[]).unwrap_err());
             assert!(err.contains(&format!("bad{i}.toml")) && err.contains(field), "case {i} ({body:?}): {err}");
         }
     }
 
     #[test]
     fn missing_profile_lists_the_built_in_ones() {
-        let err = load("nope").unwrap_err().to_string();
+        let err = load("nope", &[]).unwrap_err().to_string();
         assert!(err.contains("smoke, quick, lift, paper"), "{err}");
     }
 }

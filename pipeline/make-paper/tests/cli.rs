@@ -82,6 +82,89 @@ fn plan_status_and_why_tell_what_runs_and_why() {
     snapshot!("why_preprocess_edited", sb.ok(&["why", "preprocess[s03]", "--profile", edited]));
 }
 
+fn planned_keys(sb: &Sandbox, args: &[&str]) -> Vec<String> {
+    let json: serde_json::Value = serde_json::from_str(&sb.ok(args)).unwrap();
+    json.as_array().unwrap().iter().map(|i| format!("{} {}", i["identity"], i["key"])).collect()
+}
+
+#[test]
+fn set_overrides_a_field_like_the_file_and_profile_show_prints_what_the_pipeline_reads() {
+    let sb = Sandbox::new();
+    let base = planned_keys(&sb, &["plan", "--profile", "smoke", "--json"]);
+    assert!(!sb.store().exists(), "plan created the store");
+
+    // --set changes exactly what the edited field reaches, and plan says so
+    let set = ["--profile", "smoke", "--set", "rollout.total_steps=500"];
+    let changed = planned_keys(&sb, &[&["plan", "--json"][..], &set].concat());
+    let moved: Vec<&String> = changed.iter().filter(|k| !base.contains(k)).collect();
+    assert!(!moved.is_empty() && moved.iter().all(|k| k.contains("rollout[") || k.contains("metrics[") || k.contains("report[")), "{moved:?}");
+    assert!(sb.ok(&[&["plan"][..], &set].concat()).starts_with("profile smoke with --set rollout.total_steps=500:"));
+
+    // a wrong field or value is refused like the file's, naming it, and a changed shipped
+    // profile does not write over its reports
+    for (assignment, named) in [("rollout.total_stepz=5", "total_stepz"), ("grid.seeds=[1, x", "grid.seeds"), ("rollout", "section.key=value")] {
+        let out = sb.run(&["plan", "--profile", "smoke", "--set", assignment]);
+        assert_eq!(out.status.code(), Some(2), "{assignment}");
+        assert!(String::from_utf8_lossy(&out.stderr).contains(named), "{assignment}: {}", String::from_utf8_lossy(&out.stderr));
+    }
+    let out = sb.run(&[&["reproduce"][..], &set].concat());
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("pass --reports DIR"));
+    assert!(!sb.store().exists());
+
+    // profile show, saved as a file, is the same profile: the same instances and keys
+    let shown = sb.ok(&["profile", "show", "--profile", "smoke"]);
+    let file = sb.dir.path().join("shown.toml");
+    std::fs::write(&file, shown).unwrap();
+    assert_eq!(planned_keys(&sb, &["plan", "--profile", file.to_str().unwrap(), "--json"]), base);
+    let json: serde_json::Value = serde_json::from_str(&sb.ok(&["profile", "show", "--profile", "smoke", "--json"])).unwrap();
+    assert_eq!(json["rollout"]["total_steps"], 400);
+}
+
+#[test]
+fn completions_for_each_shell_offer_the_commands_and_their_options() {
+    let sb = Sandbox::new();
+    for shell in ["bash", "zsh", "fish"] {
+        let script = sb.ok(&["completions", shell]);
+        assert!(script.contains("reproduce") && script.contains("profile") && script.contains("verify"), "{shell}");
+    }
+    assert_eq!(sb.run(&["completions", "tcsh"]).status.code(), Some(2));
+}
+
+#[test]
+fn read_only_commands_create_no_store_and_suggest_what_was_meant() {
+    let sb = Sandbox::new();
+    for args in [&["inspect", "decoder[s02]"][..], &["verify"], &["gc", "--dry-run"]] {
+        let out = sb.run(args);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        assert!(String::from_utf8_lossy(&out.stderr).contains("no store at"), "{args:?}");
+    }
+    sb.ok(&["status", "--profile", "smoke"]);
+    sb.ok(&["why", "preprocess[s02]", "--profile", "smoke"]);
+    assert!(!sb.store().exists(), "a read-only command created the store");
+    let out = sb.run(&["why", "preproces[s02]", "--profile", "smoke"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("did you mean preprocess[s02]"));
+    let out = sb.run(&["why", "abcde", "--profile", "smoke"]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("at least 6 hex digits"));
+    let out = sb.run(&["sim", "record", "--episodes", "0", "--out", "x.mcap"]);
+    assert_eq!(out.status.code(), Some(2));
+    let out = sb.run(&["sim", "record", "--policy", "clever", "--out", "x.mcap"]);
+    assert!(out.status.code() == Some(2) && String::from_utf8_lossy(&out.stderr).contains("[possible values: scripted, straight, random]"));
+
+    // a store of another profile: why says so instead of answering for the default profile
+    sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
+    let out = sb.run(&["why", "decoder[s02]"]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("none of them of profile quick (reports of: smoke"), "{}", String::from_utf8_lossy(&out.stderr));
+    let run: serde_json::Value = serde_json::from_str(&sb.ok(&["reproduce", "--profile", "smoke", "--quiet", "--json"])).unwrap();
+    assert_eq!((run["ran"].as_u64(), run["cached"].as_u64()), (Some(0), Some(24)));
+    assert_eq!(run["instances"][0]["outcome"], "cached");
+    let gc: serde_json::Value = serde_json::from_str(&sb.ok(&["gc", "--profile", "smoke", "--dry-run", "--json"])).unwrap();
+    assert_eq!(gc["removed"].as_array().unwrap().len(), 0);
+    let tree = sb.ok(&["inspect", "report[smoke]", "--profile", "smoke", "--depth", "1"]);
+    assert!(tree.contains("more instances upstream (--depth shows more levels)"), "{tree}");
+}
+
 #[test]
 fn plan_json_lists_stage_key_status_and_reason() {
     let sb = Sandbox::new();
@@ -461,7 +544,8 @@ fn sim_record_writes_mcap_and_prints_metrics() {
     assert_eq!(&bytes[..8], b"\x89MCAP0\r\n", "an MCAP file starts with its magic");
     let bad = sb.run(&["sim", "record", "--task", "fly", "--out", out.to_str().unwrap()]);
     assert_eq!(bad.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&bad.stderr).contains("--task fly"));
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(err.contains("'fly'") && err.contains("--task") && err.contains("[possible values: lift-place, reach]"), "{err}");
 }
 
 /// "done: N ran, M cached" -> N

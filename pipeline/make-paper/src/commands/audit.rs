@@ -7,7 +7,7 @@ use anyhow::{Context, Result, bail};
 use engine::{Digest, Manifest, Store};
 use serde::Serialize;
 
-use super::{open_store, session};
+use super::{existing_store, session};
 use crate::pipeline::{self, DatasetSource};
 use crate::{Global, Selection, exit, profile, render};
 
@@ -43,6 +43,9 @@ pub fn why(global: &Global, selection: &Selection, query: &str, json: bool) -> R
         println!("{}", serde_json::to_string_pretty(&report)?);
         return Ok(exit::OK);
     }
+    if let Some(note) = s.other_profiles_note() {
+        eprintln!("{note}");
+    }
     print!("{}", render_why(&report, s.store.failure(&node.key)));
     Ok(exit::OK)
 }
@@ -75,7 +78,7 @@ pub(crate) fn resolve(store: &Store, target: &str, selection: &Selection, global
     if path.exists() {
         return manifest_at_path(path);
     }
-    if target.len() >= 6 && target.chars().all(|c| c.is_ascii_hexdigit()) {
+    if target.len() >= engine::MIN_KEY_PREFIX && target.chars().all(|c| c.is_ascii_hexdigit()) {
         let matches: Vec<Digest> = store.keys()?.into_iter().filter(|k| k.to_hex().starts_with(&target.to_ascii_lowercase())).collect();
         match matches.len() {
             1 => return Ok(store.manifest(&matches[0])?),
@@ -85,6 +88,9 @@ pub(crate) fn resolve(store: &Store, target: &str, selection: &Selection, global
     }
     let s = session(global, selection)?;
     let node = s.pipeline.graph.find(target)?;
+    if let (false, Some(note)) = (store.is_committed(&node.key), s.other_profiles_note()) {
+        bail!("{} is not in the store yet (key {}); {}", node.identity, node.key.short(), note.trim_start_matches("note: "));
+    }
     if !store.is_committed(&node.key) {
         bail!("{} is not in the store yet (key {}); `make-paper why {}` says why", node.identity, node.key.short(), node.identity);
     }
@@ -124,17 +130,39 @@ fn lineage(store: &Store, manifest: &Manifest, role: Option<String>) -> Lineage 
     Lineage { identity: manifest.identity.clone(), key: manifest.key.to_hex(), role, inputs }
 }
 
-fn render_lineage(l: &Lineage, prefix: &str, out: &mut String) {
+/// The lineage as a tree, `depth` levels of inputs deep; below that, a count of what is left
+/// out (a report's full lineage runs to thousands of lines).
+fn render_lineage(l: &Lineage, prefix: &str, depth: usize, out: &mut String) {
+    if depth == 0 {
+        if !l.inputs.is_empty() {
+            out.push_str(&format!("{prefix}└── ... {} more instances upstream (--depth shows more levels)\n", upstream_count(l)));
+        }
+        return;
+    }
     for (i, input) in l.inputs.iter().enumerate() {
         let last = i + 1 == l.inputs.len();
         let role = input.role.as_deref().unwrap_or("");
         out.push_str(&format!("{prefix}{} {role}: {} {}\n", if last { "└──" } else { "├──" }, input.identity, &input.key[..12]));
-        render_lineage(input, &format!("{prefix}{}", if last { "    " } else { "│   " }), out);
+        render_lineage(input, &format!("{prefix}{}", if last { "    " } else { "│   " }), depth - 1, out);
     }
 }
 
-pub fn inspect(global: &Global, selection: &Selection, target: &str, json: bool) -> Result<u8> {
-    let store = open_store(global)?;
+/// The distinct instances upstream of `l`.
+fn upstream_count(l: &Lineage) -> usize {
+    fn collect<'a>(l: &'a Lineage, seen: &mut HashSet<&'a str>) {
+        for input in &l.inputs {
+            if seen.insert(input.key.as_str()) {
+                collect(input, seen);
+            }
+        }
+    }
+    let mut seen = HashSet::new();
+    collect(l, &mut seen);
+    seen.len()
+}
+
+pub fn inspect(global: &Global, selection: &Selection, target: &str, json: bool, depth: usize) -> Result<u8> {
+    let store = existing_store(global)?;
     let manifest = resolve(&store, target, selection, global)?;
     let tree = lineage(&store, &manifest, None);
     if json {
@@ -156,13 +184,13 @@ pub fn inspect(global: &Global, selection: &Selection, target: &str, json: bool)
         out.push_str(&format!("    {:<28} {:>10}  blake3 {}\n", o.path, render::bytes(o.size), o.blake3.short()));
     }
     out.push_str(&format!("  lineage\n    {} {}\n", m.identity, m.key.short()));
-    render_lineage(&tree, "    ", &mut out);
+    render_lineage(&tree, "    ", depth, &mut out);
     print!("{out}");
     Ok(exit::OK)
 }
 
 pub fn verify(global: &Global, json: bool, repair: bool) -> Result<u8> {
-    let store = open_store(global)?;
+    let store = existing_store(global)?;
     let (checked, problems) = store.verify()?;
     let mut corrupt_keys: Vec<&str> = problems.iter().map(|p| p.key.as_str()).collect();
     corrupt_keys.dedup();
@@ -196,8 +224,8 @@ pub fn verify(global: &Global, json: bool, repair: bool) -> Result<u8> {
     Ok(if problems.is_empty() || repaired { exit::OK } else { exit::FAILURE })
 }
 
-pub fn gc(global: &Global, profiles: &[String], dataset: Option<PathBuf>, dry_run: bool) -> Result<u8> {
-    let store = open_store(global)?;
+pub fn gc(global: &Global, profiles: &[String], dataset: Option<PathBuf>, dry_run: bool, json: bool) -> Result<u8> {
+    let store = existing_store(global)?;
     let names: Vec<String> = if profiles.is_empty() {
         profile::BUILT_IN.iter().map(|(n, _)| n.to_string()).collect()
     } else {
@@ -205,7 +233,7 @@ pub fn gc(global: &Global, profiles: &[String], dataset: Option<PathBuf>, dry_ru
     };
     let mut keep: HashSet<Digest> = HashSet::new();
     for name in &names {
-        let (profile, _) = profile::load(name)?;
+        let (profile, _) = profile::load(name, &[])?;
         let mut sources = vec![DatasetSource::Synthetic];
         if let Some(dir) = &dataset {
             sources.push(DatasetSource::Directory(dir.clone()));
@@ -217,6 +245,11 @@ pub fn gc(global: &Global, profiles: &[String], dataset: Option<PathBuf>, dry_ru
     }
     let removed = store.gc(&keep, dry_run)?;
     let bytes: u64 = removed.iter().map(|r| r.bytes).sum();
+    if json {
+        let listed = serde_json::json!({ "dry_run": dry_run, "kept_profiles": names, "removed": removed, "bytes": bytes });
+        println!("{}", serde_json::to_string_pretty(&listed)?);
+        return Ok(exit::OK);
+    }
     let verb = if dry_run { "would remove" } else { "removed" };
     println!("{verb} {} instances ({}) not reached by {}", removed.len(), render::bytes(bytes), names.join(", "));
     for r in &removed {

@@ -15,10 +15,10 @@ pub enum BenchCommand {
     /// Control steps per second of the robot environment with random actions, on one thread
     /// (robosuite's Lift with OSC_POSE: 137 steps/s here).
     Env {
-        #[arg(long, default_value = "lift-place")]
+        #[arg(long, default_value = "lift-place", value_parser = crate::choices::TASKS)]
         task: String,
         /// `kinematic` or `dynamic` (a rapier multibody with joint motors).
-        #[arg(long, default_value = "kinematic")]
+        #[arg(long, default_value = "kinematic", value_parser = crate::choices::ARMS)]
         arm: String,
         #[arg(long, default_value_t = 20_000)]
         steps: usize,
@@ -32,7 +32,7 @@ pub enum BenchCommand {
     /// with 2 threads, 63 with 1).
     Sac {
         /// `pendulum` (gymnasium's Pendulum-v1) or `lift-place` (the robot task).
-        #[arg(long, default_value = "pendulum")]
+        #[arg(long, default_value = "pendulum", value_parser = ["pendulum", "lift-place"])]
         env: String,
         #[arg(long, default_value_t = 2_000)]
         steps: usize,

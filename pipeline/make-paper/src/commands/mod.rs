@@ -3,11 +3,12 @@
 pub mod audit;
 pub mod bench;
 pub mod eeg;
+pub mod profiles;
 pub mod replay;
 pub mod run;
 pub mod sim;
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use engine::Store;
 
 use crate::pipeline::{self, DatasetSource, Pipeline};
@@ -23,15 +24,73 @@ pub struct Session {
     pub pipeline: Pipeline,
 }
 
+/// The store, created if it is not there yet: for the commands that write into it.
 pub fn open_store(global: &Global) -> Result<Store> {
     Store::open(&global.store).with_context(|| format!("opening the store {}", global.store.display()))
 }
 
-/// Reads the profile before it opens (and so creates) the store: a bad profile leaves no
-/// trace on disk.
+/// The store for commands that only audit one (`inspect`, `verify`, `gc`): a mistyped path is
+/// an error, not a new empty store.
+pub fn existing_store(global: &Global) -> Result<Store> {
+    let store = Store::at(&global.store);
+    if !store.exists() {
+        bail!(
+            "no store at {} (`make-paper reproduce` creates one; --store DIR or MAKE_PAPER_STORE picks another)",
+            global.store.display()
+        );
+    }
+    Ok(store)
+}
+
+/// A profile expanded against the store, read only: nothing is created on disk (a store that
+/// does not exist yet reads as empty, so `plan` works before the first run).
 pub fn session(global: &Global, selection: &Selection) -> Result<Session> {
-    let (profile, profile_source) = profile::load(&selection.profile)?;
-    let store = open_store(global)?;
+    let (profile, profile_source) = profile::load(&selection.profile, &selection.set)?;
+    expand(Store::at(&global.store), profile, profile_source, selection)
+}
+
+/// A session for the commands that run instances: the profile is read and passed to `check`
+/// before the store is opened (and so created), so a refused profile leaves no trace on disk.
+pub fn writing_session(global: &Global, selection: &Selection, check: impl FnOnce(&Profile, &ProfileSource) -> Result<()>) -> Result<Session> {
+    let (profile, profile_source) = profile::load(&selection.profile, &selection.set)?;
+    check(&profile, &profile_source)?;
+    expand(open_store(global)?, profile, profile_source, selection)
+}
+
+impl Session {
+    /// The profile as `plan` and `reproduce` name it (`base`: its name or its source), with
+    /// the overrides it was given.
+    pub fn label(&self, base: &dyn std::fmt::Display) -> String {
+        if self.profile.overrides.is_empty() {
+            base.to_string()
+        } else {
+            format!("{base} with --set {}", self.profile.overrides.join(" "))
+        }
+    }
+}
+
+impl Session {
+    /// When the store holds instances but none of this profile's: which profiles' reports it
+    /// holds, so that a user who forgot `--profile` is told instead of answered for `quick`.
+    pub fn other_profiles_note(&self) -> Option<String> {
+        let manifests = self.store.manifests().ok()?;
+        if manifests.is_empty() || self.pipeline.graph.nodes().iter().any(|n| self.store.is_committed(&n.key)) {
+            return None;
+        }
+        let mut names: Vec<&str> = manifests.iter().filter_map(|m| m.identity.strip_prefix("report[")?.strip_suffix(']')).collect();
+        names.sort();
+        names.dedup();
+        let held = if names.is_empty() { String::new() } else { format!(" (reports of: {}; pass --profile NAME)", names.join(", ")) };
+        Some(format!(
+            "note: the store {} holds {} instances, none of them of profile {}{held}",
+            self.store.root().display(),
+            manifests.len(),
+            self.label(&self.profile.name)
+        ))
+    }
+}
+
+fn expand(store: Store, profile: Profile, profile_source: ProfileSource, selection: &Selection) -> Result<Session> {
     let dataset = match &selection.dataset {
         Some(dir) => DatasetSource::Directory(dir.clone()),
         None => DatasetSource::Synthetic,

@@ -139,7 +139,7 @@ fn side(global: &Global, selection: &Selection, spec: &str) -> Result<(String, I
         let set = engine::instances_of_store(&store)?;
         return Ok((format!("store {spec}"), set, store));
     }
-    let selection = Selection { profile: spec.to_string(), dataset: selection.dataset.clone() };
+    let selection = Selection { profile: spec.to_string(), dataset: selection.dataset.clone(), set: selection.set.clone() };
     let s = session(global, &selection)?;
     Ok((format!("profile {}", s.profile.name), engine::instances_of_graph(&s.pipeline.graph), s.store))
 }

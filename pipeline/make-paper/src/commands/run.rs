@@ -1,15 +1,15 @@
 //! `reproduce`, `plan` and `status`.
 
 use std::collections::HashSet;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use engine::{Decision, Graph, NodeId, Outcome, PlanItem, RunOptions};
 use serde::Serialize;
 
-use super::{Session, crate_versions, session};
+use super::{Session, crate_versions, session, writing_session};
 use crate::stages::report::{ReportInstance, ReportSource, assemble};
-use crate::profile::ProfileSource;
+use crate::profile::{Profile, ProfileSource};
 use crate::render;
 use crate::{Global, Selection, exit};
 
@@ -171,6 +171,10 @@ fn instance_command(global: &Global, selection: &Selection) -> Result<Vec<String
         command.push("--dataset".into());
         command.push(std::fs::canonicalize(dir)?.display().to_string());
     }
+    for assignment in &selection.set {
+        command.push("--set".into());
+        command.push(assignment.clone());
+    }
     Ok(command)
 }
 
@@ -178,7 +182,8 @@ fn instance_command(global: &Global, selection: &Selection) -> Result<Vec<String
 /// name when they hold a control character, which no line of a script can carry safely.
 fn check_script_paths(selection: &Selection) -> Result<()> {
     let dataset = selection.dataset.as_ref().map(|d| d.display().to_string());
-    for (option, value) in [("--profile", Some(&selection.profile)), ("--dataset", dataset.as_ref())] {
+    let sets = selection.set.iter().map(|v| ("--set", Some(v)));
+    for (option, value) in [("--profile", Some(&selection.profile)), ("--dataset", dataset.as_ref())].into_iter().chain(sets) {
         if let Some(value) = value.filter(|v| v.chars().any(char::is_control)) {
             anyhow::bail!("{option} {value:?}: contains a control character, which cannot go into a Slurm batch script");
         }
@@ -202,7 +207,7 @@ fn slurm_options(global: &Global, selection: &Selection, c: &ClusterArgs) -> Res
 }
 
 pub fn run_instance(global: &Global, selection: &Selection, key: &str) -> Result<u8> {
-    let s = session(global, selection)?;
+    let s = writing_session(global, selection, |_, _| Ok(()))?;
     let key = engine::slurm::parse_key(key)?;
     let Some(node) = s.pipeline.graph.nodes().iter().find(|n| n.key == key) else {
         anyhow::bail!("no instance of profile {} has key {key}: was the job submitted with another profile or binary?", s.profile.name);
@@ -220,19 +225,45 @@ log: {}", node.identity, log.display());
     }
 }
 
-pub fn reproduce(
-    global: &Global,
-    selection: &Selection,
-    jobs: Option<usize>,
-    cluster: &ClusterArgs,
-    reports: Option<&Path>,
-    force: bool,
-    only: &OnlyArgs,
-) -> Result<u8> {
-    let s = session(global, selection)?;
-    if reports.is_none() && !force {
-        refuse_a_shipped_name(&s)?;
-    }
+/// Where `reproduce` puts what it made, and how it reports.
+#[derive(clap::Args)]
+pub struct OutputArgs {
+    /// Where Table I, the figures and REPORT.md are copied (default: reports/<profile>).
+    #[arg(long, value_name = "DIR")]
+    pub reports: Option<PathBuf>,
+    /// Let a profile file named like a shipped profile (or a shipped profile changed by
+    /// --set) write into that profile's reports/<name>/ (refused without it: a copy of
+    /// smoke.toml that keeps `name = "smoke"` would overwrite the shipped profile's report).
+    #[arg(long)]
+    pub force: bool,
+    /// At the end, print on stdout what became of every instance as JSON (ran with its
+    /// seconds, cached, failed with its error and log, skipped) and where the report went.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `reproduce --json`: the run as data.
+#[derive(Serialize)]
+struct RunSummary<'a> {
+    profile: String,
+    store: String,
+    ran: usize,
+    cached: usize,
+    failed: usize,
+    reports: Option<String>,
+    instances: Vec<InstanceOutcome<'a>>,
+}
+
+#[derive(Serialize)]
+struct InstanceOutcome<'a> {
+    identity: &'a str,
+    #[serde(flatten)]
+    outcome: &'a Outcome,
+}
+
+pub fn reproduce(global: &Global, selection: &Selection, jobs: Option<usize>, cluster: &ClusterArgs, output: &OutputArgs, only: &OnlyArgs) -> Result<u8> {
+    let (reports, force) = (output.reports.as_deref(), output.force);
+    let s = writing_session(global, selection, |profile, source| if reports.is_none() && !force { refuse_a_shipped_name(profile, source) } else { Ok(()) })?;
     let target = Target::new(&s, &only.only)?;
     let graph = target.graph(&s);
     let plan = engine::plan(graph, &s.store)?;
@@ -248,7 +279,7 @@ pub fn reproduce(
         };
         eprintln!(
             "profile {} on {}: {size}, {} cached, {to_run} to run (store {})",
-            s.profile_source,
+            s.label(&s.profile_source),
             s.dataset,
             plan.len() - to_run,
             s.store.root().display()
@@ -258,6 +289,18 @@ pub fn reproduce(
     let failures = report.failures();
     let reports_dir = reports.map(Path::to_path_buf).unwrap_or_else(|| Path::new("reports").join(&s.profile.name));
     let written = if target.report { Some(publish_report(&s, &reports_dir)?) } else { None };
+    if output.json {
+        let summary = RunSummary {
+            profile: s.label(&s.profile.name),
+            store: s.store.root().display().to_string(),
+            ran: report.ran(),
+            cached: plan.len() - to_run,
+            failed: failures.len(),
+            reports: written.as_ref().map(|_| reports_dir.display().to_string()),
+            instances: report.outcomes.iter().map(|(identity, outcome)| InstanceOutcome { identity, outcome }).collect(),
+        };
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    }
     if failures.is_empty() {
         if !global.quiet {
             eprintln!("done: {} ran, {} cached; {}", report.ran(), plan.len() - to_run, published_note(written.as_ref(), &reports_dir));
@@ -280,16 +323,22 @@ pub fn reproduce(
 }
 
 /// A profile file that takes a shipped profile's name would write over its reports/<name>/.
-fn refuse_a_shipped_name(s: &Session) -> Result<()> {
-    let name = &s.profile.name;
-    if let ProfileSource::File(path) = &s.profile_source {
-        if crate::profile::BUILT_IN.iter().any(|(n, _)| n == name) {
-            anyhow::bail!(
-                "{}: name = {name:?} is the shipped profile {name}'s, and its reports/{name}/ would be overwritten; \
-                 give the profile a name of its own, or pass --reports DIR or --force",
-                path.display()
-            );
-        }
+fn refuse_a_shipped_name(profile: &Profile, source: &ProfileSource) -> Result<()> {
+    let name = &profile.name;
+    let shipped = crate::profile::BUILT_IN.iter().any(|(n, _)| n == name);
+    if let (true, ProfileSource::File(path)) = (shipped, source) {
+        anyhow::bail!(
+            "{}: name = {name:?} is the shipped profile {name}'s, and its reports/{name}/ would be overwritten; \
+             give the profile a name of its own, or pass --reports DIR or --force",
+            path.display()
+        );
+    }
+    if shipped && !profile.overrides.is_empty() {
+        anyhow::bail!(
+            "--set {} changes the shipped profile {name}, whose reports/{name}/ would be overwritten; \
+             pass --reports DIR (or --force)",
+            profile.overrides.join(" ")
+        );
     }
     Ok(())
 }
@@ -391,7 +440,7 @@ pub fn plan(global: &Global, selection: &Selection, json: bool, only: &OnlyArgs)
     if json {
         println!("{}", serde_json::to_string_pretty(&plan)?);
     } else {
-        print!("{}", render::plan(&target.label(&s.profile.name), &plan));
+        print!("{}", render::plan(&target.label(&s.label(&s.profile.name)), &plan));
     }
     Ok(exit::OK)
 }

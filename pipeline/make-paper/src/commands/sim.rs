@@ -14,13 +14,14 @@ pub enum SimCommand {
     /// (Foxglove-compatible: open the file in Foxglove to watch them) and print their metrics.
     Record {
         /// `lift-place` (the paper's task) or `reach`.
-        #[arg(long, default_value = "lift-place")]
+        #[arg(long, default_value = "lift-place", value_parser = crate::choices::TASKS)]
         task: String,
-        #[arg(long, default_value_t = 10)]
-        episodes: usize,
+        /// How many episodes (at least 1).
+        #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..))]
+        episodes: u32,
         /// `scripted` (solves the task over the obstacles), `straight` (heads for the target
         /// through them: what the obstacles are there to defeat) or `random`.
-        #[arg(long, default_value = "scripted")]
+        #[arg(long, default_value = "scripted", value_parser = crate::choices::POLICIES)]
         policy: String,
         #[arg(long, default_value_t = 0)]
         seed: u64,
@@ -32,7 +33,7 @@ pub enum SimCommand {
         layout: Option<PathBuf>,
         /// `kinematic` (links posed from forward kinematics) or `dynamic` (a rapier multibody
         /// with joint motors).
-        #[arg(long, default_value = "kinematic")]
+        #[arg(long, default_value = "kinematic", value_parser = crate::choices::ARMS)]
         arm: String,
         #[arg(long, default_value = "run.mcap")]
         out: PathBuf,
@@ -46,6 +47,7 @@ pub fn run(command: SimCommand, quiet: bool) -> Result<u8> {
     let SimCommand::Record { task, episodes, policy, seed, horizon, layout, arm, out, json } = command;
     let task: robot::Task = task.parse().map_err(|e| anyhow::anyhow!("--task {task}: {e}"))?;
     let policy: robot::policy::PolicyKind = policy.parse().map_err(|e| anyhow::anyhow!("--policy {policy}: {e}"))?;
+    let episodes = episodes as usize;
     let mut opts = robot::record::RecordOptions::new(task, episodes, policy, seed, &out);
     opts.horizon = horizon;
     opts.layout = layout;
