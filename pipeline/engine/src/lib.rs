@@ -5,6 +5,7 @@
 //! [`Stage`] trait, expands its configuration into a [`Graph`] of instances, and hands that to
 //! [`plan()`] and [`run_local`].
 
+pub mod dag;
 pub mod diff;
 pub mod error;
 pub mod exec;
@@ -18,6 +19,7 @@ pub mod slurm;
 pub mod stage;
 pub mod store;
 
+pub use dag::StageGraph;
 pub use diff::{DiffEntry, InstanceSet, diff, instances_of_graph, instances_of_store};
 pub use error::{EngineError, Result, StageFailure, storage_fault_hint};
 pub use exec::{Outcome, RunOptions, RunReport, run_instance, run_local};

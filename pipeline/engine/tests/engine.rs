@@ -224,6 +224,18 @@ fn a_dead_attempts_staging_directory_goes_when_its_key_runs_again() {
 }
 
 #[test]
+fn the_stage_graph_folds_instances_into_stages_and_roles() {
+    let g = diamond(echo("src"), echo("a"), echo("b"), 1);
+    let dag = engine::StageGraph::of(&g);
+    let stages: Vec<(&str, usize)> = dag.stages.iter().map(|s| (s.name.as_str(), s.instances)).collect();
+    assert_eq!(stages, [("src", 1), ("a", 2), ("b", 1)]);
+    let edges: Vec<(&str, &str, &str, usize)> = dag.edges.iter().map(|e| (e.from.as_str(), e.to.as_str(), e.role.as_str(), e.count)).collect();
+    assert_eq!(edges, [("src", "a", "src", 2), ("a", "b", "left", 1), ("a", "b", "right", 1)]);
+    assert!(dag.to_mermaid().contains("  src -->|\"src (2)\"| a\n"));
+    assert!(dag.to_dot().contains("\"a\" -> \"b\" [label=\"left (1)\"];"));
+}
+
+#[test]
 fn plan_flags_a_cached_instance_whose_outputs_are_missing_or_resized() {
     let dir = tempfile::tempdir().unwrap();
     let store = Store::open(dir.path()).unwrap();

@@ -57,6 +57,13 @@ pub struct Global {
     pub quiet: bool,
 }
 
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum DagFormat {
+    Mermaid,
+    Dot,
+    Json,
+}
+
 #[derive(Subcommand)]
 enum ProfileCommand {
     /// Print a profile (built in or a file) with every field resolved, as TOML (or --json).
@@ -205,6 +212,14 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// The stage graph of a profile: one node per stage (with its instance count), one edge
+    /// per input role; Mermaid (for Markdown), Graphviz dot, or JSON.
+    Dag {
+        #[command(flatten)]
+        selection: Selection,
+        #[arg(long, value_enum, default_value_t = DagFormat::Mermaid)]
+        format: DagFormat,
+    },
     /// Profiles: `profile show` prints one with every default filled in and the --set
     /// overrides applied, as the pipeline reads it.
     #[command(subcommand)]
@@ -250,6 +265,7 @@ fn main() -> ExitCode {
         Command::Verify { json, repair } => commands::audit::verify(&cli.global, json, repair),
         Command::Gc { profiles, dataset, dry_run, json } => commands::audit::gc(&cli.global, &profiles, dataset, dry_run, json),
         Command::Profile(ProfileCommand::Show { selection, json }) => commands::profiles::show(&selection, json),
+        Command::Dag { selection, format } => commands::run::dag(&cli.global, &selection, format),
         Command::Completions { shell } => {
             clap_complete::generate(shell, &mut <Cli as clap::CommandFactory>::command(), "make-paper", &mut std::io::stdout());
             Ok(exit::OK)

@@ -132,6 +132,18 @@ fn completions_for_each_shell_offer_the_commands_and_their_options() {
 }
 
 #[test]
+fn dag_draws_the_stages_of_a_profile_with_their_counts() {
+    let sb = Sandbox::new();
+    let json: serde_json::Value = serde_json::from_str(&sb.ok(&["dag", "--profile", "smoke", "--format", "json"])).unwrap();
+    let stages: Vec<(String, u64)> = json["stages"].as_array().unwrap().iter().map(|s| (s["name"].as_str().unwrap().to_string(), s["instances"].as_u64().unwrap())).collect();
+    let expected = [("dataset", 3), ("preprocess", 3), ("decoder", 3), ("rollout", 7), ("metrics", 7), ("report", 1)];
+    assert_eq!(stages, expected.map(|(n, c)| (n.to_string(), c)));
+    let total: u64 = stages.iter().map(|s| s.1).sum();
+    assert_eq!(total, 24, "every instance of `plan` is in one stage");
+    assert!(sb.ok(&["dag", "--profile", "smoke"]).contains("rollout -->|\"rollout (7)\"| metrics"));
+}
+
+#[test]
 fn read_only_commands_create_no_store_and_suggest_what_was_meant() {
     let sb = Sandbox::new();
     for args in [&["inspect", "decoder[s02]"][..], &["verify"], &["gc", "--dry-run"]] {

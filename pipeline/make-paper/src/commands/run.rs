@@ -432,6 +432,17 @@ fn copy_dir_files(from: &Path, to: &Path) -> Result<()> {
     Ok(())
 }
 
+pub fn dag(global: &Global, selection: &Selection, format: crate::DagFormat) -> Result<u8> {
+    let s = session(global, selection)?;
+    let dag = engine::StageGraph::of(&s.pipeline.graph);
+    match format {
+        crate::DagFormat::Mermaid => print!("{}", dag.to_mermaid()),
+        crate::DagFormat::Dot => print!("{}", dag.to_dot()),
+        crate::DagFormat::Json => println!("{}", serde_json::to_string_pretty(&dag)?),
+    }
+    Ok(exit::OK)
+}
+
 pub fn plan(global: &Global, selection: &Selection, json: bool, only: &OnlyArgs) -> Result<u8> {
     let s = session(global, selection)?;
     let target = Target::new(&s, &only.only)?;
