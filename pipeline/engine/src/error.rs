@@ -33,6 +33,9 @@ pub enum EngineError {
     /// matching it, so a typo is answered with what was probably meant.
     #[error("`{pattern}` matches no instance{}", closest_hint(.closest))]
     NoMatch { pattern: String, closest: Vec<String> },
+    /// An instance refused on its way to or from a remote: it names the file and why.
+    #[error("{what}")]
+    CorruptTransfer { what: String },
     #[error("node {id} is not in this graph of {len} instances")]
     NoSuchNode { id: usize, len: usize },
 }

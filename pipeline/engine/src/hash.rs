@@ -10,7 +10,7 @@ use crate::error::{IoContext, Result};
 
 /// A blake3 digest, printed as 64 lowercase hex digits.
 #[derive(Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub struct Digest([u8; 32]);
+pub struct Digest(pub(crate) [u8; 32]);
 
 impl Digest {
     pub fn of_bytes(bytes: &[u8]) -> Digest {

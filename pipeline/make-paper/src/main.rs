@@ -230,6 +230,38 @@ enum Command {
         #[arg(value_enum)]
         shell: clap_complete::Shell,
     },
+    /// Copy committed instances to a remote store (a directory on a shared or mounted
+    /// filesystem), by key: what it has already is not sent again; a corrupt local instance
+    /// is refused.
+    Push {
+        /// The remote store's directory (created if missing).
+        #[arg(long, value_name = "DIR")]
+        remote: PathBuf,
+        /// Only what these profiles reach (repeatable; default: every committed instance).
+        #[arg(long = "profile", short)]
+        profiles: Vec<String>,
+        /// With --profile: the real-data directory whose instances count too.
+        #[arg(long, value_name = "DIR")]
+        dataset: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Fetch instances from a remote store. A remote is untrusted: each manifest must hash to
+    /// its key and name plain relative files, and each file must match its blake3 before the
+    /// instance is committed here (atomically: an interrupted pull leaves nothing torn).
+    Pull {
+        /// The remote store's directory.
+        #[arg(long, value_name = "DIR")]
+        remote: PathBuf,
+        /// Only what these profiles reach (repeatable; default: everything the remote has).
+        #[arg(long = "profile", short)]
+        profiles: Vec<String>,
+        /// With --profile: the real-data directory whose instances count too.
+        #[arg(long, value_name = "DIR")]
+        dataset: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
     /// EEG files: inspect recordings in EEGLAB, BrainVision or EDF/BDF format.
     #[command(subcommand)]
     Eeg(commands::eeg::EegCommand),
@@ -270,6 +302,8 @@ fn main() -> ExitCode {
             clap_complete::generate(shell, &mut <Cli as clap::CommandFactory>::command(), "make-paper", &mut std::io::stdout());
             Ok(exit::OK)
         }
+        Command::Push { remote, profiles, dataset, json } => commands::remote::push(&cli.global, &remote, &profiles, dataset, json),
+        Command::Pull { remote, profiles, dataset, json } => commands::remote::pull(&cli.global, &remote, &profiles, dataset, json),
         Command::Eeg(command) => commands::eeg::run(command),
         Command::Bench(command) => commands::bench::run(command),
         Command::Sim(command) => commands::sim::run(command, cli.global.quiet),

@@ -144,6 +144,64 @@ fn dag_draws_the_stages_of_a_profile_with_their_counts() {
 }
 
 #[test]
+fn push_and_pull_through_a_directory_remote_move_each_instance_once_and_refuse_a_crafted_one() {
+    let sb = Sandbox::new();
+    sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
+    let remote = sb.dir.path().join("remote");
+    let remote_arg = remote.to_str().unwrap();
+    assert!(sb.ok(&["push", "--remote", remote_arg]).starts_with("pushed 24 instances"));
+    assert!(sb.ok(&["push", "--remote", remote_arg]).starts_with("pushed 0 instances (0 files, 0 B)"), "a second push sends nothing");
+
+    // pull into an empty store: the same instances, byte for byte; a stale staging
+    // directory of a killed pull is no obstacle
+    let other = Sandbox::new();
+    std::fs::create_dir_all(other.store().join("staging").join("0".repeat(64) + ".1.0")).unwrap();
+    let pulled: serde_json::Value = serde_json::from_str(&other.ok(&["pull", "--remote", remote_arg, "--profile", "smoke", "--json"])).unwrap();
+    assert_eq!(pulled["instances"], 24);
+    assert_eq!(output_digests(&other.store()), output_digests(&sb.store()));
+    assert!(other.ok(&["verify"]).contains("verified 24 instances"));
+    let out = other.run(&["reproduce", "--profile", "smoke", "--reports", "r"]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("done: 0 ran, 24 cached"));
+
+    // reproduce --remote pulls what it would compute
+    let third = Sandbox::new();
+    let out = third.run(&["reproduce", "--profile", "smoke", "--remote", remote_arg, "--reports", "r"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && err.contains("pulled 24 of 24 instances to run") && err.contains("done: 0 ran, 24 cached"), "{err}");
+
+    // a corrupt object on the remote is refused by name, and nothing of it is committed
+    let decoder = manifest_of(&sb, "decoder[s02]");
+    let key = decoder["key"].as_str().unwrap();
+    flip_one_byte(&remote.join("objects").join(key).join("out/weights.safetensors"));
+    let fresh = Sandbox::new();
+    let out = fresh.run(&["pull", "--remote", remote_arg]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("remote decoder[s02] weights.safetensors is corrupt"), "{err}");
+    assert!(!fresh.store().join("objects").join(key).exists());
+
+    // a crafted manifest (an output path leading out of the store) is refused before anything is written
+    let crafted = Sandbox::new();
+    let manifest_path = remote.join("objects").join(key).join("manifest.json");
+    let text = std::fs::read_to_string(&manifest_path).unwrap().replace("\"weights.safetensors\"", "\"../../../escaped.txt\"");
+    std::fs::write(&manifest_path, text).unwrap();
+    let out = crafted.run(&["pull", "--remote", remote_arg]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("is not a plain relative path"), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(!crafted.dir.path().join("escaped.txt").exists() && !crafted.store().join("escaped.txt").exists());
+    // and one whose parameters were changed under the same key
+    let text = std::fs::read_to_string(&manifest_path).unwrap().replace("../../../escaped.txt", "weights.safetensors").replacen("\"max_epochs\": 2", "\"max_epochs\": 3", 1);
+    std::fs::write(&manifest_path, text).unwrap();
+    let out = crafted.run(&["pull", "--remote", remote_arg]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("do not hash to its key"), "{}", String::from_utf8_lossy(&out.stderr));
+}
+
+fn manifest_of(sb: &Sandbox, identity: &str) -> serde_json::Value {
+    let json: serde_json::Value = serde_json::from_str(&sb.ok(&["inspect", identity, "--profile", "smoke", "--json"])).unwrap();
+    json["manifest"].clone()
+}
+
+#[test]
 fn read_only_commands_create_no_store_and_suggest_what_was_meant() {
     let sb = Sandbox::new();
     for args in [&["inspect", "decoder[s02]"][..], &["verify"], &["gc", "--dry-run"]] {

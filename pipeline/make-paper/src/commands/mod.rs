@@ -4,6 +4,7 @@ pub mod audit;
 pub mod bench;
 pub mod eeg;
 pub mod profiles;
+pub mod remote;
 pub mod replay;
 pub mod run;
 pub mod sim;

@@ -240,6 +240,10 @@ pub struct OutputArgs {
     /// seconds, cached, failed with its error and log, skipped) and where the report went.
     #[arg(long)]
     pub json: bool,
+    /// A remote store (a directory; see `push`/`pull`): an instance this run would compute
+    /// is pulled from it instead when it has the key, checked like `pull` checks.
+    #[arg(long, value_name = "DIR")]
+    pub remote: Option<PathBuf>,
 }
 
 /// `reproduce --json`: the run as data.
@@ -266,7 +270,15 @@ pub fn reproduce(global: &Global, selection: &Selection, jobs: Option<usize>, cl
     let s = writing_session(global, selection, |profile, source| if reports.is_none() && !force { refuse_a_shipped_name(profile, source) } else { Ok(()) })?;
     let target = Target::new(&s, &only.only)?;
     let graph = target.graph(&s);
-    let plan = engine::plan(graph, &s.store)?;
+    let mut plan = engine::plan(graph, &s.store)?;
+    if let Some(remote) = &output.remote {
+        let wanted: Vec<engine::Digest> = plan.iter().filter(|p| p.status == Decision::Run).map(|p| graph.node(p.node).key).collect();
+        let pulled = super::remote::pull_planned(&s.store, remote, &wanted)?;
+        if !global.quiet {
+            eprintln!("pulled {} of {} instances to run from {} ({} files, {})", pulled.instances, wanted.len(), remote.display(), pulled.files, render::bytes(pulled.bytes));
+        }
+        plan = engine::plan(graph, &s.store)?;
+    }
     let to_run = plan.iter().filter(|p| p.status == Decision::Run).count();
     if cluster.executor == Executor::Slurm && cluster.dry_run {
         print!("{}", engine::slurm::dry_run(graph, &plan, &s.store, &slurm_options(global, selection, cluster)?)?);

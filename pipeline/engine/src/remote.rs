@@ -1,0 +1,261 @@
+//! Remotes: a second store, on a shared or mounted filesystem, that committed instances are
+//! pushed to and pulled from by key (content-addressed, so pushing twice sends nothing new).
+//!
+//! A remote is untrusted input. Before anything is written locally, a pulled manifest must be
+//! the manifest of the key asked for (its recorded key parts hash to that key), its stage and
+//! output names must be plain relative names, and every output file must be a regular file
+//! (no symlink is followed) whose blake3 and size equal the manifest's. Files are copied into
+//! a staging directory and committed by the store's atomic rename, so an interrupted pull
+//! leaves nothing half-written and the next pull starts the instance again.
+
+use std::fs;
+use std::io::{Read, Write};
+use std::path::{Component, Path, PathBuf};
+
+use serde::Serialize;
+
+use crate::error::{EngineError, IoContext, Result};
+use crate::hash::Digest;
+use crate::manifest::Manifest;
+use crate::store::Store;
+
+/// A manifest larger than this is not a manifest.
+const MAX_MANIFEST_BYTES: u64 = 64 << 20;
+
+/// A remote store at a path: the same layout as a local one (`objects/<key>/...`).
+pub struct DirRemote {
+    root: PathBuf,
+}
+
+/// What a push or a pull moved.
+#[derive(Debug, Default, Serialize, PartialEq)]
+pub struct Transfer {
+    /// Instances copied.
+    pub instances: usize,
+    pub files: usize,
+    pub bytes: u64,
+    /// Instances the other side already had.
+    pub already_there: usize,
+    /// Instances asked for that the source does not have.
+    pub absent: usize,
+}
+
+impl DirRemote {
+    /// A remote to push to: created if it does not exist.
+    pub fn create(root: impl Into<PathBuf>) -> Result<DirRemote> {
+        let root = root.into();
+        for sub in ["objects", "staging"] {
+            fs::create_dir_all(root.join(sub)).at(root.join(sub))?;
+        }
+        Ok(DirRemote { root })
+    }
+
+    /// A remote to pull from: it must exist.
+    pub fn open(root: impl Into<PathBuf>) -> Result<DirRemote> {
+        let root = root.into();
+        let objects = root.join("objects");
+        fs::read_dir(&objects).at(&objects)?;
+        Ok(DirRemote { root })
+    }
+
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    fn instance_dir(&self, key: &Digest) -> PathBuf {
+        self.root.join("objects").join(key.to_hex())
+    }
+
+    pub fn has(&self, key: &Digest) -> bool {
+        self.instance_dir(key).join("manifest.json").is_file()
+    }
+
+    /// Every key the remote holds, sorted (names that are not keys are ignored).
+    pub fn keys(&self) -> Result<Vec<Digest>> {
+        let objects = self.root.join("objects");
+        let mut keys: Vec<Digest> = fs::read_dir(&objects)
+            .at(&objects)?
+            .flatten()
+            .filter_map(|e| Digest::from_hex(&e.file_name().to_string_lossy()))
+            .collect();
+        keys.sort();
+        Ok(keys)
+    }
+}
+
+/// Copies each of `keys` that the remote lacks from `store` to `remote`, refusing an instance
+/// whose local files no longer match its manifest.
+pub fn push(store: &Store, remote: &DirRemote, keys: &[Digest]) -> Result<Transfer> {
+    let mut moved = Transfer::default();
+    for key in keys {
+        if !store.is_committed(key) {
+            moved.absent += 1;
+            continue;
+        }
+        if remote.has(key) {
+            moved.already_there += 1;
+            continue;
+        }
+        if let Some(problem) = store.verify_instance(key).into_iter().next() {
+            return Err(EngineError::CorruptTransfer { what: format!("not pushed: local {problem}") });
+        }
+        let manifest = store.manifest(key)?;
+        let staging = remote.root.join("staging").join(format!("{}.{}", key.to_hex(), std::process::id()));
+        let _ = fs::remove_dir_all(&staging);
+        for output in &manifest.outputs {
+            let target = staging.join("out").join(&output.path);
+            copy_checked(&store.out_dir(key).join(&output.path), &target, None)?;
+            moved.files += 1;
+            moved.bytes += output.size;
+        }
+        let log = store.log_path(key);
+        if log.is_file() {
+            fs::copy(&log, staging.join("log.txt")).at(&log)?;
+        }
+        let manifest_path = staging.join("manifest.json");
+        fs::write(&manifest_path, manifest.to_json()).at(&manifest_path)?;
+        let target = remote.instance_dir(key);
+        if target.exists() {
+            fs::remove_dir_all(&staging).at(&staging)?;
+        } else {
+            fs::rename(&staging, &target).at(&target)?;
+        }
+        moved.instances += 1;
+    }
+    Ok(moved)
+}
+
+/// Copies each of `keys` that the store lacks from `remote`, checking everything on the way
+/// in (see the module's doc). A corrupt or crafted instance is an error naming it; what was
+/// committed before it stays.
+pub fn pull(store: &Store, remote: &DirRemote, keys: &[Digest]) -> Result<Transfer> {
+    let mut moved = Transfer::default();
+    for key in keys {
+        if store.is_committed(key) {
+            moved.already_there += 1;
+            continue;
+        }
+        if !remote.has(key) {
+            moved.absent += 1;
+            continue;
+        }
+        let _lock = store.lock_instance(key)?;
+        if store.is_committed(key) {
+            moved.already_there += 1;
+            continue;
+        }
+        let manifest = checked_manifest(remote, key)?;
+        let staging = store.begin(key)?;
+        let copied = (|| -> Result<()> {
+            for output in &manifest.outputs {
+                let source = remote.instance_dir(key).join("out").join(&output.path);
+                copy_checked(&source, &staging.out_dir().join(&output.path), Some((&manifest, &output.path, output.blake3, output.size)))?;
+            }
+            let log = remote.instance_dir(key).join("log.txt");
+            if fs::symlink_metadata(&log).is_ok_and(|m| m.is_file()) {
+                fs::copy(&log, staging.log_path()).at(&log)?;
+            }
+            store.commit(&staging, &manifest)
+        })();
+        if let Err(e) = copied {
+            let _ = fs::remove_dir_all(&staging.dir);
+            return Err(e);
+        }
+        moved.instances += 1;
+        moved.files += manifest.outputs.len();
+        moved.bytes += manifest.outputs.iter().map(|o| o.size).sum::<u64>();
+    }
+    Ok(moved)
+}
+
+/// The remote's manifest of `key`, if it is one: a regular file of sane size, parsed, whose
+/// recorded key parts hash to `key`, with plain names for its stage and outputs.
+fn checked_manifest(remote: &DirRemote, key: &Digest) -> Result<Manifest> {
+    let path = remote.instance_dir(key).join("manifest.json");
+    let bad = |why: String| EngineError::CorruptTransfer { what: format!("remote {}: {why}", path.display()) };
+    let meta = fs::symlink_metadata(&path).at(&path)?;
+    if !meta.is_file() || meta.len() > MAX_MANIFEST_BYTES {
+        return Err(bad("not a regular file of a manifest's size".into()));
+    }
+    let manifest = Manifest::read(&path)?;
+    if manifest.key != *key {
+        return Err(bad(format!("records the key {}, not the key it is stored under", manifest.key)));
+    }
+    if manifest.key_parts().key() != *key {
+        return Err(bad("its stage, code version, parameters and inputs do not hash to its key".into()));
+    }
+    if manifest.stage.is_empty() || !manifest.stage.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
+        return Err(bad(format!("stage name {:?} is not a plain name", manifest.stage)));
+    }
+    let mut seen = std::collections::HashSet::new();
+    for output in &manifest.outputs {
+        if !is_plain_relative(&output.path) || !seen.insert(output.path.as_str()) {
+            return Err(bad(format!("output {:?} is not a plain relative path inside the instance", output.path)));
+        }
+    }
+    Ok(manifest)
+}
+
+/// `a/b.txt` yes; `../x`, `/etc/x`, `a//b`, `.`, `a\b` and control characters no.
+fn is_plain_relative(path: &str) -> bool {
+    !path.is_empty()
+        && !path.chars().any(|c| c.is_control() || c == '\\')
+        && path.split('/').all(|part| !part.is_empty() && part != "." && part != "..")
+        && Path::new(path).components().all(|c| matches!(c, Component::Normal(_)))
+}
+
+/// Copies a regular file (never through a symlink), hashing it on the way; with `expect`,
+/// refuses content other than the manifest's.
+fn copy_checked(source: &Path, target: &Path, expect: Option<(&Manifest, &str, Digest, u64)>) -> Result<()> {
+    let meta = fs::symlink_metadata(source).at(source)?;
+    if !meta.is_file() {
+        return Err(EngineError::CorruptTransfer { what: format!("{} is not a regular file (symlinks are not followed)", source.display()) });
+    }
+    if let Some(parent) = target.parent() {
+        fs::create_dir_all(parent).at(parent)?;
+    }
+    let mut input = fs::File::open(source).at(source)?;
+    let mut output = fs::File::create(target).at(target)?;
+    let mut hasher = blake3::Hasher::new();
+    let mut buffer = vec![0u8; 1 << 20];
+    let mut size = 0u64;
+    loop {
+        let n = input.read(&mut buffer).at(source)?;
+        if n == 0 {
+            break;
+        }
+        hasher.update(&buffer[..n]);
+        output.write_all(&buffer[..n]).at(target)?;
+        size += n as u64;
+    }
+    output.sync_all().at(target)?;
+    if let Some((manifest, path, blake3, expected_size)) = expect {
+        let digest = Digest(*hasher.finalize().as_bytes());
+        if digest != blake3 || size != expected_size {
+            return Err(EngineError::CorruptTransfer {
+                what: format!(
+                    "remote {} {path} is corrupt (blake3 {} of {size} bytes, its manifest says {} of {expected_size})",
+                    manifest.identity,
+                    digest.short(),
+                    blake3.short()
+                ),
+            });
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_plain_relative_output_paths_are_accepted() {
+        for good in ["epochs.parquet", "figs/fig2.svg", "a.b-c_d"] {
+            assert!(is_plain_relative(good), "{good}");
+        }
+        for bad in ["", "../x", "a/../../x", "/etc/passwd", "a//b", ".", "./a", "a\\b", "a\nb", "a/"] {
+            assert!(!is_plain_relative(bad), "{bad:?}");
+        }
+    }
+}
