@@ -258,17 +258,13 @@ fn try_run_instance(graph: &Graph, node: &Node, store: &Store, opts: &RunOptions
 /// (or, if it still parses, being used). Returns what was checked, or the error naming each
 /// corrupt file.
 fn verify_inputs(graph: &Graph, node: &Node, store: &Store) -> std::result::Result<String, String> {
-    let mut files = 0;
-    let mut bytes = 0;
-    let mut corrupt = Vec::new();
-    for id in node.inputs.values() {
-        let key = graph.node(*id).key;
-        corrupt.extend(store.verify_instance(&key));
-        if let Ok(manifest) = store.manifest(&key) {
-            files += manifest.outputs.len();
-            bytes += manifest.outputs.iter().map(|o| o.size).sum::<u64>();
-        }
-    }
+    use rayon::prelude::*;
+    let keys: Vec<Digest> = node.inputs.values().map(|id| graph.node(*id).key).collect();
+    // A report reads hundreds of small instances: the per-file cost, not the bytes, dominates.
+    let checked: Vec<(Vec<crate::store::Corruption>, usize, u64)> = keys.par_iter().map(|key| store.verify_instance_sized(key)).collect();
+    let files: usize = checked.iter().map(|c| c.1).sum();
+    let bytes: u64 = checked.iter().map(|c| c.2).sum();
+    let corrupt: Vec<_> = checked.into_iter().flat_map(|c| c.0).collect();
     if corrupt.is_empty() {
         return Ok(format!("{files} files, {bytes} bytes"));
     }

@@ -341,6 +341,11 @@ impl Store {
     /// Rehashes one committed instance's outputs against its manifest: every file that is
     /// unreadable, changed or not recorded. Empty when the instance is intact.
     pub fn verify_instance(&self, key: &Digest) -> Vec<Corruption> {
+        self.verify_instance_sized(key).0
+    }
+
+    /// [`Store::verify_instance`], with the number of files and bytes its manifest records.
+    pub fn verify_instance_sized(&self, key: &Digest) -> (Vec<Corruption>, usize, u64) {
         let problem = |identity: &str, path: &str, text: String| Corruption {
             key: key.to_hex(),
             identity: identity.to_string(),
@@ -349,8 +354,9 @@ impl Store {
         };
         let manifest = match self.manifest(key) {
             Ok(m) => m,
-            Err(e) => return vec![problem("?", MANIFEST, e.to_string())],
+            Err(e) => return (vec![problem("?", MANIFEST, e.to_string())], 0, 0),
         };
+        let sized = (manifest.outputs.len(), manifest.outputs.iter().map(|o| o.size).sum::<u64>());
         let id = manifest.identity.as_str();
         let mut problems = Vec::new();
         if manifest.key != *key {
@@ -375,7 +381,7 @@ impl Store {
                 problems.push(problem(id, extra, "file not in the manifest".to_string()));
             }
         }
-        problems
+        (problems, sized.0, sized.1)
     }
 
     /// Removes every committed instance whose key is not in `keep`, plus failure records and
