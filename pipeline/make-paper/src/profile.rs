@@ -17,6 +17,11 @@ pub const BUILT_IN: &[(&str, &str)] = &[
 
 pub const DEFAULT_PROFILE: &str = "quick";
 
+/// The shipped profiles' names, in the order `--help` lists them.
+pub fn built_in_names() -> impl Iterator<Item = &'static str> {
+    BUILT_IN.iter().map(|(name, _)| *name)
+}
+
 #[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Profile {
@@ -121,7 +126,7 @@ pub fn load(name_or_path: &str, overrides: &[String]) -> Result<(Profile, Profil
     }
     let path = PathBuf::from(name_or_path);
     if !path.exists() {
-        let names: Vec<&str> = BUILT_IN.iter().map(|(n, _)| *n).collect();
+        let names: Vec<&str> = built_in_names().collect();
         bail!("no profile `{name_or_path}`: not a built-in profile ({}) and no such file", names.join(", "));
     }
     let text = std::fs::read_to_string(&path).with_context(|| format!("reading profile {}", path.display()))?;

@@ -227,7 +227,7 @@ pub fn verify(global: &Global, json: bool, repair: bool) -> Result<u8> {
 pub fn gc(global: &Global, profiles: &[String], dataset: Option<PathBuf>, dry_run: bool, json: bool) -> Result<u8> {
     let store = existing_store(global)?;
     let names: Vec<String> = if profiles.is_empty() {
-        profile::BUILT_IN.iter().map(|(n, _)| n.to_string()).collect()
+        profile::built_in_names().map(str::to_string).collect()
     } else {
         profiles.to_vec()
     };

@@ -144,67 +144,130 @@ fn side(global: &Global, selection: &Selection, spec: &str) -> Result<(String, I
     Ok((format!("profile {}", s.profile.name), engine::instances_of_graph(&s.pipeline.graph), s.store))
 }
 
-/// The report's Table I (CSV) on one side, if that side's report instance is in its store.
-fn table1_of(set: &InstanceSet, store: &Store) -> Option<Vec<BTreeMap<String, String>>> {
-    let (_, (key, _)) = set.iter().find(|(identity, _)| identity.starts_with("report["))?;
-    let text = std::fs::read_to_string(store.out_dir(key).join("table1.csv")).ok()?;
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next()?.split(',').collect();
-    Some(lines.map(|line| header.iter().map(|h| h.to_string()).zip(line.split(',').map(str::to_string)).collect()).collect())
+/// A CSV file of the report, as rows of (column, value) in file order. Quoted fields (which
+/// may hold commas and doubled quotes) are read as RFC 4180 has them.
+type Rows = Vec<Vec<(String, String)>>;
+
+fn parse_csv(text: &str) -> Rows {
+    let mut records: Vec<Vec<String>> = Vec::new();
+    let (mut record, mut field, mut quoted) = (Vec::new(), String::new(), false);
+    let mut chars = text.chars().peekable();
+    while let Some(c) = chars.next() {
+        match (c, quoted) {
+            ('"', true) if chars.peek() == Some(&'"') => {
+                field.push('"');
+                chars.next();
+            }
+            ('"', _) => quoted = !quoted,
+            (',', false) => record.push(std::mem::take(&mut field)),
+            ('\n', false) => {
+                record.push(std::mem::take(&mut field));
+                records.push(std::mem::take(&mut record));
+            }
+            ('\r', false) => {}
+            (c, _) => field.push(c),
+        }
+    }
+    if !field.is_empty() || !record.is_empty() {
+        record.push(field);
+        records.push(record);
+    }
+    let mut records = records.into_iter();
+    let header = records.next().unwrap_or_default();
+    records.map(|r| header.iter().cloned().zip(r).collect()).collect()
 }
 
-/// Table I cells that differ between two reports: `method: column old -> new`.
+/// Every CSV table of the report on one side (Table I, decoders, statistics...), by file name,
+/// if that side's report instance is in its store.
+fn report_tables(set: &InstanceSet, store: &Store) -> Option<BTreeMap<String, Rows>> {
+    let (_, (key, _)) = set.iter().find(|(identity, _)| identity.starts_with("report["))?;
+    let dir = store.out_dir(key);
+    let mut tables = BTreeMap::new();
+    for entry in std::fs::read_dir(&dir).ok()?.flatten() {
+        let name = entry.file_name().to_string_lossy().to_string();
+        if name.ends_with(".csv") {
+            tables.insert(name, parse_csv(&std::fs::read_to_string(entry.path()).ok()?));
+        }
+    }
+    Some(tables)
+}
+
+/// A cell that differs between two reports' tables: the row (its first column's value), the
+/// column, and the two values.
 #[derive(Serialize)]
 struct CellChange {
-    method: String,
+    row: String,
     column: String,
     a: Option<String>,
     b: Option<String>,
 }
 
-fn table1_changes(a: &[BTreeMap<String, String>], b: &[BTreeMap<String, String>]) -> Vec<CellChange> {
-    let by_method = |rows: &[BTreeMap<String, String>]| -> BTreeMap<String, BTreeMap<String, String>> {
-        rows.iter().map(|r| (r.get("method").cloned().unwrap_or_default(), r.clone())).collect()
-    };
-    let (a, b) = (by_method(a), by_method(b));
+/// Rows are matched by their leading columns, as few as tell every row of both tables apart
+/// (Table I's method; run_stats' condition, alpha and seed; ...).
+fn table_changes(a: &Rows, b: &Rows) -> Vec<CellChange> {
+    let label = |row: &Vec<(String, String)>, k: usize| row.iter().take(k).map(|c| c.1.as_str()).collect::<Vec<_>>().join("/");
+    let unique = |rows: &Rows, k: usize| rows.iter().map(|r| label(r, k)).collect::<std::collections::HashSet<_>>().len() == rows.len();
+    let widest = a.iter().chain(b).map(Vec::len).max().unwrap_or(1);
+    let k = (1..=widest).find(|&k| unique(a, k) && unique(b, k)).unwrap_or(widest);
+    let by_row = |rows: &Rows| -> BTreeMap<String, BTreeMap<String, String>> { rows.iter().map(|r| (label(r, k), r.iter().cloned().collect())).collect() };
+    let (a, b) = (by_row(a), by_row(b));
     let mut changes = Vec::new();
-    let methods: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
-    for method in methods {
-        let (ra, rb) = (a.get(method), b.get(method));
+    let rows: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
+    for row in rows {
+        let (ra, rb) = (a.get(row), b.get(row));
         let columns: std::collections::BTreeSet<&String> = ra.into_iter().chain(rb).flat_map(|r| r.keys()).collect();
-        for column in columns.into_iter().filter(|c| c.ends_with("_mean") || c.ends_with("_std") || *c == "runs") {
+        for column in columns {
             let (va, vb) = (ra.and_then(|r| r.get(column)).cloned(), rb.and_then(|r| r.get(column)).cloned());
             if va != vb {
-                changes.push(CellChange { method: method.clone(), column: column.clone(), a: va, b: vb });
+                changes.push(CellChange { row: row.clone(), column: column.clone(), a: va, b: vb });
             }
         }
     }
     changes
 }
 
+/// Each table's differing cells, for every table either report has.
+fn tables_changes(a: &BTreeMap<String, Rows>, b: &BTreeMap<String, Rows>) -> BTreeMap<String, Vec<CellChange>> {
+    let empty = Rows::new();
+    let names: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
+    names.into_iter().map(|n| (n.clone(), table_changes(a.get(n).unwrap_or(&empty), b.get(n).unwrap_or(&empty)))).collect()
+}
+
+/// Differing cells shown per table before the rest is counted.
+const CELLS_SHOWN: usize = 12;
+
 pub fn diff(global: &Global, selection: &Selection, a: &str, b: &str, json: bool) -> Result<u8> {
     let (label_a, set_a, store_a) = side(global, selection, a)?;
     let (label_b, set_b, store_b) = side(global, selection, b)?;
     let entries = engine::diff(&set_a, &set_b);
-    let cells = match (table1_of(&set_a, &store_a), table1_of(&set_b, &store_b)) {
-        (Some(ta), Some(tb)) => Some(table1_changes(&ta, &tb)),
+    let tables = match (report_tables(&set_a, &store_a), report_tables(&set_b, &store_b)) {
+        (Some(ta), Some(tb)) => Some(tables_changes(&ta, &tb)),
         _ => None,
     };
     if json {
-        let value = serde_json::json!({ "a": label_a, "b": label_b, "differences": entries, "table1": cells });
+        let value = serde_json::json!({ "a": label_a, "b": label_b, "differences": entries, "tables": tables });
         println!("{}", serde_json::to_string_pretty(&value)?);
         return Ok(exit::OK);
     }
     print!("{}", render_diff(&label_a, set_a.len(), &label_b, set_b.len(), &entries));
-    match cells {
-        None => println!("Table I: not compared (a side has no finished report)"),
-        Some(cells) if cells.is_empty() => println!("Table I: every cell equal"),
-        Some(cells) => {
-            println!("Table I: {} cells differ", cells.len());
-            for c in cells {
-                let show = |v: &Option<String>| v.clone().unwrap_or_else(|| "-".into());
-                println!("  {}: {} {} -> {}", c.method, c.column, show(&c.a), show(&c.b));
-            }
+    let Some(tables) = tables else {
+        println!("Report tables: not compared (a side has no finished report)");
+        return Ok(exit::OK);
+    };
+    let differing: Vec<(&String, &Vec<CellChange>)> = tables.iter().filter(|(_, c)| !c.is_empty()).collect();
+    if differing.is_empty() {
+        println!("Report tables: all {} equal, cell for cell", tables.len());
+        return Ok(exit::OK);
+    }
+    println!("Report tables: {} of {} differ", differing.len(), tables.len());
+    for (name, cells) in differing {
+        println!("  {name}: {} cells differ", cells.len());
+        let show = |v: &Option<String>| v.clone().unwrap_or_else(|| "-".into());
+        for c in cells.iter().take(CELLS_SHOWN) {
+            println!("    {}: {} {} -> {}", c.row, c.column, show(&c.a), show(&c.b));
+        }
+        if cells.len() > CELLS_SHOWN {
+            println!("    ... {} more (--json lists every cell)", cells.len() - CELLS_SHOWN);
         }
     }
     Ok(exit::OK)
@@ -229,4 +292,29 @@ fn render_diff(label_a: &str, n_a: usize, label_b: &str, n_b: usize, entries: &[
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn csv_fields_may_be_quoted_with_commas_and_doubled_quotes() {
+        let rows = parse_csv("claim,verdict\r\n\"(a) faster, sooner\",\"says \"\"no\"\"\"\nb,yes\n");
+        assert_eq!(rows.len(), 2);
+        assert_eq!(rows[0], [("claim".to_string(), "(a) faster, sooner".to_string()), ("verdict".to_string(), "says \"no\"".to_string())]);
+        assert_eq!(rows[1][1].1, "yes");
+    }
+
+    #[test]
+    fn table_changes_match_rows_by_as_few_leading_columns_as_tell_them_apart() {
+        let a = parse_csv("subject,auc\ns02,0.9\ns03,0.7\n");
+        let b = parse_csv("subject,auc\ns03,0.7\ns02,0.8\ns04,0.6\n");
+        let changes: Vec<String> = table_changes(&a, &b).iter().map(|c| format!("{} {} {:?} {:?}", c.row, c.column, c.a, c.b)).collect();
+        assert_eq!(changes, ["s02 auc Some(\"0.9\") Some(\"0.8\")", "s04 auc None Some(\"0.6\")", "s04 subject None Some(\"s04\")"]);
+        let a = parse_csv("condition,seed,auc\nrlihf,1,0.5\nrlihf,2,0.6\n");
+        let b = parse_csv("condition,seed,auc\nrlihf,1,0.5\nrlihf,2,0.7\n");
+        let changes: Vec<String> = table_changes(&a, &b).iter().map(|c| format!("{} {}", c.row, c.column)).collect();
+        assert_eq!(changes, ["rlihf/2 auc"]);
+    }
 }

@@ -337,7 +337,7 @@ pub fn reproduce(global: &Global, selection: &Selection, jobs: Option<usize>, cl
 /// A profile file that takes a shipped profile's name would write over its reports/<name>/.
 fn refuse_a_shipped_name(profile: &Profile, source: &ProfileSource) -> Result<()> {
     let name = &profile.name;
-    let shipped = crate::profile::BUILT_IN.iter().any(|(n, _)| n == name);
+    let shipped = crate::profile::built_in_names().any(|n| n == name);
     if let (true, ProfileSource::File(path)) = (shipped, source) {
         anyhow::bail!(
             "{}: name = {name:?} is the shipped profile {name}'s, and its reports/{name}/ would be overwritten; \
