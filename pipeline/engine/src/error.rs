@@ -36,6 +36,9 @@ pub enum EngineError {
     /// An instance refused on its way to or from a remote: it names the file and why.
     #[error("{what}")]
     CorruptTransfer { what: String },
+    /// A remote that could not be read (a network or server error), named with the URL.
+    #[error("{what}")]
+    Remote { what: String },
     #[error("node {id} is not in this graph of {len} instances")]
     NoSuchNode { id: usize, len: usize },
 }

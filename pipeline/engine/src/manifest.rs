@@ -71,14 +71,15 @@ pub fn outputs_digest(outputs: &[OutputRecord]) -> Digest {
 
 impl Manifest {
     pub fn read(path: &Path) -> Result<Manifest> {
-        let text = std::fs::read_to_string(path).at(path)?;
-        let manifest: Manifest = serde_json::from_str(&text)
-            .map_err(|e| EngineError::BadManifest { path: path.to_path_buf(), message: e.to_string() })?;
+        let bytes = std::fs::read(path).at(path)?;
+        Manifest::from_json(&bytes).map_err(|message| EngineError::BadManifest { path: path.to_path_buf(), message })
+    }
+
+    /// Parses a manifest and checks its format; the error says what is wrong.
+    pub fn from_json(bytes: &[u8]) -> std::result::Result<Manifest, String> {
+        let manifest: Manifest = serde_json::from_slice(bytes).map_err(|e| e.to_string())?;
         if manifest.format != MANIFEST_FORMAT {
-            return Err(EngineError::BadManifest {
-                path: path.to_path_buf(),
-                message: format!("format is `{}`, this make-paper reads `{MANIFEST_FORMAT}`", manifest.format),
-            });
+            return Err(format!("format is `{}`, this make-paper reads `{MANIFEST_FORMAT}`", manifest.format));
         }
         Ok(manifest)
     }

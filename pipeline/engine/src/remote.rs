@@ -22,9 +22,51 @@ use crate::store::Store;
 /// A manifest larger than this is not a manifest.
 const MAX_MANIFEST_BYTES: u64 = 64 << 20;
 
+/// A store to pull from: anything that can hand out `objects/<key>/manifest.json`, the files
+/// under `objects/<key>/out/` and the log, by key. Everything it returns is checked by [`pull`].
+pub trait Remote {
+    /// For messages: the path or URL.
+    fn describe(&self) -> String;
+    /// The manifest's bytes, or `None` when the remote does not have the key.
+    fn manifest(&self, key: &Digest) -> Result<Option<Vec<u8>>>;
+    /// One output file (`path` already checked to be plain and relative).
+    fn output(&self, key: &Digest, path: &str) -> Result<Box<dyn Read + '_>>;
+    /// The instance's log, if the remote has it (it is not part of the checked content).
+    fn log(&self, key: &Digest) -> Option<Vec<u8>>;
+}
+
 /// A remote store at a path: the same layout as a local one (`objects/<key>/...`).
 pub struct DirRemote {
     root: PathBuf,
+}
+
+impl Remote for DirRemote {
+    fn describe(&self) -> String {
+        self.root.display().to_string()
+    }
+
+    fn manifest(&self, key: &Digest) -> Result<Option<Vec<u8>>> {
+        let path = self.instance_dir(key).join("manifest.json");
+        let Ok(meta) = fs::symlink_metadata(&path) else { return Ok(None) };
+        if !meta.is_file() || meta.len() > MAX_MANIFEST_BYTES {
+            return Err(EngineError::CorruptTransfer { what: format!("remote {}: not a regular file of a manifest's size", path.display()) });
+        }
+        Ok(Some(fs::read(&path).at(&path)?))
+    }
+
+    fn output(&self, key: &Digest, path: &str) -> Result<Box<dyn Read + '_>> {
+        let source = self.instance_dir(key).join("out").join(path);
+        let meta = fs::symlink_metadata(&source).at(&source)?;
+        if !meta.is_file() {
+            return Err(EngineError::CorruptTransfer { what: format!("{} is not a regular file (symlinks are not followed)", source.display()) });
+        }
+        Ok(Box::new(fs::File::open(&source).at(&source)?))
+    }
+
+    fn log(&self, key: &Digest) -> Option<Vec<u8>> {
+        let path = self.instance_dir(key).join("log.txt");
+        fs::symlink_metadata(&path).ok().filter(|m| m.is_file()).and_then(|_| fs::read(&path).ok())
+    }
 }
 
 /// What a push or a pull moved.
@@ -66,6 +108,7 @@ impl DirRemote {
         self.root.join("objects").join(key.to_hex())
     }
 
+    /// Whether the remote holds `key` (for `push`, which only writes to a directory).
     pub fn has(&self, key: &Digest) -> bool {
         self.instance_dir(key).join("manifest.json").is_file()
     }
@@ -103,8 +146,9 @@ pub fn push(store: &Store, remote: &DirRemote, keys: &[Digest]) -> Result<Transf
         let staging = remote.root.join("staging").join(format!("{}.{}", key.to_hex(), std::process::id()));
         let _ = fs::remove_dir_all(&staging);
         for output in &manifest.outputs {
+            let source = store.out_dir(key).join(&output.path);
             let target = staging.join("out").join(&output.path);
-            copy_checked(&store.out_dir(key).join(&output.path), &target, None)?;
+            copy_checked(&mut fs::File::open(&source).at(&source)?, &target, None)?;
             moved.files += 1;
             moved.bytes += output.size;
         }
@@ -128,32 +172,31 @@ pub fn push(store: &Store, remote: &DirRemote, keys: &[Digest]) -> Result<Transf
 /// Copies each of `keys` that the store lacks from `remote`, checking everything on the way
 /// in (see the module's doc). A corrupt or crafted instance is an error naming it; what was
 /// committed before it stays.
-pub fn pull(store: &Store, remote: &DirRemote, keys: &[Digest]) -> Result<Transfer> {
+pub fn pull(store: &Store, remote: &dyn Remote, keys: &[Digest]) -> Result<Transfer> {
     let mut moved = Transfer::default();
     for key in keys {
         if store.is_committed(key) {
             moved.already_there += 1;
             continue;
         }
-        if !remote.has(key) {
+        let Some(bytes) = remote.manifest(key)? else {
             moved.absent += 1;
             continue;
-        }
+        };
         let _lock = store.lock_instance(key)?;
         if store.is_committed(key) {
             moved.already_there += 1;
             continue;
         }
-        let manifest = checked_manifest(remote, key)?;
+        let manifest = checked_manifest(remote, key, &bytes)?;
         let staging = store.begin(key)?;
         let copied = (|| -> Result<()> {
             for output in &manifest.outputs {
-                let source = remote.instance_dir(key).join("out").join(&output.path);
-                copy_checked(&source, &staging.out_dir().join(&output.path), Some((&manifest, &output.path, output.blake3, output.size)))?;
+                let mut source = remote.output(key, &output.path)?;
+                copy_checked(&mut source, &staging.out_dir().join(&output.path), Some((&manifest, &output.path, output.blake3, output.size)))?;
             }
-            let log = remote.instance_dir(key).join("log.txt");
-            if fs::symlink_metadata(&log).is_ok_and(|m| m.is_file()) {
-                fs::copy(&log, staging.log_path()).at(&log)?;
+            if let Some(log) = remote.log(key) {
+                fs::write(staging.log_path(), log).at(staging.log_path())?;
             }
             store.commit(&staging, &manifest)
         })();
@@ -168,16 +211,14 @@ pub fn pull(store: &Store, remote: &DirRemote, keys: &[Digest]) -> Result<Transf
     Ok(moved)
 }
 
-/// The remote's manifest of `key`, if it is one: a regular file of sane size, parsed, whose
-/// recorded key parts hash to `key`, with plain names for its stage and outputs.
-fn checked_manifest(remote: &DirRemote, key: &Digest) -> Result<Manifest> {
-    let path = remote.instance_dir(key).join("manifest.json");
-    let bad = |why: String| EngineError::CorruptTransfer { what: format!("remote {}: {why}", path.display()) };
-    let meta = fs::symlink_metadata(&path).at(&path)?;
-    if !meta.is_file() || meta.len() > MAX_MANIFEST_BYTES {
-        return Err(bad("not a regular file of a manifest's size".into()));
+/// The remote's manifest of `key`, if it is one: parsed, its recorded key parts hashing to
+/// `key`, with plain names for its stage and outputs.
+fn checked_manifest(remote: &dyn Remote, key: &Digest, bytes: &[u8]) -> Result<Manifest> {
+    let bad = |why: String| EngineError::CorruptTransfer { what: format!("remote {} instance {key}: {why}", remote.describe()) };
+    if bytes.len() as u64 > MAX_MANIFEST_BYTES {
+        return Err(bad("the manifest is larger than any manifest".into()));
     }
-    let manifest = Manifest::read(&path)?;
+    let manifest = Manifest::from_json(bytes).map_err(|e| bad(format!("not a manifest: {e}")))?;
     if manifest.key != *key {
         return Err(bad(format!("records the key {}, not the key it is stored under", manifest.key)));
     }
@@ -204,29 +245,27 @@ fn is_plain_relative(path: &str) -> bool {
         && Path::new(path).components().all(|c| matches!(c, Component::Normal(_)))
 }
 
-/// Copies a regular file (never through a symlink), hashing it on the way; with `expect`,
-/// refuses content other than the manifest's.
-fn copy_checked(source: &Path, target: &Path, expect: Option<(&Manifest, &str, Digest, u64)>) -> Result<()> {
-    let meta = fs::symlink_metadata(source).at(source)?;
-    if !meta.is_file() {
-        return Err(EngineError::CorruptTransfer { what: format!("{} is not a regular file (symlinks are not followed)", source.display()) });
-    }
+/// Copies what `input` yields into `target`, hashing it on the way; with `expect`, refuses
+/// content other than the manifest's.
+fn copy_checked(input: &mut dyn Read, target: &Path, expect: Option<(&Manifest, &str, Digest, u64)>) -> Result<()> {
     if let Some(parent) = target.parent() {
         fs::create_dir_all(parent).at(parent)?;
     }
-    let mut input = fs::File::open(source).at(source)?;
     let mut output = fs::File::create(target).at(target)?;
     let mut hasher = blake3::Hasher::new();
     let mut buffer = vec![0u8; 1 << 20];
     let mut size = 0u64;
     loop {
-        let n = input.read(&mut buffer).at(source)?;
+        let n = input.read(&mut buffer).at(target)?;
         if n == 0 {
             break;
         }
         hasher.update(&buffer[..n]);
         output.write_all(&buffer[..n]).at(target)?;
         size += n as u64;
+        if expect.is_some_and(|(_, _, _, expected)| size > expected) {
+            break;
+        }
     }
     output.sync_all().at(target)?;
     if let Some((manifest, path, blake3, expected_size)) = expect {

@@ -250,8 +250,8 @@ enum Command {
     /// its key and name plain relative files, and each file must match its blake3 before the
     /// instance is committed here (atomically: an interrupted pull leaves nothing torn).
     Pull {
-        /// The remote store's directory.
-        #[arg(long, value_name = "DIR")]
+        /// The remote store: its directory, or the http:// URL of a web server publishing one.
+        #[arg(long, value_name = "DIR|URL")]
         remote: PathBuf,
         /// Only what these profiles reach (repeatable; default: everything the remote has).
         #[arg(long = "profile", short)]

@@ -196,6 +196,53 @@ fn push_and_pull_through_a_directory_remote_move_each_instance_once_and_refuse_a
     assert!(String::from_utf8_lossy(&out.stderr).contains("do not hash to its key"), "{}", String::from_utf8_lossy(&out.stderr));
 }
 
+/// The web server `.ci/run` starts (nginx, `.ci/http-up.sh`): the directory it publishes and
+/// its URL. Without one: a failure in CI, a note elsewhere.
+fn http_server() -> Option<(PathBuf, String)> {
+    match (std::env::var_os("MAKE_PAPER_TEST_HTTP_ROOT"), std::env::var("MAKE_PAPER_TEST_HTTP_URL")) {
+        (Some(root), Ok(url)) => Some((root.into(), url)),
+        _ => {
+            assert!(std::env::var_os("CI").is_none(), "no web server in CI: .ci/run must start one (.ci/http-up.sh)");
+            eprintln!("skipped: no web server. Start one with `url=$(.ci/http-up.sh DIR)` and set MAKE_PAPER_TEST_HTTP_ROOT=DIR/www MAKE_PAPER_TEST_HTTP_URL=$url");
+            None
+        }
+    }
+}
+
+#[test]
+fn a_store_published_on_a_web_server_is_pulled_checked_and_reproduced_from() {
+    let Some((root, url)) = http_server() else { return };
+    let sb = Sandbox::new();
+    sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
+    let name = format!("store-{}", std::process::id());
+    let published = root.join(&name);
+    sb.ok(&["push", "--remote", published.to_str().unwrap()]);
+    let remote = format!("{url}/{name}");
+
+    let other = Sandbox::new();
+    let pulled: serde_json::Value = serde_json::from_str(&other.ok(&["pull", "--remote", &remote, "--profile", "smoke", "--json"])).unwrap();
+    assert_eq!(pulled["instances"], 24);
+    assert_eq!(output_digests(&other.store()), output_digests(&sb.store()));
+    let out = other.run(&["pull", "--remote", &remote]);
+    assert!(out.status.code() == Some(2) && String::from_utf8_lossy(&out.stderr).contains("cannot list"));
+    let out = other.run(&["push", "--remote", &remote]);
+    assert!(out.status.code() == Some(2) && String::from_utf8_lossy(&out.stderr).contains("read-only"));
+
+    let third = Sandbox::new();
+    let out = third.run(&["reproduce", "--profile", "smoke", "--remote", &remote, "--reports", "r"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && err.contains("pulled 24 of 24 instances to run") && err.contains("done: 0 ran, 24 cached"), "{err}");
+
+    let key = manifest_of(&sb, "decoder[s02]")["key"].as_str().unwrap().to_string();
+    flip_one_byte(&published.join("objects").join(&key).join("out/weights.safetensors"));
+    let fresh = Sandbox::new();
+    let out = fresh.run(&["pull", "--remote", &remote, "--profile", "smoke"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("remote decoder[s02] weights.safetensors is corrupt"), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(!fresh.store().join("objects").join(&key).exists());
+    std::fs::remove_dir_all(&published).unwrap();
+}
+
 fn manifest_of(sb: &Sandbox, identity: &str) -> serde_json::Value {
     let json: serde_json::Value = serde_json::from_str(&sb.ok(&["inspect", identity, "--profile", "smoke", "--json"])).unwrap();
     json["manifest"].clone()

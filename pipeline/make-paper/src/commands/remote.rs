@@ -4,8 +4,10 @@ use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{Context, Result};
-use engine::{Digest, DirRemote, Store, Transfer};
+use std::io::Read;
+
+use anyhow::{Context, Result, bail};
+use engine::{Digest, DirRemote, EngineError, Remote, Store, Transfer};
 
 use super::{existing_store, open_store};
 use crate::pipeline::{self, DatasetSource};
@@ -47,6 +49,9 @@ fn print(verb: &str, remote: &Path, moved: &Transfer, seconds: f64, json: bool) 
 }
 
 pub fn push(global: &Global, remote: &Path, profiles: &[String], dataset: Option<PathBuf>, json: bool) -> Result<u8> {
+    if remote.to_string_lossy().contains("://") {
+        bail!("{}: HTTP remotes are read-only; push to the directory the web server publishes", remote.display());
+    }
     let store = existing_store(global)?;
     let clock = Instant::now();
     let keys: Vec<Digest> = if profiles.is_empty() { store.keys()? } else { reached(profiles, dataset.as_deref(), &store)?.into_iter().collect() };
@@ -56,16 +61,100 @@ pub fn push(global: &Global, remote: &Path, profiles: &[String], dataset: Option
 }
 
 pub fn pull(global: &Global, remote: &Path, profiles: &[String], dataset: Option<PathBuf>, json: bool) -> Result<u8> {
-    let source = DirRemote::open(remote).with_context(|| format!("the remote {} (a make-paper store)", remote.display()))?;
+    let source = open_remote(remote)?;
     let store = open_store(global)?;
     let clock = Instant::now();
-    let keys: Vec<Digest> = if profiles.is_empty() { source.keys()? } else { reached(profiles, dataset.as_deref(), &store)?.into_iter().collect() };
-    let moved = engine::pull(&store, &source, &keys)?;
+    let keys: Vec<Digest> = match (profiles.is_empty(), &source) {
+        (false, _) => reached(profiles, dataset.as_deref(), &store)?.into_iter().collect(),
+        (true, Source::Dir(dir)) => dir.keys()?,
+        (true, Source::Http(_)) => bail!("an HTTP remote cannot list what it holds: pass --profile NAME to pull what a profile reaches"),
+    };
+    let moved = engine::pull(&store, source.as_remote(), &keys)?;
     print("pulled", remote, &moved, clock.elapsed().as_secs_f64(), json)
 }
 
 /// For `reproduce --remote`: fetches the instances a plan would compute that the remote has.
 pub fn pull_planned(store: &Store, remote: &Path, keys: &[Digest]) -> Result<Transfer> {
-    let source = DirRemote::open(remote).with_context(|| format!("the remote {} (a make-paper store)", remote.display()))?;
-    Ok(engine::pull(store, &source, keys)?)
+    Ok(engine::pull(store, open_remote(remote)?.as_remote(), keys)?)
+}
+
+/// Where instances can be pulled from: a store's directory, or a store published on a web
+/// server (`http://host/path`, the URL of the directory that holds `objects/`).
+enum Source {
+    Dir(DirRemote),
+    Http(HttpRemote),
+}
+
+impl Source {
+    fn as_remote(&self) -> &dyn Remote {
+        match self {
+            Source::Dir(dir) => dir,
+            Source::Http(http) => http,
+        }
+    }
+}
+
+fn open_remote(remote: &Path) -> Result<Source> {
+    let text = remote.to_string_lossy();
+    if text.starts_with("https://") {
+        bail!("{text}: HTTPS remotes are not supported by this build (it has no TLS stack); serve the store over http:// or mount it");
+    }
+    if text.starts_with("http://") {
+        return Ok(Source::Http(HttpRemote { base: text.trim_end_matches('/').to_string(), agent: ureq::AgentBuilder::new().timeout_connect(std::time::Duration::from_secs(10)).build() }));
+    }
+    Ok(Source::Dir(DirRemote::open(remote).with_context(|| format!("the remote {} (a make-paper store)", remote.display()))?))
+}
+
+/// A store published read-only on a web server: `GET BASE/objects/<key>/manifest.json`, and the
+/// files beside it. Nothing it sends is trusted (`engine::pull` checks it all).
+struct HttpRemote {
+    base: String,
+    agent: ureq::Agent,
+}
+
+/// A manifest larger than this is not a manifest (as `engine::remote` says).
+const MAX_MANIFEST_BYTES: u64 = 64 << 20;
+
+impl HttpRemote {
+    /// `Ok(None)` for a 404: the remote does not have it.
+    fn get(&self, path: &str) -> engine::Result<Option<ureq::Response>> {
+        let url = format!("{}/{path}", self.base);
+        match self.agent.get(&url).call() {
+            Ok(response) => Ok(Some(response)),
+            Err(ureq::Error::Status(404, _)) => Ok(None),
+            Err(ureq::Error::Status(code, _)) => Err(EngineError::Remote { what: format!("GET {url}: HTTP {code}") }),
+            Err(e) => Err(EngineError::Remote { what: format!("GET {url}: {e}") }),
+        }
+    }
+}
+
+impl Remote for HttpRemote {
+    fn describe(&self) -> String {
+        self.base.clone()
+    }
+
+    fn manifest(&self, key: &Digest) -> engine::Result<Option<Vec<u8>>> {
+        let Some(response) = self.get(&format!("objects/{}/manifest.json", key.to_hex()))? else { return Ok(None) };
+        let mut bytes = Vec::new();
+        response
+            .into_reader()
+            .take(MAX_MANIFEST_BYTES + 1)
+            .read_to_end(&mut bytes)
+            .map_err(|e| EngineError::Remote { what: format!("{}: reading the manifest of {key}: {e}", self.base) })?;
+        Ok(Some(bytes))
+    }
+
+    fn output(&self, key: &Digest, path: &str) -> engine::Result<Box<dyn Read + '_>> {
+        match self.get(&format!("objects/{}/out/{path}", key.to_hex()))? {
+            Some(response) => Ok(Box::new(response.into_reader())),
+            None => Err(EngineError::CorruptTransfer { what: format!("remote {} instance {key}: {path} is missing (HTTP 404)", self.base) }),
+        }
+    }
+
+    fn log(&self, key: &Digest) -> Option<Vec<u8>> {
+        let response = self.get(&format!("objects/{}/log.txt", key.to_hex())).ok()??;
+        let mut bytes = Vec::new();
+        response.into_reader().take(MAX_MANIFEST_BYTES).read_to_end(&mut bytes).ok()?;
+        Some(bytes)
+    }
 }

@@ -240,9 +240,10 @@ pub struct OutputArgs {
     /// seconds, cached, failed with its error and log, skipped) and where the report went.
     #[arg(long)]
     pub json: bool,
-    /// A remote store (a directory; see `push`/`pull`): an instance this run would compute
-    /// is pulled from it instead when it has the key, checked like `pull` checks.
-    #[arg(long, value_name = "DIR")]
+    /// A remote store (a directory, or the http:// URL of a published one; see `push`/`pull`):
+    /// an instance this run would compute is pulled from it instead when it has the key,
+    /// checked like `pull` checks.
+    #[arg(long, value_name = "DIR|URL")]
     pub remote: Option<PathBuf>,
 }
 
