@@ -233,35 +233,11 @@ enum Command {
     /// Copy committed instances to a remote store (a directory on a shared or mounted
     /// filesystem), by key: what it has already is not sent again; a corrupt local instance
     /// is refused.
-    Push {
-        /// The remote store's directory (created if missing).
-        #[arg(long, value_name = "DIR")]
-        remote: PathBuf,
-        /// Only what these profiles reach (repeatable; default: every committed instance).
-        #[arg(long = "profile", short)]
-        profiles: Vec<String>,
-        /// With --profile: the real-data directory whose instances count too.
-        #[arg(long, value_name = "DIR")]
-        dataset: Option<PathBuf>,
-        #[arg(long)]
-        json: bool,
-    },
+    Push(commands::remote::TransferArgs),
     /// Fetch instances from a remote store. A remote is untrusted: each manifest must hash to
     /// its key and name plain relative files, and each file must match its blake3 before the
     /// instance is committed here (atomically: an interrupted pull leaves nothing torn).
-    Pull {
-        /// The remote store: its directory, or the http:// URL of a web server publishing one.
-        #[arg(long, value_name = "DIR|URL")]
-        remote: PathBuf,
-        /// Only what these profiles reach (repeatable; default: everything the remote has).
-        #[arg(long = "profile", short)]
-        profiles: Vec<String>,
-        /// With --profile: the real-data directory whose instances count too.
-        #[arg(long, value_name = "DIR")]
-        dataset: Option<PathBuf>,
-        #[arg(long)]
-        json: bool,
-    },
+    Pull(commands::remote::TransferArgs),
     /// EEG files: inspect recordings in EEGLAB, BrainVision or EDF/BDF format.
     #[command(subcommand)]
     Eeg(commands::eeg::EegCommand),
@@ -302,8 +278,8 @@ fn main() -> ExitCode {
             clap_complete::generate(shell, &mut <Cli as clap::CommandFactory>::command(), "make-paper", &mut std::io::stdout());
             Ok(exit::OK)
         }
-        Command::Push { remote, profiles, dataset, json } => commands::remote::push(&cli.global, &remote, &profiles, dataset, json),
-        Command::Pull { remote, profiles, dataset, json } => commands::remote::pull(&cli.global, &remote, &profiles, dataset, json),
+        Command::Push(args) => commands::remote::push(&cli.global, &args),
+        Command::Pull(args) => commands::remote::pull(&cli.global, &args),
         Command::Eeg(command) => commands::eeg::run(command),
         Command::Bench(command) => commands::bench::run(command),
         Command::Sim(command) => commands::sim::run(command, cli.global.quiet),

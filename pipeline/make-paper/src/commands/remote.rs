@@ -13,6 +13,24 @@ use super::{existing_store, open_store};
 use crate::pipeline::{self, DatasetSource};
 use crate::{Global, exit, profile, render};
 
+/// What `push` and `pull` take.
+#[derive(clap::Args)]
+pub struct TransferArgs {
+    /// The remote store: a directory (created by `push` if missing), or for `pull` also the
+    /// http:// URL of a web server publishing one.
+    #[arg(long, value_name = "DIR|URL")]
+    pub remote: PathBuf,
+    /// Only what these profiles reach (repeatable; default: every instance the source holds).
+    #[arg(long = "profile", short)]
+    pub profiles: Vec<String>,
+    /// With --profile: the real-data directory whose instances count too.
+    #[arg(long, value_name = "DIR")]
+    pub dataset: Option<PathBuf>,
+    /// Print what moved as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
 /// The keys `profiles` reach (with the synthetic data, and `dataset`'s if given).
 fn reached(profiles: &[String], dataset: Option<&Path>, store: &Store) -> Result<BTreeSet<Digest>> {
     let mut keys = BTreeSet::new();
@@ -48,7 +66,8 @@ fn print(verb: &str, remote: &Path, moved: &Transfer, seconds: f64, json: bool) 
     Ok(exit::OK)
 }
 
-pub fn push(global: &Global, remote: &Path, profiles: &[String], dataset: Option<PathBuf>, json: bool) -> Result<u8> {
+pub fn push(global: &Global, args: &TransferArgs) -> Result<u8> {
+    let TransferArgs { remote, profiles, dataset, json } = args;
     if remote.to_string_lossy().contains("://") {
         bail!("{}: HTTP remotes are read-only; push to the directory the web server publishes", remote.display());
     }
@@ -57,10 +76,11 @@ pub fn push(global: &Global, remote: &Path, profiles: &[String], dataset: Option
     let keys: Vec<Digest> = if profiles.is_empty() { store.keys()? } else { reached(profiles, dataset.as_deref(), &store)?.into_iter().collect() };
     let target = DirRemote::create(remote).with_context(|| format!("the remote {}", remote.display()))?;
     let moved = engine::push(&store, &target, &keys)?;
-    print("pushed", remote, &moved, clock.elapsed().as_secs_f64(), json)
+    print("pushed", remote, &moved, clock.elapsed().as_secs_f64(), *json)
 }
 
-pub fn pull(global: &Global, remote: &Path, profiles: &[String], dataset: Option<PathBuf>, json: bool) -> Result<u8> {
+pub fn pull(global: &Global, args: &TransferArgs) -> Result<u8> {
+    let TransferArgs { remote, profiles, dataset, json } = args;
     let source = open_remote(remote)?;
     let store = open_store(global)?;
     let clock = Instant::now();
@@ -70,7 +90,7 @@ pub fn pull(global: &Global, remote: &Path, profiles: &[String], dataset: Option
         (true, Source::Http(_)) => bail!("an HTTP remote cannot list what it holds: pass --profile NAME to pull what a profile reaches"),
     };
     let moved = engine::pull(&store, source.as_remote(), &keys)?;
-    print("pulled", remote, &moved, clock.elapsed().as_secs_f64(), json)
+    print("pulled", remote, &moved, clock.elapsed().as_secs_f64(), *json)
 }
 
 /// For `reproduce --remote`: fetches the instances a plan would compute that the remote has.
