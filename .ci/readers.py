@@ -58,11 +58,8 @@ def expected_type(field, metadata):
 def check_table(path, schema_file, problems):
     documented = json.loads(schema_file.read_text())
     table = pq.read_table(path)
-    # The documented keys are in the embedded Arrow schema (`table.schema.metadata`) of the
-    # tables arrow-rs writes (eeg, decoder), in the Parquet file's key-value metadata of those
-    # polars writes (report): either counts here.
-    both = {**(pq.read_metadata(path).metadata or {}), **(table.schema.metadata or {})}
-    metadata = {k.decode(): v.decode() for k, v in both.items() if k != b"ARROW:schema"}
+    # The documented keys, where Arrow readers look: in the schema (`table.schema.metadata`).
+    metadata = {k.decode(): v.decode() for k, v in (table.schema.metadata or {}).items()}
     names = [f["name"] for f in documented["fields"]]
     if table.schema.names != names:
         problems.append(f"{path}: columns {table.schema.names}, {schema_file.name} says {names}")

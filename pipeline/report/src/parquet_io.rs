@@ -19,10 +19,7 @@ use std::sync::Arc;
 use polars::prelude::{ArrowSchema, Column, CompatLevel, DataFrame, ParquetReader, SerReader};
 use polars_arrow::array::{Array, Utf8Array};
 use polars_arrow::record_batch::RecordBatchT;
-use polars_parquet::write::{
-    CompressionOptions, FileWriter, KeyValue, RowGroupIterator, StatisticsOptions, Version, WriteOptions,
-    schema_to_metadata_key,
-};
+use polars_parquet::write::{CompressionOptions, FileWriter, KeyValue, RowGroupIterator, StatisticsOptions, Version, WriteOptions};
 
 use crate::ReportError;
 use crate::schema::{FieldSpec, SCHEMA_VERSION, Table, TableSchema, polars_type};
@@ -60,11 +57,9 @@ fn encode(
 ) -> polars::error::PolarsResult<()> {
     let options = write_options();
     let encodings = polars::io::parquet::write::get_encodings(&schema);
-    let metadata = vec![
-        schema_to_metadata_key(declared),
-        KeyValue { key: "report.schema_version".into(), value: Some(SCHEMA_VERSION.into()) },
-        KeyValue { key: "report.table".into(), value: Some(table.name().into()) },
-    ];
+    let documented = [("report.schema_version", SCHEMA_VERSION), ("report.table", table.name())];
+    let mut metadata = vec![embedded_arrow_schema(declared, &documented)];
+    metadata.extend(documented.iter().map(|(key, value)| KeyValue { key: key.to_string(), value: Some(value.to_string()) }));
     let mut writer = FileWriter::try_new(out, schema.clone(), options)?;
     if height > 0 {
         let batch = RecordBatchT::try_new(height, Arc::new(schema.clone()), arrays)?;
@@ -74,6 +69,23 @@ fn encode(
     }
     writer.end(Some(metadata))?;
     Ok(())
+}
+
+/// The `ARROW:schema` key, as `polars_parquet::write::schema_to_metadata_key` writes it (the
+/// IPC schema message, length-prefixed, base64) but with the table's documented metadata in
+/// the schema too: Arrow readers (pyarrow's `table.schema.metadata`) look for it there, as
+/// they find it in the tables arrow-rs writes. The metrics tables have no nested columns, which
+/// that function would convert first.
+fn embedded_arrow_schema(schema: &ArrowSchema, documented: &[(&str, &str)]) -> KeyValue {
+    use base64::Engine;
+    let metadata: polars_arrow::datatypes::Metadata = documented.iter().map(|(k, v)| ((*k).into(), (*v).into())).collect();
+    let fields = polars_arrow::io::ipc::write::default_ipc_fields(schema.iter_values());
+    let message = polars_arrow::io::ipc::write::schema_to_bytes(schema, &fields, Some(&metadata));
+    let mut framed = Vec::with_capacity(message.len() + 8);
+    framed.extend_from_slice(&[255u8, 255, 255, 255]);
+    framed.extend_from_slice(&(message.len() as u32).to_le_bytes());
+    framed.extend_from_slice(&message);
+    KeyValue { key: "ARROW:schema".to_string(), value: Some(base64::engine::general_purpose::STANDARD.encode(&framed)) }
 }
 
 /// One column as the Arrow array the schema file names.
