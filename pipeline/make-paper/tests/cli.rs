@@ -484,6 +484,8 @@ fn eeg_info_reads_a_generated_recording() {
     assert_eq!(info["channels"].as_array().unwrap().len(), 30);
     assert_eq!(info["sfreq"], 256.0);
     assert!(info["n_samples"].as_u64().unwrap() > 60 * 256);
+    assert!(info["marker_meanings"]["S6"].as_str().unwrap().contains("error (1)"));
+    assert!(sb.ok(&["eeg", "info", set.to_str().unwrap()]).contains("S4     feedback without error"));
 }
 
 #[test]

@@ -65,6 +65,14 @@ fn optional_hz(flag: &str, text: &str) -> Result<Option<f64>> {
     Ok(Some(value))
 }
 
+/// What the HRI-ErrP markers mean, as the pipeline reads them (`--events` of `eeg preprocess`
+/// and the preprocess stage take S4 and S6; the dataset's description names the rest).
+const MARKER_MEANINGS: [(&str, &str); 3] = [
+    ("S4", "feedback without error: an epoch labelled correct (0)"),
+    ("S6", "feedback after a machine error: an epoch labelled error (1)"),
+    ("other", "S1-S3, S5, S7-S9, R1-R3, FB1-3: trial structure, not epoched"),
+];
+
 fn event_map(text: &str) -> Result<eeg::preprocess::EventMap> {
     let mut map = eeg::preprocess::EventMap::default();
     for pair in text.split(',') {
@@ -131,9 +139,15 @@ pub fn run(command: EegCommand) -> Result<u8> {
             let recording = eeg::read_recording(&file).with_context(|| format!("reading {}", file.display()))?;
             let info = eeg::info(&recording, &file);
             if json {
-                println!("{}", serde_json::to_string_pretty(&info)?);
+                let mut value = serde_json::to_value(&info)?;
+                value["marker_meanings"] = serde_json::json!(MARKER_MEANINGS.iter().copied().collect::<std::collections::BTreeMap<_, _>>());
+                println!("{}", serde_json::to_string_pretty(&value)?);
             } else {
                 print!("{info}");
+                println!("markers (HRI-ErrP):");
+                for (marker, meaning) in MARKER_MEANINGS {
+                    println!("  {marker:<6} {meaning}");
+                }
             }
             Ok(exit::OK)
         }
