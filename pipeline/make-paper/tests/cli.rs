@@ -243,6 +243,41 @@ fn a_store_published_on_a_web_server_is_pulled_checked_and_reproduced_from() {
     std::fs::remove_dir_all(&published).unwrap();
 }
 
+#[test]
+fn a_pull_killed_in_the_middle_of_a_file_leaves_nothing_torn_and_the_next_pull_completes() {
+    let sb = Sandbox::new();
+    sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
+    let remote = sb.dir.path().join("remote");
+    sb.ok(&["push", "--remote", remote.to_str().unwrap()]);
+    // One instance made slow to copy: a 300 MB output, recorded in its manifest (its key is
+    // computed from its stage, code, parameters and inputs, so it stays valid).
+    let key = manifest_of(&sb, "dataset[s02]")["key"].as_str().unwrap().to_string();
+    let instance = remote.join("objects").join(&key);
+    let big: Vec<u8> = (0..300u32 << 20).map(|i| (i.wrapping_mul(2654435761) >> 24) as u8).collect();
+    std::fs::write(instance.join("out/big.bin"), &big).unwrap();
+    let path = instance.join("manifest.json");
+    let mut manifest: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let digest = blake3::hash(&big).to_hex().to_string();
+    manifest["outputs"].as_array_mut().unwrap().push(serde_json::json!({ "path": "big.bin", "blake3": digest, "size": big.len() }));
+    std::fs::write(&path, serde_json::to_string_pretty(&manifest).unwrap()).unwrap();
+
+    let other = Sandbox::new();
+    let mut pull = Command::new(BIN).args(["pull", "--remote", remote.to_str().unwrap(), "--store"]).arg(other.store()).spawn().unwrap();
+    let staging = other.store().join("staging");
+    let started = std::time::Instant::now();
+    while !std::fs::read_dir(&staging).map(|d| d.flatten().any(|e| e.file_name().to_string_lossy().starts_with(&key))).unwrap_or(false) {
+        assert!(started.elapsed().as_secs() < 60, "the pull never started the big instance");
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    pull.kill().unwrap();
+    pull.wait().unwrap();
+    assert!(!other.store().join("objects").join(&key).exists(), "a killed pull committed a partial instance");
+    let pulled: serde_json::Value = serde_json::from_str(&other.ok(&["pull", "--remote", remote.to_str().unwrap(), "--json"])).unwrap();
+    assert!(pulled["instances"].as_u64().unwrap() >= 1);
+    assert!(other.ok(&["verify"]).contains("verified 24 instances"));
+    assert_eq!(std::fs::read_dir(&staging).unwrap().count(), 0, "the dead attempt's staging is left");
+}
+
 fn manifest_of(sb: &Sandbox, identity: &str) -> serde_json::Value {
     let json: serde_json::Value = serde_json::from_str(&sb.ok(&["inspect", identity, "--profile", "smoke", "--json"])).unwrap();
     json["manifest"].clone()
