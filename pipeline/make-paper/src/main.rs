@@ -197,11 +197,17 @@ enum Command {
         #[arg(long)]
         repair: bool,
     },
-    /// Remove every instance that none of the given profiles reaches.
+    /// Remove every instance that none of the given profiles reaches. Name every profile whose
+    /// instances you want kept, your own files included: the store does not know which
+    /// profiles made it.
     Gc {
-        /// Profiles to keep (repeatable; default: all built-in profiles on the synthetic dataset).
-        #[arg(long = "profile", short)]
+        /// Profiles to keep (repeatable): built-in names or profile files.
+        #[arg(long = "profile", short, required_unless_present = "built_in")]
         profiles: Vec<String>,
+        /// Keep what every shipped profile (smoke, quick, lift, paper) reaches, on top of the
+        /// --profile ones.
+        #[arg(long)]
+        built_in: bool,
         /// Keep the instances of these real-data directories' profiles too.
         #[arg(long, value_name = "DIR")]
         dataset: Option<PathBuf>,
@@ -271,7 +277,12 @@ fn main() -> ExitCode {
         }
         Command::Diff { a, b, selection, json } => commands::replay::diff(&cli.global, &selection, &a, &b, json),
         Command::Verify { json, repair } => commands::audit::verify(&cli.global, json, repair),
-        Command::Gc { profiles, dataset, dry_run, json } => commands::audit::gc(&cli.global, &profiles, dataset, dry_run, json),
+        Command::Gc { mut profiles, built_in, dataset, dry_run, json } => {
+            if built_in {
+                profiles.extend(profile::built_in_names().map(str::to_string));
+            }
+            commands::audit::gc(&cli.global, &profiles, dataset, dry_run, json)
+        }
         Command::Profile(ProfileCommand::Show { selection, json }) => commands::profiles::show(&selection, json),
         Command::Dag { selection, format } => commands::run::dag(&cli.global, &selection, format),
         Command::Completions { shell } => {

@@ -286,7 +286,7 @@ fn manifest_of(sb: &Sandbox, identity: &str) -> serde_json::Value {
 #[test]
 fn read_only_commands_create_no_store_and_suggest_what_was_meant() {
     let sb = Sandbox::new();
-    for args in [&["inspect", "decoder[s02]"][..], &["verify"], &["gc", "--dry-run"]] {
+    for args in [&["inspect", "decoder[s02]"][..], &["verify"], &["gc", "--built-in", "--dry-run"]] {
         let out = sb.run(args);
         assert_eq!(out.status.code(), Some(2), "{args:?}");
         assert!(String::from_utf8_lossy(&out.stderr).contains("no store at"), "{args:?}");
@@ -499,6 +499,8 @@ fn gc_removes_only_what_no_profile_reaches() {
     sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
     let edited = sb.edited_profile();
     sb.ok(&["reproduce", "--profile", edited.to_str().unwrap(), "--quiet", "--force"]);
+    let unnamed = sb.run(&["gc"]);
+    assert_eq!(unnamed.status.code(), Some(2), "gc without the profiles to keep must not guess them");
     let dry = sb.ok(&["gc", "--profile", "smoke", "--dry-run"]);
     assert!(dry.starts_with("would remove 19 instances"), "{dry}");
     let done = sb.ok(&["gc", "--profile", "smoke"]);

@@ -226,11 +226,8 @@ pub fn verify(global: &Global, json: bool, repair: bool) -> Result<u8> {
 
 pub fn gc(global: &Global, profiles: &[String], dataset: Option<PathBuf>, dry_run: bool, json: bool) -> Result<u8> {
     let store = existing_store(global)?;
-    let names: Vec<String> = if profiles.is_empty() {
-        profile::built_in_names().map(str::to_string).collect()
-    } else {
-        profiles.to_vec()
-    };
+    let mut names: Vec<String> = profiles.to_vec();
+    names.dedup();
     let mut keep: HashSet<Digest> = HashSet::new();
     for name in &names {
         let (profile, _) = profile::load(name, &[])?;
