@@ -175,6 +175,7 @@ fn try_run_instance(graph: &Graph, node: &Node, store: &Store, opts: &RunOptions
     }
     let mut inputs = BTreeMap::new();
     let mut input_records = Vec::new();
+    let mut input_manifests = Vec::new();
     for (role, id) in &node.inputs {
         let upstream = graph.node(*id);
         let manifest = store.manifest(&upstream.key)?;
@@ -185,6 +186,7 @@ fn try_run_instance(graph: &Graph, node: &Node, store: &Store, opts: &RunOptions
             outputs_digest: manifest.outputs_digest,
         });
         inputs.insert(role.clone(), InputArtifact { identity: upstream.identity.clone(), key: upstream.key, dir: store.out_dir(&upstream.key) });
+        input_manifests.push((upstream.key, manifest));
     }
     let staging = store.begin(&node.key)?;
     let log_path = staging.log_path();
@@ -192,7 +194,7 @@ fn try_run_instance(graph: &Graph, node: &Node, store: &Store, opts: &RunOptions
     let _ = writeln!(log, "{} key {}\n", node.identity, node.key);
     let started = SystemTime::now();
     let clock = Instant::now();
-    match verify_inputs(graph, node, store) {
+    match verify_inputs(&input_manifests, store) {
         Ok(checked) => {
             let _ = writeln!(log, "inputs verified: {checked} in {:.3} s\n", clock.elapsed().as_secs_f64());
         }
@@ -257,15 +259,13 @@ fn try_run_instance(graph: &Graph, node: &Node, store: &Store, opts: &RunOptions
 /// any, so that a damaged artifact is named as such instead of surfacing as a strange error
 /// (or, if it still parses, being used). Returns what was checked, or the error naming each
 /// corrupt file.
-fn verify_inputs(graph: &Graph, node: &Node, store: &Store) -> std::result::Result<String, String> {
+fn verify_inputs(manifests: &[(Digest, Manifest)], store: &Store) -> std::result::Result<String, String> {
     use rayon::prelude::*;
-    let keys: Vec<Digest> = node.inputs.values().map(|id| graph.node(*id).key).collect();
     // A report reads hundreds of small instances: the per-file cost, not the bytes, dominates.
-    let checked: Vec<(Vec<crate::store::Corruption>, usize, u64)> = keys.par_iter().map(|key| store.verify_instance_sized(key)).collect();
-    let files: usize = checked.iter().map(|c| c.1).sum();
-    let bytes: u64 = checked.iter().map(|c| c.2).sum();
-    let corrupt: Vec<_> = checked.into_iter().flat_map(|c| c.0).collect();
+    let corrupt: Vec<crate::store::Corruption> = manifests.par_iter().flat_map_iter(|(key, m)| store.check_outputs(key, m)).collect();
     if corrupt.is_empty() {
+        let files: usize = manifests.iter().map(|(_, m)| m.outputs.len()).sum();
+        let bytes: u64 = manifests.iter().flat_map(|(_, m)| &m.outputs).map(|o| o.size).sum();
         return Ok(format!("{files} files, {bytes} bytes"));
     }
     let named: Vec<String> = corrupt.iter().map(|c| format!("input {c}")).collect();

@@ -16,11 +16,11 @@ use serde::Serialize;
 
 use crate::error::{EngineError, IoContext, Result};
 use crate::hash::Digest;
-use crate::manifest::Manifest;
+use crate::manifest::{Manifest, OutputRecord};
 use crate::store::Store;
 
-/// A manifest larger than this is not a manifest.
-const MAX_MANIFEST_BYTES: u64 = 64 << 20;
+/// A manifest larger than this is not a manifest (an HTTP remote reads at most this much).
+pub const MAX_MANIFEST_BYTES: u64 = 64 << 20;
 
 /// A store to pull from: anything that can hand out `objects/<key>/manifest.json`, the files
 /// under `objects/<key>/out/` and the log, by key. Everything it returns is checked by [`pull`].
@@ -35,18 +35,19 @@ pub trait Remote {
     fn log(&self, key: &Digest) -> Option<Vec<u8>>;
 }
 
-/// A remote store at a path: the same layout as a local one (`objects/<key>/...`).
+/// A remote store at a path: a store like the local one, so that pushing into it takes the
+/// store's own instance locks and atomic commit.
 pub struct DirRemote {
-    root: PathBuf,
+    store: Store,
 }
 
 impl Remote for DirRemote {
     fn describe(&self) -> String {
-        self.root.display().to_string()
+        self.store.root().display().to_string()
     }
 
     fn manifest(&self, key: &Digest) -> Result<Option<Vec<u8>>> {
-        let path = self.instance_dir(key).join("manifest.json");
+        let path = self.store.instance_dir(key).join("manifest.json");
         let Ok(meta) = fs::symlink_metadata(&path) else { return Ok(None) };
         if !meta.is_file() || meta.len() > MAX_MANIFEST_BYTES {
             return Err(EngineError::CorruptTransfer { what: format!("remote {}: not a regular file of a manifest's size", path.display()) });
@@ -55,7 +56,7 @@ impl Remote for DirRemote {
     }
 
     fn output(&self, key: &Digest, path: &str) -> Result<Box<dyn Read + '_>> {
-        let source = self.instance_dir(key).join("out").join(path);
+        let source = self.store.out_dir(key).join(path);
         let meta = fs::symlink_metadata(&source).at(&source)?;
         if !meta.is_file() {
             return Err(EngineError::CorruptTransfer { what: format!("{} is not a regular file (symlinks are not followed)", source.display()) });
@@ -64,7 +65,7 @@ impl Remote for DirRemote {
     }
 
     fn log(&self, key: &Digest) -> Option<Vec<u8>> {
-        let path = self.instance_dir(key).join("log.txt");
+        let path = self.store.log_path(key);
         fs::symlink_metadata(&path).ok().filter(|m| m.is_file()).and_then(|_| fs::read(&path).ok())
     }
 }
@@ -85,57 +86,39 @@ pub struct Transfer {
 impl DirRemote {
     /// A remote to push to: created if it does not exist.
     pub fn create(root: impl Into<PathBuf>) -> Result<DirRemote> {
-        let root = root.into();
-        for sub in ["objects", "staging"] {
-            fs::create_dir_all(root.join(sub)).at(root.join(sub))?;
-        }
-        Ok(DirRemote { root })
+        Ok(DirRemote { store: Store::open(root)? })
     }
 
     /// A remote to pull from: it must exist.
     pub fn open(root: impl Into<PathBuf>) -> Result<DirRemote> {
-        let root = root.into();
-        let objects = root.join("objects");
+        let store = Store::at(root);
+        let objects = store.root().join("objects");
         fs::read_dir(&objects).at(&objects)?;
-        Ok(DirRemote { root })
+        Ok(DirRemote { store })
     }
 
     pub fn root(&self) -> &Path {
-        &self.root
-    }
-
-    fn instance_dir(&self, key: &Digest) -> PathBuf {
-        self.root.join("objects").join(key.to_hex())
-    }
-
-    /// Whether the remote holds `key` (for `push`, which only writes to a directory).
-    pub fn has(&self, key: &Digest) -> bool {
-        self.instance_dir(key).join("manifest.json").is_file()
+        self.store.root()
     }
 
     /// Every key the remote holds, sorted (names that are not keys are ignored).
     pub fn keys(&self) -> Result<Vec<Digest>> {
-        let objects = self.root.join("objects");
-        let mut keys: Vec<Digest> = fs::read_dir(&objects)
-            .at(&objects)?
-            .flatten()
-            .filter_map(|e| Digest::from_hex(&e.file_name().to_string_lossy()))
-            .collect();
-        keys.sort();
-        Ok(keys)
+        self.store.keys()
     }
 }
 
 /// Copies each of `keys` that the remote lacks from `store` to `remote`, refusing an instance
-/// whose local files no longer match its manifest.
+/// whose local files no longer match its manifest (they were just rehashed, so the copy is a
+/// plain one).
 pub fn push(store: &Store, remote: &DirRemote, keys: &[Digest]) -> Result<Transfer> {
     let mut moved = Transfer::default();
+    let target = &remote.store;
     for key in keys {
         if !store.is_committed(key) {
             moved.absent += 1;
             continue;
         }
-        if remote.has(key) {
+        if target.is_committed(key) {
             moved.already_there += 1;
             continue;
         }
@@ -143,28 +126,23 @@ pub fn push(store: &Store, remote: &DirRemote, keys: &[Digest]) -> Result<Transf
             return Err(EngineError::CorruptTransfer { what: format!("not pushed: local {problem}") });
         }
         let manifest = store.manifest(key)?;
-        let staging = remote.root.join("staging").join(format!("{}.{}", key.to_hex(), std::process::id()));
-        let _ = fs::remove_dir_all(&staging);
+        let _lock = target.lock_instance(key)?;
+        let staging = target.begin(key)?;
         for output in &manifest.outputs {
-            let source = store.out_dir(key).join(&output.path);
-            let target = staging.join("out").join(&output.path);
-            copy_checked(&mut fs::File::open(&source).at(&source)?, &target, None)?;
-            moved.files += 1;
-            moved.bytes += output.size;
+            let (source, copy) = (store.out_dir(key).join(&output.path), staging.out_dir().join(&output.path));
+            if let Some(parent) = copy.parent() {
+                fs::create_dir_all(parent).at(parent)?;
+            }
+            fs::copy(&source, &copy).at(&source)?;
         }
         let log = store.log_path(key);
         if log.is_file() {
-            fs::copy(&log, staging.join("log.txt")).at(&log)?;
+            fs::copy(&log, staging.log_path()).at(&log)?;
         }
-        let manifest_path = staging.join("manifest.json");
-        fs::write(&manifest_path, manifest.to_json()).at(&manifest_path)?;
-        let target = remote.instance_dir(key);
-        if target.exists() {
-            fs::remove_dir_all(&staging).at(&staging)?;
-        } else {
-            fs::rename(&staging, &target).at(&target)?;
-        }
+        target.commit(&staging, &manifest)?;
         moved.instances += 1;
+        moved.files += manifest.outputs.len();
+        moved.bytes += manifest.outputs.iter().map(|o| o.size).sum::<u64>();
     }
     Ok(moved)
 }
@@ -193,7 +171,7 @@ pub fn pull(store: &Store, remote: &dyn Remote, keys: &[Digest]) -> Result<Trans
         let copied = (|| -> Result<()> {
             for output in &manifest.outputs {
                 let mut source = remote.output(key, &output.path)?;
-                copy_checked(&mut source, &staging.out_dir().join(&output.path), Some((&manifest, &output.path, output.blake3, output.size)))?;
+                copy_checked(&mut source, &staging.out_dir().join(&output.path), &manifest, output)?;
             }
             if let Some(log) = remote.log(key) {
                 fs::write(staging.log_path(), log).at(staging.log_path())?;
@@ -245,9 +223,9 @@ fn is_plain_relative(path: &str) -> bool {
         && Path::new(path).components().all(|c| matches!(c, Component::Normal(_)))
 }
 
-/// Copies what `input` yields into `target`, hashing it on the way; with `expect`, refuses
-/// content other than the manifest's.
-fn copy_checked(input: &mut dyn Read, target: &Path, expect: Option<(&Manifest, &str, Digest, u64)>) -> Result<()> {
+/// Copies what `input` yields into `target`, hashing it on the way, and refuses content
+/// other than the manifest's `expected` output (reading stops once it is longer).
+fn copy_checked(input: &mut dyn Read, target: &Path, manifest: &Manifest, expected: &OutputRecord) -> Result<()> {
     if let Some(parent) = target.parent() {
         fs::create_dir_all(parent).at(parent)?;
     }
@@ -255,7 +233,7 @@ fn copy_checked(input: &mut dyn Read, target: &Path, expect: Option<(&Manifest, 
     let mut hasher = blake3::Hasher::new();
     let mut buffer = vec![0u8; 1 << 20];
     let mut size = 0u64;
-    loop {
+    while size <= expected.size {
         let n = input.read(&mut buffer).at(target)?;
         if n == 0 {
             break;
@@ -263,23 +241,20 @@ fn copy_checked(input: &mut dyn Read, target: &Path, expect: Option<(&Manifest, 
         hasher.update(&buffer[..n]);
         output.write_all(&buffer[..n]).at(target)?;
         size += n as u64;
-        if expect.is_some_and(|(_, _, _, expected)| size > expected) {
-            break;
-        }
     }
     output.sync_all().at(target)?;
-    if let Some((manifest, path, blake3, expected_size)) = expect {
-        let digest = Digest(*hasher.finalize().as_bytes());
-        if digest != blake3 || size != expected_size {
-            return Err(EngineError::CorruptTransfer {
-                what: format!(
-                    "remote {} {path} is corrupt (blake3 {} of {size} bytes, its manifest says {} of {expected_size})",
-                    manifest.identity,
-                    digest.short(),
-                    blake3.short()
-                ),
-            });
-        }
+    let digest = Digest(*hasher.finalize().as_bytes());
+    if digest != expected.blake3 || size != expected.size {
+        return Err(EngineError::CorruptTransfer {
+            what: format!(
+                "remote {} {} is corrupt (blake3 {} of {size} bytes, its manifest says {} of {})",
+                manifest.identity,
+                expected.path,
+                digest.short(),
+                expected.blake3.short(),
+                expected.size
+            ),
+        });
     }
     Ok(())
 }

@@ -206,7 +206,7 @@ impl Store {
             }
         }
         let n = STAGING_COUNTER.fetch_add(1, Ordering::Relaxed);
-        let dir = self.root.join("staging").join(format!("{}.{}.{n}", key.to_hex(), std::process::id()));
+        let dir = staging.join(format!("{}.{}.{n}", key.to_hex(), std::process::id()));
         let out = dir.join(OUT);
         fs::create_dir_all(&out).at(&out)?;
         Ok(Staging { dir })
@@ -341,34 +341,27 @@ impl Store {
     /// Rehashes one committed instance's outputs against its manifest: every file that is
     /// unreadable, changed or not recorded. Empty when the instance is intact.
     pub fn verify_instance(&self, key: &Digest) -> Vec<Corruption> {
-        self.verify_instance_sized(key).0
+        match self.manifest(key) {
+            Ok(manifest) => self.check_outputs(key, &manifest),
+            Err(e) => vec![Corruption { key: key.to_hex(), identity: "?".into(), path: MANIFEST.into(), problem: e.to_string() }],
+        }
     }
 
-    /// [`Store::verify_instance`], with the number of files and bytes its manifest records.
-    pub fn verify_instance_sized(&self, key: &Digest) -> (Vec<Corruption>, usize, u64) {
-        let problem = |identity: &str, path: &str, text: String| Corruption {
-            key: key.to_hex(),
-            identity: identity.to_string(),
-            path: path.to_string(),
-            problem: text,
-        };
-        let manifest = match self.manifest(key) {
-            Ok(m) => m,
-            Err(e) => return (vec![problem("?", MANIFEST, e.to_string())], 0, 0),
-        };
-        let sized = (manifest.outputs.len(), manifest.outputs.iter().map(|o| o.size).sum::<u64>());
+    /// [`Store::verify_instance`] against a manifest already read (the executor reads each
+    /// input's manifest for its own record, and checks with that one).
+    pub fn check_outputs(&self, key: &Digest, manifest: &Manifest) -> Vec<Corruption> {
         let id = manifest.identity.as_str();
+        let problem = |path: &str, text: String| Corruption { key: key.to_hex(), identity: id.to_string(), path: path.to_string(), problem: text };
         let mut problems = Vec::new();
         if manifest.key != *key {
-            problems.push(problem(id, MANIFEST, format!("records key {} but lives under {}", manifest.key, key)));
+            problems.push(problem(MANIFEST, format!("records key {} but lives under {}", manifest.key, key)));
         }
         let out = self.out_dir(key);
         let recorded: HashSet<&str> = manifest.outputs.iter().map(|o| o.path.as_str()).collect();
         for output in &manifest.outputs {
             match hash_file(&out.join(&output.path)) {
-                Err(e) => problems.push(problem(id, &output.path, format!("unreadable: {e}"))),
+                Err(e) => problems.push(problem(&output.path, format!("unreadable: {e}"))),
                 Ok((digest, size)) if digest != output.blake3 || size != output.size => problems.push(problem(
-                    id,
                     &output.path,
                     format!("content changed: blake3 {} ({} bytes), manifest says {} ({} bytes)", digest.short(), size, output.blake3.short(), output.size),
                 )),
@@ -378,10 +371,10 @@ impl Store {
         let mut present = Vec::new();
         if collect_files(&out, &out, &mut present).is_ok() {
             for extra in present.iter().filter(|p| !recorded.contains(p.as_str())) {
-                problems.push(problem(id, extra, "file not in the manifest".to_string()));
+                problems.push(problem(extra, "file not in the manifest".to_string()));
             }
         }
-        (problems, sized.0, sized.1)
+        problems
     }
 
     /// Removes every committed instance whose key is not in `keep`, plus failure records and

@@ -133,9 +133,14 @@ pub fn load(name_or_path: &str, overrides: &[String]) -> Result<(Profile, Profil
     Ok((parse(&text, &path, overrides)?, ProfileSource::File(path)))
 }
 
+/// How a profile's `--set` overrides are named after it: ` with --set a=1 b=2`, or nothing.
+pub fn with_sets(overrides: &[String]) -> String {
+    if overrides.is_empty() { String::new() } else { format!(" with --set {}", overrides.join(" ")) }
+}
+
 fn parse(text: &str, path: &Path, overrides: &[String]) -> Result<Profile> {
-    let with_sets = if overrides.is_empty() { String::new() } else { format!(" with --set {}", overrides.join(" ")) };
-    let at = |e: &dyn std::fmt::Display| anyhow::anyhow!("{}{with_sets}: {e}", path.display());
+    let sets = with_sets(overrides);
+    let at = |e: &dyn std::fmt::Display| anyhow::anyhow!("{}{sets}: {e}", path.display());
     let mut table: toml::Table = toml::from_str(text).map_err(|e| at(&e))?;
     for assignment in overrides {
         apply_override(&mut table, assignment)?;

@@ -7,9 +7,8 @@ use anyhow::{Context, Result, bail};
 use engine::{Digest, Manifest, Store};
 use serde::Serialize;
 
-use super::{existing_store, session};
-use crate::pipeline::{self, DatasetSource};
-use crate::{Global, Selection, exit, profile, render};
+use super::{existing_store, keys_reached, session};
+use crate::{Global, Selection, exit, render};
 
 #[derive(Serialize)]
 struct WhyReport {
@@ -226,20 +225,9 @@ pub fn verify(global: &Global, json: bool, repair: bool) -> Result<u8> {
 
 pub fn gc(global: &Global, profiles: &[String], dataset: Option<PathBuf>, dry_run: bool, json: bool) -> Result<u8> {
     let store = existing_store(global)?;
-    let mut names: Vec<String> = profiles.to_vec();
-    names.dedup();
-    let mut keep: HashSet<Digest> = HashSet::new();
-    for name in &names {
-        let (profile, _) = profile::load(name, &[])?;
-        let mut sources = vec![DatasetSource::Synthetic];
-        if let Some(dir) = &dataset {
-            sources.push(DatasetSource::Directory(dir.clone()));
-        }
-        for source in sources {
-            let p = pipeline::build(&profile, &source, &store)?;
-            keep.extend(p.graph.nodes().iter().map(|n| n.key));
-        }
-    }
+    let mut seen = HashSet::new();
+    let names: Vec<String> = profiles.iter().filter(|n| seen.insert(n.as_str())).cloned().collect();
+    let keep: HashSet<Digest> = keys_reached(&names, dataset.as_deref(), &store)?.into_iter().collect();
     let removed = store.gc(&keep, dry_run)?;
     let bytes: u64 = removed.iter().map(|r| r.bytes).sum();
     if json {

@@ -62,15 +62,9 @@ impl Session {
     /// The profile as `plan` and `reproduce` name it (`base`: its name or its source), with
     /// the overrides it was given.
     pub fn label(&self, base: &dyn std::fmt::Display) -> String {
-        if self.profile.overrides.is_empty() {
-            base.to_string()
-        } else {
-            format!("{base} with --set {}", self.profile.overrides.join(" "))
-        }
+        format!("{base}{}", profile::with_sets(&self.profile.overrides))
     }
-}
 
-impl Session {
     /// When the store holds instances but none of this profile's: which profiles' reports it
     /// holds, so that a user who forgot `--profile` is told instead of answered for `quick`.
     pub fn other_profiles_note(&self) -> Option<String> {
@@ -89,6 +83,23 @@ impl Session {
             self.label(&self.profile.name)
         ))
     }
+}
+
+/// The keys `profiles` reach, on the synthetic data and on `dataset`'s if given: what `gc`
+/// keeps and what `push`/`pull --profile` move.
+pub fn keys_reached(profiles: &[String], dataset: Option<&std::path::Path>, store: &Store) -> Result<std::collections::BTreeSet<engine::Digest>> {
+    let mut keys = std::collections::BTreeSet::new();
+    for name in profiles {
+        let (profile, _) = profile::load(name, &[])?;
+        let mut sources = vec![DatasetSource::Synthetic];
+        if let Some(dir) = dataset {
+            sources.push(DatasetSource::Directory(dir.to_path_buf()));
+        }
+        for source in sources {
+            keys.extend(pipeline::build(&profile, &source, store)?.graph.nodes().iter().map(|n| n.key));
+        }
+    }
+    Ok(keys)
 }
 
 fn expand(store: Store, profile: Profile, profile_source: ProfileSource, selection: &Selection) -> Result<Session> {

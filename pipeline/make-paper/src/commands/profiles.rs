@@ -26,8 +26,7 @@ pub fn show(selection: &Selection, json: bool) -> Result<u8> {
         }
     }
     let text = toml::to_string(&table).context("writing the profile as TOML")?;
-    let sets = if selection.set.is_empty() { String::new() } else { format!(" with --set {}", selection.set.join(" ")) };
-    println!("# profile {source}{sets}: every field, defaults included (layout: {})\n", resolved.layout_source);
+    println!("# profile {source}{}: every field, defaults included (layout: {})\n", profile::with_sets(&resolved.overrides), resolved.layout_source);
     print!("{text}");
     Ok(exit::OK)
 }

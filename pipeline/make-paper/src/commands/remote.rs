@@ -1,17 +1,16 @@
 //! `push` and `pull`: committed instances to and from a remote store, by key.
 
-use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use std::io::Read;
 
 use anyhow::{Context, Result, bail};
+use engine::remote::MAX_MANIFEST_BYTES;
 use engine::{Digest, DirRemote, EngineError, Remote, Store, Transfer};
 
-use super::{existing_store, open_store};
-use crate::pipeline::{self, DatasetSource};
-use crate::{Global, exit, profile, render};
+use super::{existing_store, keys_reached, open_store};
+use crate::{Global, exit, render};
 
 /// What `push` and `pull` take.
 #[derive(clap::Args)]
@@ -29,22 +28,6 @@ pub struct TransferArgs {
     /// Print what moved as JSON.
     #[arg(long)]
     pub json: bool,
-}
-
-/// The keys `profiles` reach (with the synthetic data, and `dataset`'s if given).
-fn reached(profiles: &[String], dataset: Option<&Path>, store: &Store) -> Result<BTreeSet<Digest>> {
-    let mut keys = BTreeSet::new();
-    for name in profiles {
-        let (profile, _) = profile::load(name, &[])?;
-        let mut sources = vec![DatasetSource::Synthetic];
-        if let Some(dir) = dataset {
-            sources.push(DatasetSource::Directory(dir.to_path_buf()));
-        }
-        for source in sources {
-            keys.extend(pipeline::build(&profile, &source, store)?.graph.nodes().iter().map(|n| n.key));
-        }
-    }
-    Ok(keys)
 }
 
 fn print(verb: &str, remote: &Path, moved: &Transfer, seconds: f64, json: bool) -> Result<u8> {
@@ -73,7 +56,7 @@ pub fn push(global: &Global, args: &TransferArgs) -> Result<u8> {
     }
     let store = existing_store(global)?;
     let clock = Instant::now();
-    let keys: Vec<Digest> = if profiles.is_empty() { store.keys()? } else { reached(profiles, dataset.as_deref(), &store)?.into_iter().collect() };
+    let keys: Vec<Digest> = if profiles.is_empty() { store.keys()? } else { keys_reached(profiles, dataset.as_deref(), &store)?.into_iter().collect() };
     let target = DirRemote::create(remote).with_context(|| format!("the remote {}", remote.display()))?;
     let moved = engine::push(&store, &target, &keys)?;
     print("pushed", remote, &moved, clock.elapsed().as_secs_f64(), *json)
@@ -85,7 +68,7 @@ pub fn pull(global: &Global, args: &TransferArgs) -> Result<u8> {
     let store = open_store(global)?;
     let clock = Instant::now();
     let keys: Vec<Digest> = match (profiles.is_empty(), &source) {
-        (false, _) => reached(profiles, dataset.as_deref(), &store)?.into_iter().collect(),
+        (false, _) => keys_reached(profiles, dataset.as_deref(), &store)?.into_iter().collect(),
         (true, Source::Dir(dir)) => dir.keys()?,
         (true, Source::Http(_)) => bail!("an HTTP remote cannot list what it holds: pass --profile NAME to pull what a profile reaches"),
     };
@@ -131,9 +114,6 @@ struct HttpRemote {
     base: String,
     agent: ureq::Agent,
 }
-
-/// A manifest larger than this is not a manifest (as `engine::remote` says).
-const MAX_MANIFEST_BYTES: u64 = 64 << 20;
 
 impl HttpRemote {
     /// `Ok(None)` for a 404: the remote does not have it.
