@@ -11,7 +11,7 @@ use std::path::Path;
 
 use robot::env::{Env, EnvConfig};
 use robot::foxglove;
-use robot::record::episode_seed;
+use robot::episode_seed;
 use serde::{Deserialize, Serialize};
 
 use crate::feedback::{FeedbackBank, FeedbackSampler, shaping};

@@ -43,10 +43,11 @@ impl KeyParts {
     /// the inputs. An upstream key stands for everything upstream, so a change anywhere above
     /// an instance changes its key, and a change elsewhere does not.
     pub fn key(&self) -> Digest {
-        let mut h = FieldHasher::new("make-paper instance key v1");
+        let mut h = FieldHasher::new("make-paper instance key v2");
         h.field(self.stage.as_bytes())
             .field(self.code_version.source.as_bytes())
             .field(&self.code_version.explicit.to_le_bytes())
+            .field(self.code_version.platform.as_bytes())
             .field(canonical_json(&self.params).as_bytes());
         for (role, (_, key)) in &self.inputs {
             h.field(role.as_bytes()).field(key.to_hex().as_bytes());

@@ -35,8 +35,9 @@ pub struct PlanItem {
 #[derive(Clone, Debug, PartialEq, Serialize)]
 #[serde(tag = "part", rename_all = "snake_case")]
 pub enum Change {
-    /// The stage's sources changed (or its explicit version was bumped).
-    Code { before: String, after: String },
+    /// The stage's sources changed (or its explicit version was bumped, or the platform).
+    /// `parts` names what changed, where the earlier manifest recorded its parts.
+    Code { before: String, after: String, parts: Vec<String> },
     Param { name: String, before: Value, after: Value },
     Input { role: String, identity: String },
     InputAdded { role: String },
@@ -46,7 +47,8 @@ pub enum Change {
 impl std::fmt::Display for Change {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            Change::Code { before, after } => write!(f, "code changed ({before} -> {after})"),
+            Change::Code { before, after, parts } if parts.is_empty() => write!(f, "code changed ({before} -> {after})"),
+            Change::Code { before, after, parts } => write!(f, "code changed ({before} -> {after}): {}", parts.join(", ")),
             Change::Param { name, before, after } => {
                 write!(f, "parameter {name}: {} -> {}", canonical_json(before), canonical_json(after))
             }
@@ -69,6 +71,7 @@ pub fn compare_parts(before: &KeyParts, after: &KeyParts) -> Vec<Change> {
         changes.push(Change::Code {
             before: before.code_version.label(),
             after: after.code_version.label(),
+            parts: after.code_version.changed_parts(&before.code_version),
         });
     }
     param_changes("", &before.params, &after.params, &mut changes);

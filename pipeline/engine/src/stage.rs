@@ -14,26 +14,87 @@ use serde_json::Value;
 use crate::error::StageFailure;
 use crate::hash::Digest;
 
-/// The version of a stage's code: a digest of its own sources, computed at build time (so an edit
-/// reruns it, and a cosmetic edit elsewhere does not), plus an explicit number for deliberate
-/// bumps (say, after a dependency upgrade that changes results).
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+/// The version of a stage's code: a digest of what its results depend on, computed at build
+/// time (so an edit that can change a result reruns it, and a comment does not), plus an
+/// explicit number for deliberate bumps, plus the instruction-set path the stage's kernels
+/// take on this machine where they are not proven to give the same bits on every path.
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct CodeVersion {
-    /// Hex digest of the stage's source files, from the build script.
+    /// Hex digest of the stage's sources (and whatever else the application counts).
     pub source: String,
     /// Bumped by hand when results change for a reason the sources do not show.
     pub explicit: u32,
+    /// e.g. `x86_64-avx512`: part of the key when not empty.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub platform: String,
+    /// What `source` is computed from, part by part (a file and its digest, a dependency and
+    /// its version), so that `why` can name what changed. Not hashed again: `source` covers it.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub parts: BTreeMap<String, String>,
 }
+
+/// Two versions are the same code when what the key holds is the same.
+impl PartialEq for CodeVersion {
+    fn eq(&self, other: &Self) -> bool {
+        self.source == other.source && self.explicit == other.explicit && self.platform == other.platform
+    }
+}
+
+impl Eq for CodeVersion {}
 
 impl CodeVersion {
     pub fn new(source: &str, explicit: u32) -> CodeVersion {
-        CodeVersion { source: source.to_string(), explicit }
+        CodeVersion { source: source.to_string(), explicit, platform: String::new(), parts: BTreeMap::new() }
     }
 
-    /// `v1+3f2a1b2c3d4e`: the explicit version and the start of the source digest.
-    pub fn label(&self) -> String {
-        format!("v{}+{}", self.explicit, &self.source[..self.source.len().min(12)])
+    pub fn with_platform(mut self, platform: &str) -> CodeVersion {
+        self.platform = platform.to_string();
+        self
     }
+
+    pub fn with_parts<'a>(mut self, parts: impl IntoIterator<Item = (&'a str, &'a str)>) -> CodeVersion {
+        self.parts = parts.into_iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
+        self
+    }
+
+    /// `v1+3f2a1b2c3d4e` (`v1+3f2a1b2c3d4e@x86_64-avx2`): the explicit version, the start of
+    /// the source digest and the platform.
+    pub fn label(&self) -> String {
+        let mut label = format!("v{}+{}", self.explicit, &self.source[..self.source.len().min(12)]);
+        if !self.platform.is_empty() {
+            label = format!("{label}@{}", self.platform);
+        }
+        label
+    }
+
+    /// What differs from `before`, part by part: `agent/src/sac.rs`, `dependency rand
+    /// 0.8.5 -> 0.9.0`, `platform x86_64-avx2 -> x86_64-avx512`. Empty when `before` recorded
+    /// no parts (older manifests) and the platform is the same.
+    pub fn changed_parts(&self, before: &CodeVersion) -> Vec<String> {
+        let mut out = Vec::new();
+        if self.platform != before.platform {
+            out.push(format!("platform {} -> {}", or_none(&before.platform), or_none(&self.platform)));
+        }
+        if before.parts.is_empty() {
+            return out;
+        }
+        for (part, now) in &self.parts {
+            match before.parts.get(part) {
+                None => out.push(format!("{part} (new)")),
+                Some(old) if old != now && part.starts_with("dependency ") => out.push(format!("{part} {old} -> {now}")),
+                Some(old) if old != now => out.push(part.clone()),
+                Some(_) => {}
+            }
+        }
+        for part in before.parts.keys().filter(|p| !self.parts.contains_key(*p)) {
+            out.push(format!("{part} (gone)"));
+        }
+        out
+    }
+}
+
+fn or_none(s: &str) -> &str {
+    if s.is_empty() { "none" } else { s }
 }
 
 /// One kind of step in the pipeline (`preprocess`, `decoder`, ...). An instance of it is the stage

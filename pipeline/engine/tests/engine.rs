@@ -630,3 +630,24 @@ fn select_takes_stage_names_globs_and_key_prefixes_and_names_near_misses() {
     assert_eq!(pattern, "q[z]");
     assert_eq!(closest[..2], ["q[x]".to_string(), "q[y]".to_string()]);
 }
+
+#[test]
+fn why_names_the_code_parts_that_changed_and_the_platform_is_keyed() {
+    use engine::{Change, CodeVersion, KeyParts, compare_parts};
+    let parts = |code: CodeVersion| KeyParts { stage: "s".into(), code_version: code, params: json!({}), inputs: Default::default() };
+    let before = CodeVersion::new("d1", 1).with_parts([("src/a.rs", "1"), ("src/b.rs", "2"), ("dependency rand", "0.8.5")]);
+    let after = CodeVersion::new("d2", 1).with_parts([("src/a.rs", "1"), ("src/b.rs", "3"), ("dependency rand", "0.9.0")]);
+    let changes = compare_parts(&parts(before.clone()), &parts(after.clone()));
+    let [Change::Code { parts: named, .. }] = changes.as_slice() else { panic!("expected one code change, got {changes:?}") };
+    assert_eq!(named, &["dependency rand 0.8.5 -> 0.9.0".to_string(), "src/b.rs".to_string()]);
+
+    // Parts are what the digest is made of: the same digest with other parts is the same key.
+    let same = CodeVersion::new("d1", 1);
+    assert_eq!(parts(before.clone()).key(), parts(same).key());
+    // The platform is part of the key, and why says so.
+    let avx2 = before.clone().with_platform("x86_64-avx2");
+    let avx512 = before.with_platform("x86_64-avx512");
+    assert_ne!(parts(avx2.clone()).key(), parts(avx512.clone()).key());
+    let changes = compare_parts(&parts(avx2), &parts(avx512));
+    assert!(changes[0].to_string().contains("platform x86_64-avx2 -> x86_64-avx512"), "{}", changes[0]);
+}

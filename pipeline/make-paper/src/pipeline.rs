@@ -66,7 +66,7 @@ pub fn build(profile: &Profile, source: &DatasetSource, store: &Store) -> Result
             },
         }),
         preprocess: Arc::new(Preprocess),
-        decoder: Arc::new(Decoder),
+        decoder: Arc::new(Decoder { threads: profile.decoder.threads }),
         rollout: Arc::new(Rollout),
         metrics: Arc::new(Metrics),
         report: Arc::new(Report),

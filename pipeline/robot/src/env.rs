@@ -744,3 +744,11 @@ pub fn cube_start_pose(layout: &Layout, seed: u64) -> Isometry3<f64> {
         UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw),
     )
 }
+
+/// The reset seed of episode `i` (a splitmix64 step, so neighbouring seeds are unrelated).
+pub fn episode_seed(seed: u64, i: usize) -> u64 {
+    let mut z = seed.wrapping_add((i as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}

@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 use serde_json::json;
 
-use crate::env::{Env, EnvConfig, EpisodeMetrics, Step, Task};
+use crate::env::{Env, EnvConfig, EpisodeMetrics, Step, Task, episode_seed};
 use crate::foxglove::{self, FoxgloveChannels};
 use crate::layout::Layout;
 use crate::policy::{self, PolicyKind};
@@ -72,14 +72,6 @@ pub struct RecordSummary {
     pub messages: u64,
     pub out: PathBuf,
     pub per_episode: Vec<EpisodeRecord>,
-}
-
-/// The reset seed of episode `i` (a splitmix64 step, so neighbouring seeds are unrelated).
-pub fn episode_seed(seed: u64, i: usize) -> u64 {
-    let mut z = seed.wrapping_add((i as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
 }
 
 struct Channels {

@@ -147,7 +147,7 @@ fn scripted_policy_solves_lift_place_most_of_the_time(arm: ArmKind) {
 
 /// 50 random starts (the seeds `sim record` uses), at least 90 % solved.
 fn scripted_policy_solves_lift_place_from_random_starts(arm: ArmKind) {
-    let seeds = (0..50).map(|i| robot::record::episode_seed(0, i));
+    let seeds = (0..50).map(|i| robot::episode_seed(0, i));
     let m = run_scripted(arm, Task::LiftPlace, seeds);
     let wins = m.iter().filter(|m| m.success).count();
     assert!(wins >= 45, "{arm} lift-place successes {wins}/50");
@@ -335,7 +335,7 @@ fn judge_policy_in(arm: ArmKind, task: Task, layout: Layout, kind: policy::Polic
     let mut env = Env::new(cfg).unwrap();
     let (mut collided, mut flagged, mut steps) = (0, 0, 0);
     for i in 0..20 {
-        let seed = robot::record::episode_seed(7, i);
+        let seed = robot::episode_seed(7, i);
         let mut pi = policy::make(kind, task, &layout, seed);
         let mut o = env.reset(seed);
         loop {

@@ -53,7 +53,7 @@ impl Stage for Dataset {
     }
 
     fn code_version(&self) -> CodeVersion {
-        CodeVersion::new(env!("MP_SRC_DATASET"), EXPLICIT_VERSION)
+        super::versions::DATASET.code_version(EXPLICIT_VERSION)
     }
 
     fn run(&self, ctx: &RunContext) -> Result<(), StageFailure> {

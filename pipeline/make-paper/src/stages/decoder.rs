@@ -19,10 +19,24 @@ pub const TRAIN_ROLE_PREFIX: &str = "train/";
 #[serde(deny_unknown_fields)]
 pub struct DecoderInstance {
     pub heldout: String,
+    /// Without `threads`, which changes the speed only (the decoder's tests compare the bytes
+    /// trained with 1 and 2 threads): the stage takes it from the profile at run time.
+    #[serde(serialize_with = "without_threads")]
     pub decoder: decoder::DecoderParams,
 }
 
-pub struct Decoder;
+fn without_threads<S: serde::Serializer>(p: &decoder::DecoderParams, s: S) -> Result<S::Ok, S::Error> {
+    let mut value = serde_json::to_value(p).map_err(serde::ser::Error::custom)?;
+    if let Some(fields) = value.as_object_mut() {
+        fields.remove("threads");
+    }
+    value.serialize(s)
+}
+
+pub struct Decoder {
+    /// Worker threads per fold (the profile's `decoder.threads`): not part of any key.
+    pub threads: usize,
+}
 
 impl Stage for Decoder {
     fn name(&self) -> &str {
@@ -30,11 +44,12 @@ impl Stage for Decoder {
     }
 
     fn code_version(&self) -> CodeVersion {
-        CodeVersion::new(env!("MP_SRC_DECODER"), EXPLICIT_VERSION)
+        super::versions::DECODER.code_version(EXPLICIT_VERSION).with_platform(super::simd_platform())
     }
 
     fn run(&self, ctx: &RunContext) -> Result<(), StageFailure> {
-        let p: DecoderInstance = ctx.params()?;
+        let mut p: DecoderInstance = ctx.params()?;
+        p.decoder.threads = self.threads;
         let read = |path: std::path::PathBuf| eeg::preprocess::read_epochs_parquet(&path).map_err(|e| fail(path.display(), e));
         let heldout = read(ctx.input(HELDOUT_ROLE)?.file(EPOCHS_FILE))?;
         let train = ctx

@@ -26,7 +26,7 @@ impl Stage for Metrics {
     }
 
     fn code_version(&self) -> CodeVersion {
-        CodeVersion::new(env!("MP_SRC_METRICS"), EXPLICIT_VERSION)
+        super::versions::METRICS.code_version(EXPLICIT_VERSION)
     }
 
     fn run(&self, ctx: &RunContext) -> Result<(), StageFailure> {

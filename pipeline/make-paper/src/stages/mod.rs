@@ -1,7 +1,8 @@
 //! Adapters that turn the stage-family crates (`eeg`, ...) into engine stages. Each stage's code
-//! version is the digest of its family's sources, computed by `build.rs`, plus the stage's
-//! `EXPLICIT_VERSION`: bump it by hand when results change for a reason the sources do not show
-//! (a dependency upgrade, say).
+//! version is its family's [`SourceVersion`] (computed by `build.rs` with the `code-version`
+//! crate: source tokens, embedded files, build settings, locked dependency versions), plus the
+//! stage's `EXPLICIT_VERSION`: bump it by hand when results change for a reason none of those
+//! show.
 
 pub mod dataset;
 pub mod decoder;
@@ -10,7 +11,47 @@ pub mod preprocess;
 pub mod report;
 pub mod rollout;
 
-use engine::StageFailure;
+use engine::{CodeVersion, StageFailure};
+
+/// A family's code version as the build script computed it.
+pub(crate) struct SourceVersion {
+    pub digest: &'static str,
+    /// Part (a file, `dependency NAME`) -> its digest or locked versions.
+    pub parts: &'static [(&'static str, &'static str)],
+}
+
+impl SourceVersion {
+    pub fn code_version(&self, explicit: u32) -> CodeVersion {
+        CodeVersion::new(self.digest, explicit).with_parts(self.parts.iter().copied())
+    }
+}
+
+/// One constant per family: `versions::ROLLOUT`, ...
+pub(crate) mod versions {
+    use super::SourceVersion;
+    include!(concat!(env!("OUT_DIR"), "/code_versions.rs"));
+}
+
+/// The instruction-set path that the decoder's and the agent's kernels take on this CPU: each
+/// picks AVX-512, AVX2 + FMA or plain code at run time, and no test proves that the paths give
+/// the same bits, so an artifact computed on one is not reused on another.
+pub(crate) fn simd_platform() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let avx2 = std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma");
+        if avx2 && std::is_x86_feature_detected!("avx512f") {
+            "x86_64-avx512"
+        } else if avx2 {
+            "x86_64-avx2"
+        } else {
+            "x86_64-sse2"
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        std::env::consts::ARCH
+    }
+}
 
 /// Turns any displayable error into a stage failure with its context.
 pub(crate) fn fail(context: impl std::fmt::Display, e: impl std::fmt::Display) -> StageFailure {

@@ -29,7 +29,7 @@ impl Stage for Preprocess {
     }
 
     fn code_version(&self) -> CodeVersion {
-        CodeVersion::new(env!("MP_SRC_PREPROCESS"), EXPLICIT_VERSION)
+        super::versions::PREPROCESS.code_version(EXPLICIT_VERSION)
     }
 
     fn run(&self, ctx: &RunContext) -> Result<(), StageFailure> {

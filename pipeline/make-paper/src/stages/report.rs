@@ -49,7 +49,7 @@ impl Stage for Report {
     }
 
     fn code_version(&self) -> CodeVersion {
-        CodeVersion::new(env!("MP_SRC_REPORT"), EXPLICIT_VERSION)
+        super::versions::REPORT.code_version(EXPLICIT_VERSION)
     }
 
     fn run(&self, ctx: &RunContext) -> Result<(), StageFailure> {

@@ -57,7 +57,7 @@ impl Stage for Rollout {
     }
 
     fn code_version(&self) -> CodeVersion {
-        CodeVersion::new(env!("MP_SRC_ROLLOUT"), EXPLICIT_VERSION)
+        super::versions::ROLLOUT.code_version(EXPLICIT_VERSION).with_platform(super::simd_platform())
     }
 
     fn run(&self, ctx: &RunContext) -> Result<(), StageFailure> {
