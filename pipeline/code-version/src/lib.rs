@@ -115,6 +115,7 @@ pub enum Error {
 
 /// Computes `family`'s version over the workspace at `root` (the folder of `Cargo.lock`).
 pub fn version(root: &Path, family: &Family) -> Result<Version, Error> {
+    let root = &normalize(root);
     let workspace = lock::Workspace::read(root)?;
     let mut parts = BTreeMap::new();
     let mut files = vec![root.join("Cargo.lock"), root.join("Cargo.toml")];

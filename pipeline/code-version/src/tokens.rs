@@ -6,7 +6,8 @@
 //! not count either, and neither do the token edits a formatter makes without changing the
 //! program: `use` and `mod` declarations are sorted, and optional punctuation goes (a trailing
 //! comma in a list, the comma after a block-bodied match arm or ending a `where` clause, the
-//! semicolon after a block's final `return`/`break`/`continue`). A trailing comma inside
+//! semicolon after a block's final `return`/`break`/`continue`), and a match arm's or a
+//! closure's body is written without braces when it is one expression. A trailing comma inside
 //! parentheses stays when it is the only one, unless they follow a name (a call, a signature):
 //! `(x,)` is a tuple.
 
@@ -34,7 +35,8 @@ pub struct ModuleDecl {
 }
 
 pub fn parse(text: &str) -> syn::Result<RustSource> {
-    let mut file = syn::parse_file(text)?;
+    let file = syn::parse_file(text)?;
+    let mut file = syn::fold::fold_file(&mut Unbrace, file);
     strip_test_items(&mut file.items);
     let mut modules = Vec::new();
     collect_modules(&file.items, &mut Vec::new(), &mut modules);
@@ -43,6 +45,48 @@ pub fn parse(text: &str) -> syn::Result<RustSource> {
     let mut embedded = Vec::new();
     collect_embedded(&tokens, &mut embedded);
     Ok(RustSource { canonical: tokens.to_string(), modules, embedded })
+}
+
+/// `=> { x }` -> `=> x,` and `|a| { x }` -> `|a| x`: a formatter adds and removes these braces.
+struct Unbrace;
+
+impl Unbrace {
+    /// The expression of `{ expr }` (no statements, label or attributes).
+    fn lone_expression(expr: &syn::Expr) -> Option<syn::Expr> {
+        let syn::Expr::Block(b) = expr else { return None };
+        if b.label.is_some() || !b.attrs.is_empty() {
+            return None;
+        }
+        match b.block.stmts.as_slice() {
+            [syn::Stmt::Expr(inner, None)] => Some(inner.clone()),
+            [syn::Stmt::Expr(jump @ (syn::Expr::Return(_) | syn::Expr::Break(_) | syn::Expr::Continue(_)), Some(_))] => {
+                Some(jump.clone())
+            }
+            _ => None,
+        }
+    }
+}
+
+impl syn::fold::Fold for Unbrace {
+    fn fold_arm(&mut self, arm: syn::Arm) -> syn::Arm {
+        let mut arm = syn::fold::fold_arm(self, arm);
+        if let Some(inner) = Self::lone_expression(&arm.body) {
+            *arm.body = inner;
+            arm.comma = Some(Default::default());
+        }
+        arm
+    }
+
+    fn fold_expr_closure(&mut self, closure: syn::ExprClosure) -> syn::ExprClosure {
+        let mut closure = syn::fold::fold_expr_closure(self, closure);
+        // With a return type the body must be a block.
+        if matches!(closure.output, syn::ReturnType::Default)
+            && let Some(inner) = Self::lone_expression(&closure.body)
+        {
+            *closure.body = inner;
+        }
+        closure
+    }
 }
 
 fn is_test_only(attrs: &[Attribute]) -> bool {

@@ -188,6 +188,10 @@ fn tokens_ignore_layout_but_not_literals() {
         canonical("use b::{y, x};\nuse a::{z};\nfn f<T>() where T: Copy, { match 1 { 0 => {}, _ => { return; } } }"),
         canonical("use a::z;\nuse b::{x, y};\nfn f<T>() where T: Copy { match 1 { 0 => {} _ => { return } } }")
     );
+    assert_eq!(
+        canonical("fn g() { match 1 { 0 => { f(|| { 2 }) } _ => 3 } }"),
+        canonical("fn g() { match 1 { 0 => f(|| 2), _ => 3, } }")
+    );
     // `cfg(not(test))` is real code.
     assert_ne!(canonical("#[cfg(not(test))] fn h() {}"), canonical(""));
     assert_eq!(canonical("#[cfg(test)] fn h() {}"), canonical(""));
