@@ -12,26 +12,17 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 fn uniform(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
-    (0..n)
-        .map(|_| (rng.next_u32() >> 8) as f32 / (1u32 << 23) as f32 - 1.0)
-        .collect()
+    (0..n).map(|_| (rng.next_u32() >> 8) as f32 / (1u32 << 23) as f32 - 1.0).collect()
 }
 
 /// An agent whose buffer holds 1,000 random transitions; every further `observe` runs
 /// exactly one update.
 fn filled_agent(obs: usize, act: usize) -> (Sac, ChaCha8Rng) {
-    let cfg = SacConfig {
-        warmup_steps: 1000,
-        ..SacConfig::default()
-    };
+    let cfg = SacConfig { warmup_steps: 1000, ..SacConfig::default() };
     let mut sac = Sac::new(obs, act, cfg, 7).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     for _ in 0..1000 {
-        let (s, a, s2) = (
-            uniform(&mut rng, obs),
-            uniform(&mut rng, act),
-            uniform(&mut rng, obs),
-        );
+        let (s, a, s2) = (uniform(&mut rng, obs), uniform(&mut rng, act), uniform(&mut rng, obs));
         sac.observe(&s, &a, -1.0, &s2, false).unwrap();
     }
     (sac, rng)
@@ -44,16 +35,8 @@ fn update(c: &mut Criterion) {
     for (obs, act, threads) in [(3, 1, 1), (56, 7, 1), (3, 1, 2)] {
         let (mut sac, mut rng) = filled_agent(obs, act);
         sac.set_threads(threads).unwrap();
-        let (s, a, s2) = (
-            uniform(&mut rng, obs),
-            uniform(&mut rng, act),
-            uniform(&mut rng, obs),
-        );
-        let name = if threads == 1 {
-            String::new()
-        } else {
-            format!("_threads{threads}")
-        };
+        let (s, a, s2) = (uniform(&mut rng, obs), uniform(&mut rng, act), uniform(&mut rng, obs));
+        let name = if threads == 1 { String::new() } else { format!("_threads{threads}") };
         g.bench_function(format!("h256x256_b256_obs{obs}_act{act}{name}"), |b| {
             b.iter(|| sac.observe(&s, &a, -1.0, &s2, false).unwrap().unwrap())
         });
@@ -65,9 +48,7 @@ fn update(c: &mut Criterion) {
     for (obs, act) in [(3, 1), (56, 7)] {
         let (mut sac, mut rng) = filled_agent(obs, act);
         let s = uniform(&mut rng, obs);
-        g.bench_function(format!("h256x256_obs{obs}_act{act}"), |b| {
-            b.iter(|| sac.explore(&s))
-        });
+        g.bench_function(format!("h256x256_obs{obs}_act{act}"), |b| b.iter(|| sac.explore(&s)));
     }
     g.finish();
 }

@@ -47,21 +47,12 @@ impl BenchEnv for robot::Env {
 /// warm-up, on Pendulum (`"pendulum"`) or on the robot's lift-place task (`"lift-place"`).
 /// The warm-up (`cfg.warmup_steps` steps, untimed) fills the buffer so that every timed step
 /// runs its updates.
-pub fn bench_training(
-    env: &str,
-    cfg: &SacConfig,
-    steps: usize,
-    seed: u64,
-) -> Result<SacBench, AgentError> {
+pub fn bench_training(env: &str, cfg: &SacConfig, steps: usize, seed: u64) -> Result<SacBench, AgentError> {
     let (mut e, obs_dim, act_dim): (Box<dyn BenchEnv>, usize, usize) = match env {
         "pendulum" => (Box::new(Pendulum::new()), 3, 1),
         "lift-place" => {
             let cfg = robot::EnvConfig::for_task(robot::Task::LiftPlace);
-            (
-                Box::new(robot::Env::new(cfg)?),
-                robot::obs::OBS_DIM,
-                robot::ACTION_DIM,
-            )
+            (Box::new(robot::Env::new(cfg)?), robot::obs::OBS_DIM, robot::ACTION_DIM)
         }
         other => return Err(AgentError::UnknownEnv(other.to_string())),
     };

@@ -60,11 +60,7 @@ struct Entry {
 
 fn entry(name: String, shape: Vec<usize>, start: usize) -> Entry {
     let n: usize = shape.iter().product();
-    Entry {
-        name,
-        shape,
-        range: start..start + n,
-    }
+    Entry { name, shape, range: start..start + n }
 }
 
 /// SB3's names of the actor's parameters; the last layer's `2A` rows are `mu` then
@@ -75,27 +71,11 @@ fn actor_entries(net: &Mlp, act: usize) -> Vec<Entry> {
     let mut out = Vec::new();
     for (i, l) in layers.iter().enumerate() {
         if i < last {
-            out.push(entry(
-                format!("actor.latent_pi.{}.weight", 2 * i),
-                vec![l.fan_out, l.fan_in],
-                l.weight,
-            ));
-            out.push(entry(
-                format!("actor.latent_pi.{}.bias", 2 * i),
-                vec![l.fan_out],
-                l.bias,
-            ));
+            out.push(entry(format!("actor.latent_pi.{}.weight", 2 * i), vec![l.fan_out, l.fan_in], l.weight));
+            out.push(entry(format!("actor.latent_pi.{}.bias", 2 * i), vec![l.fan_out], l.bias));
         } else {
-            out.push(entry(
-                "actor.mu.weight".into(),
-                vec![act, l.fan_in],
-                l.weight,
-            ));
-            out.push(entry(
-                "actor.log_std.weight".into(),
-                vec![act, l.fan_in],
-                l.weight + act * l.fan_in,
-            ));
+            out.push(entry("actor.mu.weight".into(), vec![act, l.fan_in], l.weight));
+            out.push(entry("actor.log_std.weight".into(), vec![act, l.fan_in], l.weight + act * l.fan_in));
             out.push(entry("actor.mu.bias".into(), vec![act], l.bias));
             out.push(entry("actor.log_std.bias".into(), vec![act], l.bias + act));
         }
@@ -110,16 +90,8 @@ fn critic_entries(net: &Mlp, prefix: &str) -> Vec<Entry> {
     for q in 0..2 {
         for (i, l) in net.layers().iter().enumerate() {
             let off = q * np;
-            out.push(entry(
-                format!("{prefix}.qf{q}.{}.weight", 2 * i),
-                vec![l.fan_out, l.fan_in],
-                off + l.weight,
-            ));
-            out.push(entry(
-                format!("{prefix}.qf{q}.{}.bias", 2 * i),
-                vec![l.fan_out],
-                off + l.bias,
-            ));
+            out.push(entry(format!("{prefix}.qf{q}.{}.weight", 2 * i), vec![l.fan_out, l.fan_in], off + l.weight));
+            out.push(entry(format!("{prefix}.qf{q}.{}.bias", 2 * i), vec![l.fan_out], off + l.bias));
         }
     }
     out
@@ -151,20 +123,14 @@ impl View for Raw<'_> {
 fn f32_bytes(v: &[f32]) -> Cow<'_, [u8]> {
     if cfg!(target_endian = "little") {
         // SAFETY: initialised f32 memory is valid as bytes, and u8 has alignment 1.
-        Cow::Borrowed(unsafe {
-            std::slice::from_raw_parts(v.as_ptr().cast::<u8>(), std::mem::size_of_val(v))
-        })
+        Cow::Borrowed(unsafe { std::slice::from_raw_parts(v.as_ptr().cast::<u8>(), std::mem::size_of_val(v)) })
     } else {
         Cow::Owned(v.iter().flat_map(|x| x.to_le_bytes()).collect())
     }
 }
 
 fn f32_raw(shape: Vec<usize>, v: &[f32]) -> Raw<'_> {
-    Raw {
-        dtype: Dtype::F32,
-        shape,
-        data: f32_bytes(v),
-    }
+    Raw { dtype: Dtype::F32, shape, data: f32_bytes(v) }
 }
 
 type Named<'a> = Vec<(String, Raw<'a>)>;
@@ -172,10 +138,7 @@ type Named<'a> = Vec<(String, Raw<'a>)>;
 /// Adds a flat vector's named slices, optionally with a prefix (Adam's moments).
 fn push_entries<'a>(out: &mut Named<'a>, entries: &[Entry], prefix: &str, flat: &'a [f32]) {
     for e in entries {
-        out.push((
-            format!("{prefix}{}", e.name),
-            f32_raw(e.shape.clone(), &flat[e.range.clone()]),
-        ));
+        out.push((format!("{prefix}{}", e.name), f32_raw(e.shape.clone(), &flat[e.range.clone()])));
     }
 }
 
@@ -209,16 +172,9 @@ impl Sac {
     /// state, counters. One safetensors file (metadata in its header), written to a
     /// temporary file beside `path` and renamed over it.
     pub fn save(&self, path: &Path) -> Result<(), AgentError> {
-        let ck = |reason: String| AgentError::Checkpoint {
-            path: path.to_path_buf(),
-            reason,
-        };
+        let ck = |reason: String| AgentError::Checkpoint { path: path.to_path_buf(), reason };
         let meta = serde_json::to_string(&self.meta()).map_err(|e| ck(e.to_string()))?;
-        let (actor, critic, target) = (
-            to_vec(&self.actor)?,
-            to_vec(&self.critic)?,
-            to_vec(&self.critic_target)?,
-        );
+        let (actor, critic, target) = (to_vec(&self.actor)?, to_vec(&self.critic)?, to_vec(&self.critic_target)?);
         let log_alpha = to_vec(&self.log_alpha)?;
         let (ae, ce, te) = (
             actor_entries(&self.actor_net, self.act_dim),
@@ -237,10 +193,7 @@ impl Sac {
         self.push_replay(&mut t);
         let info = HashMap::from([("sac".to_string(), meta)]);
         safetensors::serialize_to_file(t, Some(info), path).map_err(|e| match e {
-            safetensors::SafeTensorError::IoError(source) => AgentError::Io {
-                path: path.to_path_buf(),
-                source,
-            },
+            safetensors::SafeTensorError::IoError(source) => AgentError::Io { path: path.to_path_buf(), source },
             e => ck(e.to_string()),
         })
     }
@@ -252,25 +205,15 @@ impl Sac {
         t.push(("replay.next_obs".into(), f32_raw(vec![n, o], &r.next_obs)));
         t.push(("replay.action".into(), f32_raw(vec![n, a], &r.action)));
         t.push(("replay.reward".into(), f32_raw(vec![n], &r.reward)));
-        let terminal = Raw {
-            dtype: Dtype::U8,
-            shape: vec![n],
-            data: Cow::Borrowed(&r.terminal),
-        };
+        let terminal = Raw { dtype: Dtype::U8, shape: vec![n], data: Cow::Borrowed(&r.terminal) };
         t.push(("replay.terminal".into(), terminal));
     }
 
     /// Restores an agent saved by [`Sac::save`]; it continues exactly as the saved one would
     /// have (same actions, updates and bytes).
     pub fn load(path: &Path) -> Result<Sac, AgentError> {
-        let bytes = std::fs::read(path).map_err(|source| AgentError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        let ck = |reason: String| AgentError::Checkpoint {
-            path: path.to_path_buf(),
-            reason,
-        };
+        let bytes = std::fs::read(path).map_err(|source| AgentError::Io { path: path.to_path_buf(), source })?;
+        let ck = |reason: String| AgentError::Checkpoint { path: path.to_path_buf(), reason };
         from_bytes(&bytes).map_err(ck)
     }
 }
@@ -278,26 +221,16 @@ impl Sac {
 fn from_bytes(bytes: &[u8]) -> Result<Sac, String> {
     let st = SafeTensors::deserialize(bytes).map_err(|e| format!("not a safetensors file: {e}"))?;
     let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| e.to_string())?;
-    let json = header
-        .metadata()
-        .as_ref()
-        .and_then(|m| m.get("sac"))
-        .ok_or("no `sac` metadata entry")?;
+    let json = header.metadata().as_ref().and_then(|m| m.get("sac")).ok_or("no `sac` metadata entry")?;
     let m: Meta = serde_json::from_str(json).map_err(|e| format!("bad `sac` metadata: {e}"))?;
     if m.format != FORMAT || m.version != VERSION {
-        return Err(format!(
-            "format {} version {}, expected {FORMAT} version {VERSION}",
-            m.format, m.version
-        ));
+        return Err(format!("format {} version {}, expected {FORMAT} version {VERSION}", m.format, m.version));
     }
     m.config.validate().map_err(|e| e.to_string())?;
     check_dims(m.obs_dim, m.act_dim).map_err(|e| e.to_string())?;
     let (actor_net, critic_net) = nets(&m.config, m.obs_dim, m.act_dim);
     let ae = actor_entries(&actor_net, m.act_dim);
-    let (ce, te) = (
-        critic_entries(&critic_net, "critic"),
-        critic_entries(&critic_net, "critic_target"),
-    );
+    let (ce, te) = (critic_entries(&critic_net, "critic"), critic_entries(&critic_net, "critic_target"));
     let la = [entry("log_ent_coef".into(), vec![1], 0)];
     let (na, nc) = (actor_net.n_params(), 2 * critic_net.n_params());
     let adam = |e: &[Entry], n: usize, lr: f64, t: u64| -> Result<Adam, String> {
@@ -317,17 +250,8 @@ fn from_bytes(bytes: &[u8]) -> Result<Sac, String> {
     };
     let replay = read_replay(&st, &m)?;
     let rng = restore_rng(&m)?;
-    Sac::assemble(
-        m.config.clone(),
-        m.obs_dim,
-        m.act_dim,
-        m.seed,
-        parts,
-        replay,
-        rng,
-        (m.steps, m.updates),
-    )
-    .map_err(|e| e.to_string())
+    Sac::assemble(m.config.clone(), m.obs_dim, m.act_dim, m.seed, parts, replay, rng, (m.steps, m.updates))
+        .map_err(|e| e.to_string())
 }
 
 /// A tensor's data as `T` values, checking dtype and shape.
@@ -338,33 +262,20 @@ fn tensor_data<T>(
     shape: &[usize],
     conv: impl Fn(&[u8]) -> T,
 ) -> Result<Vec<T>, String> {
-    let t = st
-        .tensor(name)
-        .map_err(|_| format!("missing tensor {name}"))?;
+    let t = st.tensor(name).map_err(|_| format!("missing tensor {name}"))?;
     if t.dtype() != dtype || t.shape() != shape {
-        return Err(format!(
-            "tensor {name}: {:?} {:?}, expected {dtype:?} {shape:?}",
-            t.dtype(),
-            t.shape()
-        ));
+        return Err(format!("tensor {name}: {:?} {:?}, expected {dtype:?} {shape:?}", t.dtype(), t.shape()));
     }
     let size = dtype.bitsize() / 8;
     Ok(t.data().chunks_exact(size).map(conv).collect())
 }
 
 fn f32_data(st: &SafeTensors<'_>, name: &str, shape: &[usize]) -> Result<Vec<f32>, String> {
-    tensor_data(st, name, Dtype::F32, shape, |b| {
-        f32::from_le_bytes([b[0], b[1], b[2], b[3]])
-    })
+    tensor_data(st, name, Dtype::F32, shape, |b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
 }
 
 /// Rebuilds a flat vector of `n` values from its named slices.
-fn gather(
-    st: &SafeTensors<'_>,
-    entries: &[Entry],
-    prefix: &str,
-    n: usize,
-) -> Result<Vec<f32>, String> {
+fn gather(st: &SafeTensors<'_>, entries: &[Entry], prefix: &str, n: usize) -> Result<Vec<f32>, String> {
     let mut flat = vec![0f32; n];
     for e in entries {
         let v = f32_data(st, &format!("{prefix}{}", e.name), &e.shape)?;
@@ -375,9 +286,7 @@ fn gather(
 
 fn read_replay(st: &SafeTensors<'_>, m: &Meta) -> Result<Replay, String> {
     let (o, a, cap) = (m.obs_dim, m.act_dim, m.config.buffer_size);
-    let reward_info = st
-        .tensor("replay.reward")
-        .map_err(|_| "missing tensor replay.reward")?;
+    let reward_info = st.tensor("replay.reward").map_err(|_| "missing tensor replay.reward")?;
     let n = reward_info.shape().first().copied().unwrap_or(0);
     let mut r = Replay::new(cap, o, a);
     r.obs = f32_data(st, "replay.obs", &[n, o])?;
@@ -388,10 +297,7 @@ fn read_replay(st: &SafeTensors<'_>, m: &Meta) -> Result<Replay, String> {
     r.pos = m.replay_pos;
     let pos_ok = if n < cap { r.pos == n } else { r.pos < cap };
     if n > cap || !pos_ok || (m.steps as u128) < n as u128 {
-        return Err(format!(
-            "replay buffer of {n} transitions at position {} does not fit capacity {cap}",
-            r.pos
-        ));
+        return Err(format!("replay buffer of {n} transitions at position {} does not fit capacity {cap}", r.pos));
     }
     Ok(r)
 }

@@ -77,10 +77,7 @@ impl SacConfig {
             return bad(format!("hidden widths must be in 1..={MAX_WIDTH}, got {w}"));
         }
         if self.batch_size == 0 || self.batch_size > MAX_WIDTH {
-            return bad(format!(
-                "batch_size must be in 1..={MAX_WIDTH}, got {}",
-                self.batch_size
-            ));
+            return bad(format!("batch_size must be in 1..={MAX_WIDTH}, got {}", self.batch_size));
         }
         if self.buffer_size == 0 {
             return bad("buffer_size must be >= 1".into());
@@ -92,10 +89,7 @@ impl SacConfig {
         in_range("critic_lr", self.critic_lr, 0.0, f64::MAX)?;
         in_range("alpha_lr", self.alpha_lr, 0.0, f64::MAX)?;
         if !(self.init_alpha > 0.0 && self.init_alpha.is_finite()) {
-            return bad(format!(
-                "init_alpha must be finite and > 0, got {}",
-                self.init_alpha
-            ));
+            return bad(format!("init_alpha must be finite and > 0, got {}", self.init_alpha));
         }
         if let Some(h) = self.target_entropy
             && !h.is_finite()
@@ -104,9 +98,7 @@ impl SacConfig {
         }
         let (lo, hi) = (self.log_std_min, self.log_std_max);
         if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
-            return bad(format!(
-                "need finite log_std_min <= log_std_max, got {lo} and {hi}"
-            ));
+            return bad(format!("need finite log_std_min <= log_std_max, got {lo} and {hi}"));
         }
         Ok(())
     }
@@ -116,8 +108,6 @@ fn in_range(name: &str, v: f64, lo: f64, hi: f64) -> Result<(), AgentError> {
     if v.is_finite() && v >= lo && v <= hi {
         Ok(())
     } else {
-        Err(AgentError::Config(format!(
-            "{name} must be in [{lo}, {hi}], got {v}"
-        )))
+        Err(AgentError::Config(format!("{name} must be in [{lo}, {hi}], got {v}")))
     }
 }

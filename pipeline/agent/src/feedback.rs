@@ -5,8 +5,8 @@
 //! permutation) when a class is exhausted, so every epoch of the bank is used equally often
 //! and the feedback is exactly as noisy as the decoder was on that subject.
 
-use rand::seq::SliceRandom;
 use rand::SeedableRng;
+use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
@@ -59,7 +59,8 @@ struct ClassPool {
 
 impl ClassPool {
     fn new(values: Vec<f32>, seed: u64) -> ClassPool {
-        let mut pool = ClassPool { order: (0..values.len()).collect(), values, next: 0, rng: ChaCha8Rng::seed_from_u64(seed) };
+        let mut pool =
+            ClassPool { order: (0..values.len()).collect(), values, next: 0, rng: ChaCha8Rng::seed_from_u64(seed) };
         pool.order.shuffle(&mut pool.rng);
         pool
     }
@@ -77,7 +78,11 @@ impl ClassPool {
             }
         }
         if state.order.len() != n || state.next > n {
-            return Err(format!("draw order of {} (position {}) for a class of {n} epochs", state.order.len(), state.next));
+            return Err(format!(
+                "draw order of {} (position {}) for a class of {n} epochs",
+                state.order.len(),
+                state.next
+            ));
         }
         self.order.clone_from(&state.order);
         self.next = state.next;
@@ -99,7 +104,8 @@ impl ClassPool {
 impl FeedbackSampler {
     pub fn new(bank: &FeedbackBank, seed: u64) -> Result<FeedbackSampler, AgentError> {
         bank.validate()?;
-        let class = |c: u8| bank.label.iter().zip(&bank.p_error).filter(|(l, _)| **l == c).map(|(_, p)| *p).collect::<Vec<_>>();
+        let class =
+            |c: u8| bank.label.iter().zip(&bank.p_error).filter(|(l, _)| **l == c).map(|(_, p)| *p).collect::<Vec<_>>();
         Ok(FeedbackSampler {
             pools: [ClassPool::new(class(0), seed ^ 0xC0FF_EE00), ClassPool::new(class(1), seed ^ 0xE440_0001)],
         })

@@ -54,11 +54,7 @@ fn has_avx2() -> bool {
 
 /// `gemm`'s setting for `threads` (0 and 1: single-threaded).
 pub(crate) fn parallelism(threads: usize) -> Parallelism {
-    if threads <= 1 {
-        Parallelism::None
-    } else {
-        Parallelism::Rayon(threads)
-    }
+    if threads <= 1 { Parallelism::None } else { Parallelism::Rayon(threads) }
 }
 
 /// A strided read-only matrix operand: element (i, j) is `data[i * rs + j * cs]`.
@@ -72,19 +68,11 @@ pub(crate) struct Mat<'a> {
 impl<'a> Mat<'a> {
     /// A row-major matrix with `cols` columns.
     pub fn rows(data: &'a [f32], cols: usize) -> Mat<'a> {
-        Mat {
-            data,
-            rs: cols,
-            cs: 1,
-        }
+        Mat { data, rs: cols, cs: 1 }
     }
     /// The transpose of a row-major matrix with `cols` columns.
     pub fn trans(data: &'a [f32], cols: usize) -> Mat<'a> {
-        Mat {
-            data,
-            rs: 1,
-            cs: cols,
-        }
+        Mat { data, rs: 1, cs: cols }
     }
     fn fits(&self, r: usize, c: usize) -> bool {
         r == 0 || c == 0 || (r - 1) * self.rs + (c - 1) * self.cs < self.data.len()
@@ -115,10 +103,7 @@ pub(crate) fn matmul(
     b: Mat<'_>,
     then: Then<'_>,
 ) {
-    assert!(
-        dst.len() >= m * n && a.fits(m, k) && b.fits(k, n),
-        "matmul: operand too short"
-    );
+    assert!(dst.len() >= m * n && a.fits(m, k) && b.fits(k, n), "matmul: operand too short");
     assert!(then.fits(m, n), "matmul: epilogue operand too short");
     if m == 0 || n == 0 {
         return;
@@ -167,13 +152,7 @@ impl Then<'_> {
     }
 }
 
-fn gemm_crate(
-    par: Parallelism,
-    (m, n, k): (usize, usize, usize),
-    dst: &mut [f32],
-    a: Mat<'_>,
-    b: Mat<'_>,
-) {
+fn gemm_crate(par: Parallelism, (m, n, k): (usize, usize, usize), dst: &mut [f32], a: Mat<'_>, b: Mat<'_>) {
     // SAFETY: every index the product touches is in bounds (asserted above); `dst` does not
     // alias the operands (it is a distinct `&mut`).
     unsafe {
@@ -257,24 +236,12 @@ pub(crate) mod avx512 {
                 // asserted by the caller, and pb was sized for the panels just above.
                 unsafe { pack_b(b, k0, kc, n, pb) };
                 let then = if k0 + kc == k { then } else { Then::Store };
-                let job = Job {
-                    a,
-                    pb: &pb[..],
-                    n,
-                    k0,
-                    kc,
-                    accumulate: k0 > 0,
-                    then,
-                };
+                let job = Job { a, pb: &pb[..], n, k0, kc, accumulate: k0 > 0, then };
                 let bands = dst[..m * n].chunks_mut(MR * n).enumerate();
                 if threads > 1 && m > MR {
                     use rayon::prelude::*;
                     let per = m.div_ceil(MR).div_ceil(threads);
-                    dst[..m * n]
-                        .par_chunks_mut(MR * n)
-                        .enumerate()
-                        .with_min_len(per)
-                        .for_each(|(i, d)| job.band(i, d));
+                    dst[..m * n].par_chunks_mut(MR * n).enumerate().with_min_len(per).for_each(|(i, d)| job.band(i, d));
                 } else {
                     bands.for_each(|(i, d)| job.band(i, d));
                 }
@@ -305,21 +272,11 @@ pub(crate) mod avx512 {
                 // SAFETY (offsets): the bias has n values, the mask m x n (then.fits).
                 match self.then {
                     Then::Store => {}
-                    Then::BiasAct { bias: b, relu: r } => {
-                        (bias, relu) = (unsafe { b.as_ptr().add(j0) }, r)
-                    }
+                    Then::BiasAct { bias: b, relu: r } => (bias, relu) = (unsafe { b.as_ptr().add(j0) }, r),
                     Then::ReluMask(h) => mask = unsafe { h.as_ptr().add(i0 * n + j0) },
                 }
                 let nr = NR.min(n - j0);
-                let t = Tile {
-                    kc,
-                    nr,
-                    ldc: n,
-                    accumulate: self.accumulate,
-                    bias,
-                    relu,
-                    mask,
-                };
+                let t = Tile { kc, nr, ldc: n, accumulate: self.accumulate, bias, relu, mask };
                 // SAFETY: AVX-512F is present (checked by the caller). A's rows i0..i0+mr and
                 // columns k0..k0+kc are inside `a` (a.fits(m, k) was asserted by the caller),
                 // the pack holds kc x 32 values per panel, and the tile's mr rows and nr
@@ -387,11 +344,7 @@ pub(crate) mod avx512 {
                 let panel = &mut pb[p * NR * kc..(p + 1) * NR * kc];
                 for (kk, row) in panel.chunks_exact_mut(NR).enumerate() {
                     for (j, v) in row.iter_mut().enumerate() {
-                        *v = if j < nr {
-                            b.data[(k0 + kk) * b.rs + (j0 + j) * b.cs]
-                        } else {
-                            0.0
-                        };
+                        *v = if j < nr { b.data[(k0 + kk) * b.rs + (j0 + j) * b.cs] } else { 0.0 };
                     }
                 }
             }
@@ -400,11 +353,7 @@ pub(crate) mod avx512 {
 
     /// Lane masks of the two 16-wide halves of a 32-column tile with `nr` valid columns.
     fn masks(nr: usize) -> (__mmask16, __mmask16) {
-        let m0 = if nr >= 16 {
-            0xffff
-        } else {
-            (1u32 << nr) as u16 - 1
-        };
+        let m0 = if nr >= 16 { 0xffff } else { (1u32 << nr) as u16 - 1 };
         let m1 = if nr >= 32 {
             0xffff
         } else if nr > 16 {
@@ -431,14 +380,7 @@ pub(crate) mod avx512 {
 
     /// [`micro`] with as many rows as the tile has (the bottom tile of m = 256 has 4) and
     /// A's layout as a compile-time choice.
-    unsafe fn micro_any(
-        mr: usize,
-        ap: *const f32,
-        a: Mat<'_>,
-        pb: *const f32,
-        c: *mut f32,
-        t: Tile,
-    ) {
+    unsafe fn micro_any(mr: usize, ap: *const f32, a: Mat<'_>, pb: *const f32, c: *mut f32, t: Tile) {
         macro_rules! go {
             ($($r:literal)*) => {
                 match (mr, a.cs == 1) {
@@ -469,8 +411,7 @@ pub(crate) mod avx512 {
         // overflow checks and `ptr::add`'s debug checks, and a check per multiply-add in
         // here makes LLVM spill the accumulators (3x slower). The caller guarantees every
         // address below is inside its operand.
-        let rows: [*const f32; R] =
-            std::array::from_fn(|i| ap.wrapping_add(i.wrapping_mul(stride)));
+        let rows: [*const f32; R] = std::array::from_fn(|i| ap.wrapping_add(i.wrapping_mul(stride)));
         let (mut bp, mut col) = (pb, ap);
         unsafe {
             for kk in 0..t.kc {
@@ -480,11 +421,7 @@ pub(crate) mod avx512 {
                 let b0 = _mm512_maskz_loadu_ps(0xffff, bp);
                 let b1 = _mm512_maskz_loadu_ps(0xffff, bp.wrapping_add(16));
                 for i in 0..R {
-                    let a = if ROW_MAJOR {
-                        rows[i].wrapping_add(kk)
-                    } else {
-                        col.wrapping_add(i)
-                    };
+                    let a = if ROW_MAJOR { rows[i].wrapping_add(kk) } else { col.wrapping_add(i) };
                     // through an intrinsic, not `*a`: a deref in this crate gets the dev
                     // profile's null-pointer check, a compare and branch per element
                     let av = _mm512_broadcastss_ps(_mm_load_ss(a));
@@ -500,10 +437,7 @@ pub(crate) mod avx512 {
             let (bias0, bias1) = if t.bias.is_null() {
                 (zero, zero)
             } else {
-                (
-                    _mm512_maskz_loadu_ps(m0, t.bias),
-                    _mm512_maskz_loadu_ps(m1, t.bias.add(16)),
-                )
+                (_mm512_maskz_loadu_ps(m0, t.bias), _mm512_maskz_loadu_ps(m1, t.bias.add(16)))
             };
             for (i, row) in acc.iter().enumerate() {
                 let p = c.add(i * t.ldc);
@@ -666,11 +600,7 @@ mod timing {
                 matmul(Parallelism::None, dims, &mut out, a, bb, Then::Store);
             }
             let s = t.elapsed().as_secs_f64() / reps as f64;
-            println!(
-                "{name}: {:.3} ms, {:.1} GFLOP/s",
-                s * 1e3,
-                2.0 * (b * n * n) as f64 / s / 1e9
-            );
+            println!("{name}: {:.3} ms, {:.1} GFLOP/s", s * 1e3, 2.0 * (b * n * n) as f64 / s / 1e9);
         }
     }
 }

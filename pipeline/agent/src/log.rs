@@ -17,8 +17,8 @@ use serde::Serialize;
 use crate::AgentError;
 
 pub use rollout_log::{
-    Condition, EVAL_SCENE_TOPIC, EVAL_TF_TOPIC, EVAL_TOPIC, EPISODE_TOPIC, EpisodeMessage, EpisodeScore, EvalMessage, RUN_TOPIC,
-    RunMessage, STEP_TOPIC, StepMessage,
+    Condition, EPISODE_TOPIC, EVAL_SCENE_TOPIC, EVAL_TF_TOPIC, EVAL_TOPIC, EpisodeMessage, EpisodeScore, EvalMessage,
+    RUN_TOPIC, RunMessage, STEP_TOPIC, StepMessage,
 };
 
 /// Every schema this log writes, by schema name (for tests that validate messages).
@@ -127,8 +127,15 @@ impl RolloutLog {
         let stream = mcap::MessageStream::new(&bytes).map_err(|e| log_err(segment, e))?;
         for message in stream {
             let message = message.map_err(|e| log_err(segment, e))?;
-            let channel_id = self.channel_of(&message.channel.topic).ok_or_else(|| log_err(segment, format!("unknown topic {}", message.channel.topic)))?;
-            let header = mcap::records::MessageHeader { channel_id, sequence: message.sequence, log_time: message.log_time, publish_time: message.publish_time };
+            let channel_id = self
+                .channel_of(&message.channel.topic)
+                .ok_or_else(|| log_err(segment, format!("unknown topic {}", message.channel.topic)))?;
+            let header = mcap::records::MessageHeader {
+                channel_id,
+                sequence: message.sequence,
+                log_time: message.log_time,
+                publish_time: message.publish_time,
+            };
             self.w.write_to_known_channel(&header, &message.data).map_err(|e| log_err(&self.path, e))?;
             self.seq = message.sequence;
         }
@@ -137,10 +144,17 @@ impl RolloutLog {
 
     fn channel_of(&self, topic: &str) -> Option<u16> {
         let ch = &self.ch;
-        [(RUN_TOPIC, ch.run), (STEP_TOPIC, ch.step), (EPISODE_TOPIC, ch.episode), (EVAL_TOPIC, ch.eval), (EVAL_TF_TOPIC, ch.tf), (EVAL_SCENE_TOPIC, ch.scene)]
-            .into_iter()
-            .find(|(t, _)| *t == topic)
-            .map(|(_, id)| id)
+        [
+            (RUN_TOPIC, ch.run),
+            (STEP_TOPIC, ch.step),
+            (EPISODE_TOPIC, ch.episode),
+            (EVAL_TOPIC, ch.eval),
+            (EVAL_TF_TOPIC, ch.tf),
+            (EVAL_SCENE_TOPIC, ch.scene),
+        ]
+        .into_iter()
+        .find(|(t, _)| *t == topic)
+        .map(|(_, id)| id)
     }
 
     /// Sequence number of the last message written (messages are numbered from 1).

@@ -84,12 +84,7 @@ impl Mlp {
         self.sizes
             .windows(2)
             .map(|w| {
-                let l = Layer {
-                    weight: off,
-                    bias: off + w[0] * w[1],
-                    fan_in: w[0],
-                    fan_out: w[1],
-                };
+                let l = Layer { weight: off, bias: off + w[0] * w[1], fan_in: w[0], fan_out: w[1] };
                 off = l.bias + w[1];
                 l
             })
@@ -103,22 +98,13 @@ impl Mlp {
 
     /// Buffers for the activations of up to `rows` rows.
     pub fn acts(&self, rows: usize) -> Acts {
-        Acts {
-            h: self.sizes[1..]
-                .iter()
-                .map(|&w| vec![0.0; rows * w])
-                .collect(),
-            rows,
-        }
+        Acts { h: self.sizes[1..].iter().map(|&w| vec![0.0; rows * w]).collect(), rows }
     }
 
     /// Backward buffers for up to `rows` rows.
     pub fn scratch(&self, rows: usize) -> Scratch {
         let n = rows * self.max_width();
-        Scratch {
-            a: vec![0.0; n],
-            b: vec![0.0; n],
-        }
+        Scratch { a: vec![0.0; n], b: vec![0.0; n] }
     }
 
     /// Forward pass of `rows` rows of `x` (`[rows, inputs]`) into `acts`; the output is
@@ -138,25 +124,11 @@ impl Mlp {
         let last = layers.len() - 1;
         for (l, ly) in layers.iter().enumerate() {
             let (done, rest) = acts.h.split_at_mut(l);
-            let input = if l == 0 {
-                &x[..rows * ly.fan_in]
-            } else {
-                &done[l - 1][..rows * ly.fan_in]
-            };
+            let input = if l == 0 { &x[..rows * ly.fan_in] } else { &done[l - 1][..rows * ly.fan_in] };
             let out = &mut rest[0][..rows * ly.fan_out];
             let w = Mat::trans(&p[ly.weight..ly.bias], ly.fan_in);
-            let then = Then::BiasAct {
-                bias: &p[ly.bias..ly.bias + ly.fan_out],
-                relu: l < last,
-            };
-            matmul(
-                par,
-                (rows, ly.fan_out, ly.fan_in),
-                out,
-                Mat::rows(input, ly.fan_in),
-                w,
-                then,
-            );
+            let then = Then::BiasAct { bias: &p[ly.bias..ly.bias + ly.fan_out], relu: l < last };
+            matmul(par, (rows, ly.fan_out, ly.fan_in), out, Mat::rows(input, ly.fan_in), w, then);
         }
         Ok(())
     }
@@ -182,55 +154,25 @@ impl Mlp {
         let Scratch { a: g, b: next } = scratch;
         g[..rows * self.outputs()].copy_from_slice(&dout[..rows * self.outputs()]);
         for (l, ly) in layers.iter().enumerate().rev() {
-            let input = if l == 0 {
-                &x[..rows * ly.fan_in]
-            } else {
-                &acts.h[l - 1][..rows * ly.fan_in]
-            };
+            let input = if l == 0 { &x[..rows * ly.fan_in] } else { &acts.h[l - 1][..rows * ly.fan_in] };
             let gl = &g[..rows * ly.fan_out];
             if let Some(grads) = want.grads.as_deref_mut() {
-                let (dw, db) =
-                    grads[ly.weight..ly.bias + ly.fan_out].split_at_mut(ly.bias - ly.weight);
+                let (dw, db) = grads[ly.weight..ly.bias + ly.fan_out].split_at_mut(ly.bias - ly.weight);
                 let gt = Mat::trans(gl, ly.fan_out);
-                matmul(
-                    par,
-                    (ly.fan_out, ly.fan_in, rows),
-                    dw,
-                    gt,
-                    Mat::rows(input, ly.fan_in),
-                    Then::Store,
-                );
+                matmul(par, (ly.fan_out, ly.fan_in, rows), dw, gt, Mat::rows(input, ly.fan_in), Then::Store);
                 col_sums(gl, db);
             }
             let w = &p[ly.weight..ly.bias];
             if l > 0 {
                 let dh = &mut next[..rows * ly.fan_in];
                 let (g_mat, w_mat) = (Mat::rows(gl, ly.fan_out), Mat::rows(w, ly.fan_in));
-                matmul(
-                    par,
-                    (rows, ly.fan_in, ly.fan_out),
-                    dh,
-                    g_mat,
-                    w_mat,
-                    Then::ReluMask(input),
-                );
+                matmul(par, (rows, ly.fan_in, ly.fan_out), dh, g_mat, w_mat, Then::ReluMask(input));
                 std::mem::swap(g, next);
             } else if let Some((dx, cols)) = want.dx.as_mut() {
                 // W[:, cols] as a (fan_out x cols.len()) operand.
-                let wc = Mat {
-                    data: &w[cols.start..],
-                    rs: ly.fan_in,
-                    cs: 1,
-                };
+                let wc = Mat { data: &w[cols.start..], rs: ly.fan_in, cs: 1 };
                 let n = cols.len();
-                matmul(
-                    par,
-                    (rows, n, ly.fan_out),
-                    &mut dx[..rows * n],
-                    Mat::rows(gl, ly.fan_out),
-                    wc,
-                    Then::Store,
-                );
+                matmul(par, (rows, n, ly.fan_out), &mut dx[..rows * n], Mat::rows(gl, ly.fan_out), wc, Then::Store);
             }
         }
         Ok(())
@@ -239,67 +181,33 @@ impl Mlp {
     fn check(&self, p: &[f32], x: &[f32], rows: usize, acts: &Acts) -> Result<(), AgentError> {
         let bad = |m: String| Err(AgentError::Input(m));
         if p.len() != self.n_params() {
-            return bad(format!(
-                "MLP needs {} parameters, got {}",
-                self.n_params(),
-                p.len()
-            ));
+            return bad(format!("MLP needs {} parameters, got {}", self.n_params(), p.len()));
         }
         if x.len() < rows * self.inputs() {
-            return bad(format!(
-                "MLP input: need {} x {} values, got {}",
-                rows,
-                self.inputs(),
-                x.len()
-            ));
+            return bad(format!("MLP input: need {} x {} values, got {}", rows, self.inputs(), x.len()));
         }
         if rows > acts.rows || acts.h.len() + 1 != self.sizes.len() {
-            return bad(format!(
-                "activation buffers hold {} rows, need {rows}",
-                acts.rows
-            ));
+            return bad(format!("activation buffers hold {} rows, need {rows}", acts.rows));
         }
-        if acts
-            .h
-            .iter()
-            .zip(&self.sizes[1..])
-            .any(|(h, &w)| h.len() < acts.rows * w)
-        {
+        if acts.h.iter().zip(&self.sizes[1..]).any(|(h, &w)| h.len() < acts.rows * w) {
             return bad("activation buffers do not match this MLP".into());
         }
         Ok(())
     }
 
-    fn check_backward(
-        &self,
-        rows: usize,
-        dout: &[f32],
-        s: &Scratch,
-        want: &Wanted<'_>,
-    ) -> Result<(), AgentError> {
+    fn check_backward(&self, rows: usize, dout: &[f32], s: &Scratch, want: &Wanted<'_>) -> Result<(), AgentError> {
         let bad = |m: String| Err(AgentError::Input(m));
         if dout.len() < rows * self.outputs() {
-            return bad(format!(
-                "output gradient: need {} values, got {}",
-                rows * self.outputs(),
-                dout.len()
-            ));
+            return bad(format!("output gradient: need {} values, got {}", rows * self.outputs(), dout.len()));
         }
         let need = rows * self.max_width();
         if s.a.len() < need || s.b.len() < need {
-            return bad(format!(
-                "scratch buffers hold {} values, need {need}",
-                s.a.len().min(s.b.len())
-            ));
+            return bad(format!("scratch buffers hold {} values, need {need}", s.a.len().min(s.b.len())));
         }
         if let Some(g) = &want.grads
             && g.len() != self.n_params()
         {
-            return bad(format!(
-                "gradient buffer: need {} values, got {}",
-                self.n_params(),
-                g.len()
-            ));
+            return bad(format!("gradient buffer: need {} values, got {}", self.n_params(), g.len()));
         }
         if let Some((dx, cols)) = &want.dx
             && (cols.end > self.inputs() || cols.start > cols.end || dx.len() < rows * cols.len())

@@ -19,23 +19,15 @@ pub(crate) fn tensor(values: Vec<f32>) -> Result<Tensor, AgentError> {
 }
 
 fn cpu_f32<'a>(s: &'a CpuStorage, l: &Layout, op: &str) -> candle_core::Result<&'a [f32]> {
-    let CpuStorage::F32(v) = s else {
-        bail!("{op}: only f32 tensors are supported")
-    };
+    let CpuStorage::F32(v) = s else { bail!("{op}: only f32 tensors are supported") };
     match l.contiguous_offsets() {
         Some((a, b)) => Ok(&v[a..b]),
         None => bail!("{op}: tensor must be contiguous"),
     }
 }
 
-fn cpu_f32_mut<'a>(
-    s: &'a mut CpuStorage,
-    l: &Layout,
-    op: &str,
-) -> candle_core::Result<&'a mut [f32]> {
-    let CpuStorage::F32(v) = s else {
-        bail!("{op}: only f32 tensors are supported")
-    };
+fn cpu_f32_mut<'a>(s: &'a mut CpuStorage, l: &Layout, op: &str) -> candle_core::Result<&'a mut [f32]> {
+    let CpuStorage::F32(v) = s else { bail!("{op}: only f32 tensors are supported") };
     match l.contiguous_offsets() {
         Some((a, b)) => Ok(&mut v[a..b]),
         None => bail!("{op}: tensor must be contiguous"),
@@ -91,21 +83,14 @@ pub(crate) const ADAM_EPS: f64 = 1e-8;
 
 impl Adam {
     pub fn new(n: usize, lr: f64) -> Adam {
-        Adam {
-            lr,
-            t: 0,
-            m: vec![0.0; n],
-            v: vec![0.0; n],
-        }
+        Adam { lr, t: 0, m: vec![0.0; n], v: vec![0.0; n] }
     }
 
     /// One step of `param` along `grad`. Bias corrections are computed in f64 from the step
     /// count (as PyTorch does in Python floats), then used as f32 scalars.
     pub fn step(&mut self, param: &Tensor, grad: &[f32]) -> Result<(), AgentError> {
         if grad.len() != self.m.len() || param.elem_count() != self.m.len() {
-            return Err(AgentError::Input(
-                "Adam: gradient and parameter sizes differ".into(),
-            ));
+            return Err(AgentError::Input("Adam: gradient and parameter sizes differ".into()));
         }
         self.t += 1;
         let t = self.t.min(i32::MAX as u64) as i32;
@@ -116,12 +101,7 @@ impl Adam {
             bc2_sqrt: (1.0 - BETA2.powi(t)).sqrt() as f32,
             eps: ADAM_EPS as f32,
         };
-        let op = AdamOp {
-            grad,
-            m: RefCell::new(&mut self.m),
-            v: RefCell::new(&mut self.v),
-            s,
-        };
+        let op = AdamOp { grad, m: RefCell::new(&mut self.m), v: RefCell::new(&mut self.v), s };
         param.inplace_op1(&op)?;
         Ok(())
     }
@@ -154,9 +134,7 @@ impl InplaceOp1 for AdamOp<'_> {
 /// `target = (1 - tau) target + tau online`, in place on `target`.
 pub(crate) fn polyak_update(target: &Tensor, online: &Tensor, tau: f64) -> Result<(), AgentError> {
     if target.elem_count() != online.elem_count() {
-        return Err(AgentError::Input(
-            "Polyak: target and online sizes differ".into(),
-        ));
+        return Err(AgentError::Input("Polyak: target and online sizes differ".into()));
     }
     target.inplace_op2(online, &PolyakOp { tau: tau as f32 })?;
     Ok(())
@@ -171,13 +149,7 @@ impl InplaceOp2 for PolyakOp {
         "sac-polyak"
     }
 
-    fn cpu_fwd(
-        &self,
-        s1: &mut CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> candle_core::Result<()> {
+    fn cpu_fwd(&self, s1: &mut CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> candle_core::Result<()> {
         let online = cpu_f32(s2, l2, "sac-polyak")?;
         let target = cpu_f32_mut(s1, l1, "sac-polyak")?;
         if target.len() != online.len() {

@@ -44,11 +44,7 @@ fn angle_normalize(x: f64) -> f64 {
 impl Pendulum {
     /// A pendulum hanging at rest; call [`Pendulum::reset`] to start an episode.
     pub fn new() -> Self {
-        Pendulum {
-            th: 0.0,
-            thdot: 0.0,
-            t: 0,
-        }
+        Pendulum { th: 0.0, thdot: 0.0, t: 0 }
     }
 
     /// Starts an episode from a state drawn with `seed`.
@@ -61,11 +57,7 @@ impl Pendulum {
     }
 
     fn obs(&self) -> [f32; 3] {
-        [
-            self.th.cos() as f32,
-            self.th.sin() as f32,
-            self.thdot as f32,
-        ]
+        [self.th.cos() as f32, self.th.sin() as f32, self.thdot as f32]
     }
 
     /// One step with the agent's action in [-1, 1], scaled by 2 to a torque (NaN reads as
@@ -84,8 +76,7 @@ impl Pendulum {
 
 /// Seeds of training and evaluation episodes: distinct 64-bit mixes of the run seed.
 fn episode_seed(seed: u64, kind: u64, i: u64) -> u64 {
-    let mut z =
-        seed ^ kind.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ i.wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    let mut z = seed ^ kind.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ i.wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
@@ -121,9 +112,7 @@ pub fn train_pendulum(
     eval_episodes: usize,
 ) -> Result<Vec<(u64, f64)>, AgentError> {
     if eval_every == 0 || eval_episodes == 0 {
-        return Err(AgentError::Config(
-            "eval_every and eval_episodes must be >= 1".into(),
-        ));
+        return Err(AgentError::Config("eval_every and eval_episodes must be >= 1".into()));
     }
     let mut sac = Sac::new(3, 1, cfg.clone(), seed)?;
     let mut env = Pendulum::new();

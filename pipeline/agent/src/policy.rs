@@ -26,13 +26,7 @@ pub struct Squash {
 }
 
 impl Squash {
-    fn check(
-        &self,
-        head: &[f32],
-        eps: &[f32],
-        rows: usize,
-        outs: &[(usize, usize)],
-    ) -> Result<(), AgentError> {
+    fn check(&self, head: &[f32], eps: &[f32], rows: usize, outs: &[(usize, usize)]) -> Result<(), AgentError> {
         let a = self.act_dim;
         let mut ok = self.log_std_min <= self.log_std_max;
         ok &= head.len() >= rows * 2 * a && eps.len() >= rows * a;
@@ -56,12 +50,7 @@ impl Squash {
         actions: &mut [f32],
         logp: &mut [f32],
     ) -> Result<(), AgentError> {
-        self.check(
-            head,
-            eps,
-            rows,
-            &[(actions.len(), self.act_dim), (logp.len(), 1)],
-        )?;
+        self.check(head, eps, rows, &[(actions.len(), self.act_dim), (logp.len(), 1)])?;
         let a = self.act_dim;
         for r in 0..rows {
             let (mu, ls) = head[r * 2 * a..(r + 1) * 2 * a].split_at(a);
@@ -95,12 +84,7 @@ impl Squash {
         dhead: &mut [f32],
     ) -> Result<(), AgentError> {
         let a = self.act_dim;
-        self.check(
-            head,
-            eps,
-            rows,
-            &[(actions.len(), a), (dact.len(), a), (dhead.len(), 2 * a)],
-        )?;
+        self.check(head, eps, rows, &[(actions.len(), a), (dact.len(), a), (dhead.len(), 2 * a)])?;
         for r in 0..rows {
             let (mu_g, ls_g) = dhead[r * 2 * a..(r + 1) * 2 * a].split_at_mut(a);
             let ls_raw = &head[r * 2 * a + a..(r + 1) * 2 * a];
@@ -114,28 +98,17 @@ impl Squash {
                 let inside = ls_raw[j] >= self.log_std_min && ls_raw[j] <= self.log_std_max;
                 let ls = ls_raw[j].clamp(self.log_std_min, self.log_std_max);
                 // u depends on ls through exp(ls) eps; the Gaussian term contributes -1.
-                ls_g[j] = if inside {
-                    gu * ls.exp() * eps[i] - dlogp
-                } else {
-                    0.0
-                };
+                ls_g[j] = if inside { gu * ls.exp() * eps[i] - dlogp } else { 0.0 };
             }
         }
         Ok(())
     }
 
     /// The deterministic policy `tanh(mu)` of `rows` rows of `head` into `actions`.
-    pub fn mean_action(
-        &self,
-        head: &[f32],
-        rows: usize,
-        actions: &mut [f32],
-    ) -> Result<(), AgentError> {
+    pub fn mean_action(&self, head: &[f32], rows: usize, actions: &mut [f32]) -> Result<(), AgentError> {
         let a = self.act_dim;
         if head.len() < rows * 2 * a || actions.len() < rows * a {
-            return Err(AgentError::Input(format!(
-                "mean action: buffers too short for {rows} rows"
-            )));
+            return Err(AgentError::Input(format!("mean action: buffers too short for {rows} rows")));
         }
         for r in 0..rows {
             for j in 0..a {

@@ -42,14 +42,7 @@ impl Replay {
     }
 
     /// Stores one transition (slices of the right lengths, checked by the caller).
-    pub fn push(
-        &mut self,
-        obs: &[f32],
-        action: &[f32],
-        reward: f32,
-        next_obs: &[f32],
-        terminal: bool,
-    ) {
+    pub fn push(&mut self, obs: &[f32], action: &[f32], reward: f32, next_obs: &[f32], terminal: bool) {
         if self.len() < self.capacity {
             self.obs.extend_from_slice(obs);
             self.action.extend_from_slice(action);

@@ -110,7 +110,12 @@ impl Checkpointer {
         };
         let state: State = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
         if state.format != FORMAT || state.version != VERSION {
-            return Err(format!("{}: format {} version {}, expected {FORMAT} version {VERSION}", path.display(), state.format, state.version));
+            return Err(format!(
+                "{}: format {} version {}, expected {FORMAT} version {VERSION}",
+                path.display(),
+                state.format,
+                state.version
+            ));
         }
         if state.run != self.run {
             return Err(format!("{}: saved by another run or configuration", path.display()));
@@ -137,7 +142,8 @@ impl Checkpointer {
         agent.save(&agent_path)?;
         sync(&agent_path)?;
         let state = State { format: FORMAT.into(), version: VERSION, run: self.run.clone(), position, sampler };
-        let json = serde_json::to_vec_pretty(&state).map_err(|e| AgentError::Checkpoint { path: self.dir.join(STATE), reason: e.to_string() })?;
+        let json = serde_json::to_vec_pretty(&state)
+            .map_err(|e| AgentError::Checkpoint { path: self.dir.join(STATE), reason: e.to_string() })?;
         let tmp = self.dir.join(format!("{STATE}.tmp"));
         fs::write(&tmp, json).map_err(|source| AgentError::Io { path: tmp.clone(), source })?;
         sync(&tmp)?;
@@ -175,7 +181,8 @@ impl Checkpointer {
 
     /// Files of an attempt that died after checkpoint `segments - 1`.
     fn remove_unnamed(&self, segments: usize) -> Result<(), String> {
-        let keep: Vec<PathBuf> = (0..segments).map(|k| self.segment(k)).chain([self.agent(segments - 1), self.dir.join(STATE)]).collect();
+        let keep: Vec<PathBuf> =
+            (0..segments).map(|k| self.segment(k)).chain([self.agent(segments - 1), self.dir.join(STATE)]).collect();
         let entries = fs::read_dir(&self.dir).map_err(|e| format!("{}: {e}", self.dir.display()))?;
         for entry in entries.flatten() {
             let path = entry.path();
@@ -188,5 +195,7 @@ impl Checkpointer {
 }
 
 fn sync(path: &Path) -> Result<(), AgentError> {
-    fs::File::open(path).and_then(|f| f.sync_all()).map_err(|source| AgentError::Io { path: path.to_path_buf(), source })
+    fs::File::open(path)
+        .and_then(|f| f.sync_all())
+        .map_err(|source| AgentError::Io { path: path.to_path_buf(), source })
 }

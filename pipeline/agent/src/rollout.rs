@@ -10,14 +10,14 @@ use std::ops::ControlFlow;
 use std::path::Path;
 
 use robot::env::{Env, EnvConfig};
-use robot::foxglove;
 use robot::episode_seed;
+use robot::foxglove;
 use serde::{Deserialize, Serialize};
 
 use crate::feedback::{FeedbackBank, FeedbackSampler, shaping};
 use crate::log::{EpisodeMessage, EpisodeScore, EvalMessage, RolloutLog, RunMessage, StepMessage};
-use crate::resume::{Checkpointer, Position, Restored};
 pub use crate::resume::Resume;
+use crate::resume::{Checkpointer, Position, Restored};
 use crate::{AgentError, Sac, SacConfig};
 
 /// Evaluation starts are drawn from this base seed, the same for every run.
@@ -157,13 +157,22 @@ struct Pending {
 /// as a crash would (tests use it; a pipeline always continues).
 #[derive(Debug, Clone, PartialEq)]
 pub enum RunEvent {
-    Progress { timestep: u64, total: u64 },
+    Progress {
+        timestep: u64,
+        total: u64,
+    },
     /// Continuing from a checkpoint taken after this step.
-    Resumed { timestep: u64 },
+    Resumed {
+        timestep: u64,
+    },
     /// A checkpoint was saved after this step.
-    Checkpointed { timestep: u64 },
+    Checkpointed {
+        timestep: u64,
+    },
     /// A checkpoint was there but could not be used; the run starts over.
-    Discarded { reason: String },
+    Discarded {
+        reason: String,
+    },
 }
 
 type Feedback = Option<(f64, FeedbackSampler)>;
@@ -187,7 +196,9 @@ pub fn run(
         let feedback = match (id.condition, bank) {
             (Condition::Sparse, _) => None,
             (Condition::Rlihf { alpha }, Some(bank)) => Some((alpha, FeedbackSampler::new(bank, id.seed)?)),
-            (Condition::Rlihf { .. }, None) => return Err(AgentError::Config("an RLIHF run needs a feedback bank".into())),
+            (Condition::Rlihf { .. }, None) => {
+                return Err(AgentError::Config("an RLIHF run needs a feedback bank".into()));
+            }
         };
         Ok((Sac::new(env.obs_dim(), cfg.controller.action_dim(), cfg.sac.clone(), id.seed)?, feedback))
     };
@@ -199,7 +210,9 @@ pub fn run(
     };
     let mut at = Position::default();
     if let Some(c) = &checkpoints {
-        let restored = c.load().and_then(|r| r.map(|r| restore(r, &mut feedback, (env.obs_dim(), cfg.controller.action_dim()))).transpose());
+        let restored = c.load().and_then(|r| {
+            r.map(|r| restore(r, &mut feedback, (env.obs_dim(), cfg.controller.action_dim()))).transpose()
+        });
         match restored {
             Ok(Some((position, agent))) => {
                 let _ = events(RunEvent::Resumed { timestep: position.timestep });
@@ -243,7 +256,9 @@ pub fn run(
         let step = env.step(&action);
         let step_in_episode = env.elapsed();
         let p_t = match &mut feedback {
-            Some((_, sampler)) if (step_in_episode - 1) % cfg.feedback_interval == 0 => Some(sampler.draw(step.erroneous)),
+            Some((_, sampler)) if (step_in_episode - 1) % cfg.feedback_interval == 0 => {
+                Some(sampler.draw(step.erroneous))
+            }
             _ => None,
         };
         let r_hf = match (&feedback, p_t) {
@@ -264,7 +279,14 @@ pub fn run(
             collision: step.collision_onset,
         })?;
         let ended = step.done || step.truncated;
-        pending.push_back(Pending { obs: std::mem::take(&mut obs), action: agent_action, r_env: step.reward, r_hf, next_obs: step.obs.clone(), terminal: step.done });
+        pending.push_back(Pending {
+            obs: std::mem::take(&mut obs),
+            action: agent_action,
+            r_env: step.reward,
+            r_hf,
+            next_obs: step.obs.clone(),
+            terminal: step.done,
+        });
         let keep = if ended { 0 } else { cfg.feedback_delay };
         while pending.len() > keep {
             let p = pending.pop_front().expect("pending is longer than keep");
@@ -291,7 +313,13 @@ pub fn run(
         }
         if let Some(c) = checkpoints.as_mut().filter(|c| ended && t < total && c.due()) {
             let done = at.segments;
-            let position = Position { timestep: t, episode, evaluations: evaluations.clone(), sequence: log.sequence(), segments: done + 1 };
+            let position = Position {
+                timestep: t,
+                episode,
+                evaluations: evaluations.clone(),
+                sequence: log.sequence(),
+                segments: done + 1,
+            };
             let next = RolloutLog::continuing(&c.segment(done + 1), dt, log.sequence())?;
             std::mem::replace(&mut log, next).finish()?;
             c.save(position, feedback.as_ref().map(|(_, s)| s.state()), &sac)?;

@@ -179,12 +179,7 @@ pub(crate) struct Parts {
 impl Sac {
     /// A fresh agent: weights from PyTorch's default initialisation on seeded streams,
     /// target critics equal to the critics, `log_alpha = ln(init_alpha)`.
-    pub fn new(
-        obs_dim: usize,
-        act_dim: usize,
-        cfg: SacConfig,
-        seed: u64,
-    ) -> Result<Sac, AgentError> {
+    pub fn new(obs_dim: usize, act_dim: usize, cfg: SacConfig, seed: u64) -> Result<Sac, AgentError> {
         cfg.validate()?;
         check_dims(obs_dim, act_dim)?;
         let (actor_net, critic_net) = nets(&cfg, obs_dim, act_dim);
@@ -202,16 +197,7 @@ impl Sac {
             log_alpha: (cfg.init_alpha as f32).ln(),
         };
         let replay = Replay::new(cfg.buffer_size, obs_dim, act_dim);
-        Sac::assemble(
-            cfg,
-            obs_dim,
-            act_dim,
-            seed,
-            parts,
-            replay,
-            stream_rng(seed, STREAM_AGENT),
-            (0, 0),
-        )
+        Sac::assemble(cfg, obs_dim, act_dim, seed, parts, replay, stream_rng(seed, STREAM_AGENT), (0, 0))
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -258,9 +244,7 @@ impl Sac {
     pub fn explore(&mut self, obs: &[f32]) -> Vec<f32> {
         let a = self.act_dim;
         if self.steps < self.cfg.warmup_steps as u64 {
-            return (0..a)
-                .map(|_| (2.0 * params::unit_f64(&mut self.rng) - 1.0) as f32)
-                .collect();
+            return (0..a).map(|_| (2.0 * params::unit_f64(&mut self.rng) - 1.0) as f32).collect();
         }
         let squash = self.squash();
         let w = &mut self.work;
@@ -269,11 +253,9 @@ impl Sac {
         fill_normal(&mut self.rng, &mut eps);
         let (mut act, mut logp) = (vec![0f32; a], [0f32]);
         let net = &self.actor_net;
-        let ok = read(&self.actor, |p| {
-            net.forward(self.threads, p, &w.obs1, 1, &mut w.acts1)
-        })
-        .and_then(|r| r)
-        .and_then(|_| squash.sample(w.acts1.output(), &eps, 1, &mut act, &mut logp));
+        let ok = read(&self.actor, |p| net.forward(self.threads, p, &w.obs1, 1, &mut w.acts1))
+            .and_then(|r| r)
+            .and_then(|_| squash.sample(w.acts1.output(), &eps, 1, &mut act, &mut logp));
         // The buffers are ours and sized for one row: the pass cannot fail.
         if ok.is_err() {
             act.fill(0.0);
@@ -289,11 +271,9 @@ impl Sac {
         let mut acts = self.actor_net.acts(1);
         let mut act = vec![0f32; self.act_dim];
         let net = &self.actor_net;
-        let ok = read(&self.actor, |p| {
-            net.forward(self.threads, p, &x, 1, &mut acts)
-        })
-        .and_then(|r| r)
-        .and_then(|_| self.squash().mean_action(acts.output(), 1, &mut act));
+        let ok = read(&self.actor, |p| net.forward(self.threads, p, &x, 1, &mut acts))
+            .and_then(|r| r)
+            .and_then(|_| self.squash().mean_action(acts.output(), 1, &mut act));
         if ok.is_err() {
             act.fill(0.0);
         }
@@ -334,13 +314,7 @@ impl Sac {
         (k as f64 * self.cfg.updates_per_step + 1e-9).floor() as u64
     }
 
-    fn check_transition(
-        &self,
-        obs: &[f32],
-        action: &[f32],
-        reward: f32,
-        next_obs: &[f32],
-    ) -> Result<(), AgentError> {
+    fn check_transition(&self, obs: &[f32], action: &[f32], reward: f32, next_obs: &[f32]) -> Result<(), AgentError> {
         let (o, a) = (self.obs_dim, self.act_dim);
         if obs.len() != o || next_obs.len() != o || action.len() != a {
             return Err(AgentError::Input(format!(
@@ -352,9 +326,7 @@ impl Sac {
         }
         let finite = |v: &[f32]| v.iter().all(|x| x.is_finite());
         if !(finite(obs) && finite(next_obs) && finite(action) && reward.is_finite()) {
-            return Err(AgentError::Input(
-                "transition has a non-finite value".into(),
-            ));
+            return Err(AgentError::Input("transition has a non-finite value".into()));
         }
         Ok(())
     }
@@ -385,12 +357,8 @@ impl Sac {
     pub fn set_threads(&mut self, threads: usize) -> Result<(), AgentError> {
         self.threads = threads.max(1);
         self.pool = if self.threads > 1 {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(self.threads)
-                .build();
-            Some(Arc::new(pool.map_err(|e| {
-                AgentError::Config(format!("cannot start {threads} threads: {e}"))
-            })?))
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(self.threads).build();
+            Some(Arc::new(pool.map_err(|e| AgentError::Config(format!("cannot start {threads} threads: {e}")))?))
         } else {
             None
         };
@@ -413,9 +381,7 @@ impl Sac {
     fn update(&mut self) -> Result<UpdateStats, AgentError> {
         let n = self.replay.len();
         if n == 0 {
-            return Err(AgentError::Input(
-                "update: the replay buffer is empty".into(),
-            ));
+            return Err(AgentError::Input("update: the replay buffer is empty".into()));
         }
         for i in self.work.idx.iter_mut() {
             *i = self.rng.random_range(0..n);
@@ -429,22 +395,13 @@ impl Sac {
     /// then the next observations'). For tests that recompute a step independently; counts
     /// in [`Sac::updates`].
     #[doc(hidden)]
-    pub fn update_with(
-        &mut self,
-        indices: &[usize],
-        noise: &[f32],
-    ) -> Result<UpdateStats, AgentError> {
+    pub fn update_with(&mut self, indices: &[usize], noise: &[f32]) -> Result<UpdateStats, AgentError> {
         let (b, a, n) = (self.cfg.batch_size, self.act_dim, self.replay.len());
         if indices.len() != b || noise.len() != 2 * b * a {
-            return Err(AgentError::Input(format!(
-                "update_with: need {b} indices and {} noise values",
-                2 * b * a
-            )));
+            return Err(AgentError::Input(format!("update_with: need {b} indices and {} noise values", 2 * b * a)));
         }
         if indices.iter().any(|&i| i >= n) || noise.iter().any(|v| !v.is_finite()) {
-            return Err(AgentError::Input(format!(
-                "update_with: indices must be < {n}, noise finite"
-            )));
+            return Err(AgentError::Input(format!("update_with: indices must be < {n}, noise finite")));
         }
         self.work.idx.copy_from_slice(indices);
         self.work.eps.copy_from_slice(noise);
@@ -460,25 +417,14 @@ impl Sac {
         let actor_loss = self.actor_step(alpha)?;
         polyak_update(&self.critic_target, &self.critic, self.cfg.tau)?;
         self.updates += 1;
-        Ok(UpdateStats {
-            critic_loss,
-            actor_loss,
-            alpha,
-            entropy,
-        })
+        Ok(UpdateStats { critic_loss, actor_loss, alpha, entropy })
     }
 
     fn gather_batch(&mut self) {
         let w = &mut self.work;
         let half = w.idx.len() * self.obs_dim;
         let (obs, next_obs) = w.actor_in.split_at_mut(half);
-        let out = Gather {
-            obs,
-            next_obs,
-            action: &mut w.action,
-            reward: &mut w.reward,
-            not_done: &mut w.not_done,
-        };
+        let out = Gather { obs, next_obs, action: &mut w.action, reward: &mut w.reward, not_done: &mut w.not_done };
         self.replay.gather(&w.idx, out);
     }
 
@@ -487,9 +433,7 @@ impl Sac {
         let squash = self.squash();
         let (w, net, par) = (&mut self.work, &self.actor_net, self.threads);
         let rows = 2 * w.idx.len();
-        read(&self.actor, |p| {
-            net.forward(par, p, &w.actor_in, rows, &mut w.actor_acts)
-        })??;
+        read(&self.actor, |p| net.forward(par, p, &w.actor_in, rows, &mut w.actor_acts))??;
         squash.sample(w.actor_acts.output(), &w.eps, rows, &mut w.pi, &mut w.logp)?;
         read(&self.log_alpha, |v| v[0].exp())
     }
@@ -507,11 +451,7 @@ impl Sac {
 
     /// Writes the critic input `[obs | action]` rows from `obs` rows and `action` rows.
     fn fill_critic_input(crit_in: &mut [f32], obs: &[f32], action: &[f32], o: usize, a: usize) {
-        for ((row, s), u) in crit_in
-            .chunks_exact_mut(o + a)
-            .zip(obs.chunks_exact(o))
-            .zip(action.chunks_exact(a))
-        {
+        for ((row, s), u) in crit_in.chunks_exact_mut(o + a).zip(obs.chunks_exact(o)).zip(action.chunks_exact(a)) {
             row[..o].copy_from_slice(s);
             row[o..].copy_from_slice(u);
         }
@@ -521,11 +461,7 @@ impl Sac {
     fn critics_forward(&mut self, target: bool) -> Result<(), AgentError> {
         let (w, net, par) = (&mut self.work, &self.critic_net, self.threads);
         let (b, np) = (w.idx.len(), net.n_params());
-        let t = if target {
-            &self.critic_target
-        } else {
-            &self.critic
-        };
+        let t = if target { &self.critic_target } else { &self.critic };
         read(t, |p| -> Result<(), AgentError> {
             for (q, acts) in w.q_acts.iter_mut().enumerate() {
                 net.forward(par, &p[q * np..(q + 1) * np], &w.crit_in, b, acts)?;
@@ -569,21 +505,9 @@ impl Sac {
                     *dq = d / b as f32;
                 }
                 loss += 0.5 * sq / b as f64;
-                let want = Wanted {
-                    grads: Some(&mut w.critic_grad[q * np..(q + 1) * np]),
-                    dx: None,
-                };
+                let want = Wanted { grads: Some(&mut w.critic_grad[q * np..(q + 1) * np]), dx: None };
                 let pq = &p[q * np..(q + 1) * np];
-                net.backward(
-                    par,
-                    pq,
-                    &w.crit_in,
-                    b,
-                    &w.q_acts[q],
-                    &w.dq,
-                    &mut w.scratch,
-                    want,
-                )?;
+                net.backward(par, pq, &w.crit_in, b, &w.q_acts[q], &w.dq, &mut w.scratch, want)?;
             }
             Ok(())
         })??;
@@ -600,30 +524,10 @@ impl Sac {
         let loss = self.action_gradient(alpha)?;
         let squash = self.squash();
         let (w, net, par) = (&mut self.work, &self.actor_net, self.threads);
-        squash.backward(
-            w.actor_acts.output(),
-            &w.eps,
-            &w.pi,
-            b,
-            &w.dact,
-            alpha / b as f32,
-            &mut w.dhead,
-        )?;
+        squash.backward(w.actor_acts.output(), &w.eps, &w.pi, b, &w.dact, alpha / b as f32, &mut w.dhead)?;
         read(&self.actor, |p| {
-            let want = Wanted {
-                grads: Some(&mut w.actor_grad),
-                dx: None,
-            };
-            net.backward(
-                par,
-                p,
-                &w.actor_in,
-                b,
-                &w.actor_acts,
-                &w.dhead,
-                &mut w.scratch,
-                want,
-            )
+            let want = Wanted { grads: Some(&mut w.actor_grad), dx: None };
+            net.backward(par, p, &w.actor_in, b, &w.actor_acts, &w.dhead, &mut w.scratch, want)
         })??;
         self.actor_opt.step(&self.actor, &self.work.actor_grad)?;
         Ok(loss)
@@ -638,10 +542,7 @@ impl Sac {
         let (w, net, par) = (&mut self.work, &self.critic_net, self.threads);
         let np = net.n_params();
         let (q1, q2) = (w.q_acts[0].output(), w.q_acts[1].output());
-        let loss = (0..b)
-            .map(|r| (alpha * w.logp[r] - q1[r].min(q2[r])) as f64)
-            .sum::<f64>()
-            / b as f64;
+        let loss = (0..b).map(|r| (alpha * w.logp[r] - q1[r].min(q2[r])) as f64).sum::<f64>() / b as f64;
         for (r, pick) in w.pick_q1.iter_mut().enumerate() {
             *pick = q1[r] <= q2[r];
         }
@@ -659,21 +560,9 @@ impl Sac {
                         .copy_from_slice(&w.crit_in[r * (o + a)..(r + 1) * (o + a)]);
                 }
                 w.q_acts[q].compact_rows(&w.rows);
-                let want = Wanted {
-                    grads: None,
-                    dx: Some((&mut w.dx_rows[..], o..o + a)),
-                };
+                let want = Wanted { grads: None, dx: Some((&mut w.dx_rows[..], o..o + a)) };
                 let pq = &p[q * np..(q + 1) * np];
-                net.backward(
-                    par,
-                    pq,
-                    &w.crit_rows,
-                    c,
-                    &w.q_acts[q],
-                    &w.dq,
-                    &mut w.scratch,
-                    want,
-                )?;
+                net.backward(par, pq, &w.crit_rows, c, &w.q_acts[q], &w.dq, &mut w.scratch, want)?;
                 for (i, &r) in w.rows.iter().enumerate() {
                     w.dact[r * a..(r + 1) * a].copy_from_slice(&w.dx_rows[i * a..(i + 1) * a]);
                 }
@@ -716,8 +605,5 @@ pub(crate) fn check_dims(obs_dim: usize, act_dim: usize) -> Result<(), AgentErro
 
 /// The actor (`O -> hidden -> 2A`: mean and log std) and one critic (`O + A -> hidden -> 1`).
 pub(crate) fn nets(cfg: &SacConfig, obs_dim: usize, act_dim: usize) -> (Mlp, Mlp) {
-    (
-        Mlp::new(obs_dim, &cfg.hidden, 2 * act_dim),
-        Mlp::new(obs_dim + act_dim, &cfg.hidden, 1),
-    )
+    (Mlp::new(obs_dim, &cfg.hidden, 2 * act_dim), Mlp::new(obs_dim + act_dim, &cfg.hidden, 1))
 }

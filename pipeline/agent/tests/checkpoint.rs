@@ -26,12 +26,7 @@ struct Trace {
 }
 
 fn bits(s: UpdateStats) -> [u32; 4] {
-    [
-        s.critic_loss.to_bits(),
-        s.actor_loss.to_bits(),
-        s.alpha.to_bits(),
-        s.entropy.to_bits(),
-    ]
+    [s.critic_loss.to_bits(), s.actor_loss.to_bits(), s.alpha.to_bits(), s.entropy.to_bits()]
 }
 
 /// Runs `steps` Pendulum steps, resetting at the time limit; `state` carries the
@@ -58,14 +53,7 @@ fn run(sac: &mut Sac, state: &mut (Pendulum, [f32; 3], u64), steps: usize, trace
 fn start(seed: u64) -> (Sac, (Pendulum, [f32; 3], u64), Trace) {
     let mut env = Pendulum::new();
     let obs = env.reset(0);
-    (
-        Sac::new(3, 1, config(), seed).unwrap(),
-        (env, obs, 0),
-        Trace {
-            actions: vec![],
-            stats: vec![],
-        },
-    )
+    (Sac::new(3, 1, config(), seed).unwrap(), (env, obs, 0), Trace { actions: vec![], stats: vec![] })
 }
 
 #[test]
@@ -75,24 +63,15 @@ fn same_seed_same_bits_other_seed_differs() {
     for (i, seed) in [3u64, 3, 4].into_iter().enumerate() {
         let (mut sac, mut state, mut trace) = start(seed);
         run(&mut sac, &mut state, 250, &mut trace);
-        sac.save(&dir.path().join(format!("{i}.safetensors")))
-            .unwrap();
-        assert_eq!(
-            sac.updates(),
-            84,
-            "0.4 updates per step over 210 steps after warm-up"
-        );
+        sac.save(&dir.path().join(format!("{i}.safetensors"))).unwrap();
+        assert_eq!(sac.updates(), 84, "0.4 updates per step over 210 steps after warm-up");
         traces.push(trace);
     }
-    let bytes: Vec<Vec<u8>> = (0..3)
-        .map(|i| std::fs::read(dir.path().join(format!("{i}.safetensors"))).unwrap())
-        .collect();
+    let bytes: Vec<Vec<u8>> =
+        (0..3).map(|i| std::fs::read(dir.path().join(format!("{i}.safetensors"))).unwrap()).collect();
     assert_eq!(traces[0], traces[1], "same seed, same actions and losses");
     assert_eq!(bytes[0], bytes[1], "same seed, same checkpoint bytes");
-    assert_ne!(
-        traces[0].actions, traces[2].actions,
-        "another seed explores differently"
-    );
+    assert_ne!(traces[0].actions, traces[2].actions, "another seed explores differently");
     assert_ne!(traces[0].stats, traces[2].stats);
     assert_ne!(bytes[0], bytes[2]);
 }
@@ -114,36 +93,17 @@ fn save_load_continue_equals_uninterrupted() {
     run(&mut c, &mut state_b, m, &mut trace_b);
 
     assert_eq!(trace_a, trace_b, "actions and losses after the reload");
-    let (pa, pc) = (
-        dir.path().join("a.safetensors"),
-        dir.path().join("c.safetensors"),
-    );
+    let (pa, pc) = (dir.path().join("a.safetensors"), dir.path().join("c.safetensors"));
     a.save(&pa).unwrap();
     c.save(&pc).unwrap();
-    assert_eq!(
-        std::fs::read(pa).unwrap(),
-        std::fs::read(pc).unwrap(),
-        "identical final state, byte for byte"
-    );
+    assert_eq!(std::fs::read(pa).unwrap(), std::fs::read(pc).unwrap(), "identical final state, byte for byte");
 }
 
 #[test]
 fn fresh_agent_round_trips() {
     let dir = tempfile::tempdir().unwrap();
-    let sac = Sac::new(
-        56,
-        7,
-        SacConfig {
-            hidden: vec![16],
-            ..SacConfig::default()
-        },
-        1,
-    )
-    .unwrap();
-    let (p1, p2) = (
-        dir.path().join("1.safetensors"),
-        dir.path().join("2.safetensors"),
-    );
+    let sac = Sac::new(56, 7, SacConfig { hidden: vec![16], ..SacConfig::default() }, 1).unwrap();
+    let (p1, p2) = (dir.path().join("1.safetensors"), dir.path().join("2.safetensors"));
     sac.save(&p1).unwrap();
     let back = Sac::load(&p1).unwrap();
     back.save(&p2).unwrap();
@@ -170,26 +130,16 @@ fn fresh_agent_round_trips() {
 fn bad_checkpoints_are_errors() {
     let dir = tempfile::tempdir().unwrap();
     let missing = dir.path().join("missing.safetensors");
-    assert!(matches!(
-        Sac::load(&missing),
-        Err(agent::AgentError::Io { .. })
-    ));
+    assert!(matches!(Sac::load(&missing), Err(agent::AgentError::Io { .. })));
     let garbage = dir.path().join("garbage.safetensors");
     std::fs::write(&garbage, b"not a checkpoint at all").unwrap();
-    assert!(matches!(
-        Sac::load(&garbage),
-        Err(agent::AgentError::Checkpoint { .. })
-    ));
+    assert!(matches!(Sac::load(&garbage), Err(agent::AgentError::Checkpoint { .. })));
     // a valid safetensors file that is not ours
     let other = dir.path().join("other.safetensors");
     let data = vec![0u8; 8];
-    let view =
-        safetensors::tensor::TensorView::new(safetensors::Dtype::F32, vec![2], &data).unwrap();
+    let view = safetensors::tensor::TensorView::new(safetensors::Dtype::F32, vec![2], &data).unwrap();
     safetensors::serialize_to_file([("x", view)], None, &other).unwrap();
-    assert!(matches!(
-        Sac::load(&other),
-        Err(agent::AgentError::Checkpoint { .. })
-    ));
+    assert!(matches!(Sac::load(&other), Err(agent::AgentError::Checkpoint { .. })));
     // a truncated checkpoint
     let sac = Sac::new(3, 1, config(), 0).unwrap();
     let good = dir.path().join("good.safetensors");
@@ -197,13 +147,7 @@ fn bad_checkpoints_are_errors() {
     let bytes = std::fs::read(&good).unwrap();
     let cut = dir.path().join("cut.safetensors");
     std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
-    assert!(matches!(
-        Sac::load(&cut),
-        Err(agent::AgentError::Checkpoint { .. })
-    ));
+    assert!(matches!(Sac::load(&cut), Err(agent::AgentError::Checkpoint { .. })));
     // saving into a directory that does not exist
-    assert!(
-        sac.save(&dir.path().join("no/such/dir/x.safetensors"))
-            .is_err()
-    );
+    assert!(sac.save(&dir.path().join("no/such/dir/x.safetensors")).is_err());
 }

@@ -30,12 +30,8 @@ fn ours(
     let out = acts.output()[..rows * mlp.outputs()].to_vec();
     let mut grads = vec![f32::NAN; p.len()];
     let mut dx = vec![f32::NAN; rows * cols.len()];
-    let want = Wanted {
-        grads: Some(&mut grads),
-        dx: Some((&mut dx, cols)),
-    };
-    mlp.backward(threads, p, x, rows, &acts, dout, &mut scratch, want)
-        .unwrap();
+    let want = Wanted { grads: Some(&mut grads), dx: Some((&mut dx, cols)) };
+    mlp.backward(threads, p, x, rows, &acts, dout, &mut scratch, want).unwrap();
     (out, grads, dx)
 }
 
@@ -46,19 +42,9 @@ fn max_abs(v: &[f64]) -> f64 {
 fn assert_close(name: &str, ours: &[f32], reference: &[f64], rel: f64) {
     assert_eq!(ours.len(), reference.len(), "{name}: length");
     let scale = max_abs(reference).max(1e-12);
-    let worst = ours
-        .iter()
-        .zip(reference)
-        .map(|(&a, &b)| (a as f64 - b).abs())
-        .fold(0f64, f64::max);
-    println!(
-        "{name}: max |error| / scale = {:.2e} (scale {scale:.3})",
-        worst / scale
-    );
-    assert!(
-        worst <= rel * scale,
-        "{name}: max error {worst:e} > {rel:e} x {scale}"
-    );
+    let worst = ours.iter().zip(reference).map(|(&a, &b)| (a as f64 - b).abs()).fold(0f64, f64::max);
+    println!("{name}: max |error| / scale = {:.2e} (scale {scale:.3})", worst / scale);
+    assert!(worst <= rel * scale, "{name}: max error {worst:e} > {rel:e} x {scale}");
 }
 
 #[test]
@@ -72,27 +58,15 @@ fn mlp_gradients_match_finite_differences() {
     let x = rng.vec(rows * sizes[0], 1.0);
     let dout = rng.vec(rows * 3, 1.0);
     let loss = |p: &[f64], x: &[f64]| -> f64 {
-        mlp_out(&sizes, p, x, rows)
-            .iter()
-            .zip(&f64s(&dout))
-            .map(|(o, d)| o * d)
-            .sum()
+        mlp_out(&sizes, p, x, rows).iter().zip(&f64s(&dout)).map(|(o, d)| o * d).sum()
     };
     let (pd, xd) = (f64s(&p), f64s(&x));
     let fd_p = fd_grad(&pd, 1e-6, |q| loss(q, &xd));
     let fd_x = fd_grad(&xd, 1e-6, |y| loss(&pd, y));
     // the f64 analytic backward (used for the large shapes below) is itself right
     let (ap, ax) = mlp_backward(&sizes, &pd, &xd, rows, &f64s(&dout));
-    assert!(
-        ap.iter()
-            .zip(&fd_p)
-            .all(|(a, b)| (a - b).abs() < 1e-7 * (1.0 + b.abs()))
-    );
-    assert!(
-        ax.iter()
-            .zip(&fd_x)
-            .all(|(a, b)| (a - b).abs() < 1e-7 * (1.0 + b.abs()))
-    );
+    assert!(ap.iter().zip(&fd_p).all(|(a, b)| (a - b).abs() < 1e-7 * (1.0 + b.abs())));
+    assert!(ax.iter().zip(&fd_x).all(|(a, b)| (a - b).abs() < 1e-7 * (1.0 + b.abs())));
 
     let (out, grads, dx) = ours(&sizes, &p, &x, rows, &dout, 0..5, 1);
     assert_close("output", &out, &mlp_out(&sizes, &pd, &xd, rows), 1e-5);
@@ -100,9 +74,7 @@ fn mlp_gradients_match_finite_differences() {
     assert_close("input gradient", &dx, &fd_x, 1e-5);
     // a column range of the input gradient (the critic's action columns)
     let (_, _, dx_cols) = ours(&sizes, &p, &x, rows, &dout, 2..4, 1);
-    let want: Vec<f64> = (0..rows)
-        .flat_map(|r| fd_x[r * 5 + 2..r * 5 + 4].to_vec())
-        .collect();
+    let want: Vec<f64> = (0..rows).flat_map(|r| fd_x[r * 5 + 2..r * 5 + 4].to_vec()).collect();
     assert_close("input gradient, columns 2..4", &dx_cols, &want, 1e-5);
 }
 
@@ -111,11 +83,7 @@ fn mlp_gradients_at_sac_sizes_match_the_f64_backward() {
     // SAC's shapes (obs 56 + act 7 critic, [256, 256]) at batch 256; 530 rows, so that the
     // weight gradients sum over more than one 512-deep block of the kernel; 600 inputs, so
     // that the first layer's forward does (and applies bias + ReLU after the last block).
-    for (sizes, rows) in [
-        ([63usize, 256, 256, 1], 256usize),
-        ([56, 256, 256, 14], 530),
-        ([600, 32, 24, 2], 40),
-    ] {
+    for (sizes, rows) in [([63usize, 256, 256, 1], 256usize), ([56, 256, 256, 14], 530), ([600, 32, 24, 2], 40)] {
         let mut rng = TestRng(rows as u64);
         let p = rng.vec(n_params(&sizes), 1.0 / 16.0);
         let x = rng.vec(rows * sizes[0], 1.0);
@@ -123,30 +91,12 @@ fn mlp_gradients_at_sac_sizes_match_the_f64_backward() {
         let (pd, xd) = (f64s(&p), f64s(&x));
         let (rp, rx) = mlp_backward(&sizes, &pd, &xd, rows, &f64s(&dout));
         let (out, grads, dx) = ours(&sizes, &p, &x, rows, &dout, 0..sizes[0], 1);
-        assert_close(
-            &format!("{sizes:?} x {rows}: output"),
-            &out,
-            &mlp_out(&sizes, &pd, &xd, rows),
-            1e-5,
-        );
-        assert_close(
-            &format!("{sizes:?} x {rows}: parameter gradient"),
-            &grads,
-            &rp,
-            1e-5,
-        );
-        assert_close(
-            &format!("{sizes:?} x {rows}: input gradient"),
-            &dx,
-            &rx,
-            1e-5,
-        );
+        assert_close(&format!("{sizes:?} x {rows}: output"), &out, &mlp_out(&sizes, &pd, &xd, rows), 1e-5);
+        assert_close(&format!("{sizes:?} x {rows}: parameter gradient"), &grads, &rp, 1e-5);
+        assert_close(&format!("{sizes:?} x {rows}: input gradient"), &dx, &rx, 1e-5);
         // the thread count does not change a bit
         let (out2, grads2, dx2) = ours(&sizes, &p, &x, rows, &dout, 0..sizes[0], 2);
-        assert!(
-            out == out2 && grads == grads2 && dx == dx2,
-            "1 vs 2 threads differ"
-        );
+        assert!(out == out2 && grads == grads2 && dx == dx2, "1 vs 2 threads differ");
     }
 }
 
@@ -155,30 +105,14 @@ fn mlp_rejects_bad_shapes() {
     let mlp = Mlp::new(3, &[4], 2);
     let p = vec![0.0; mlp.n_params()];
     let mut acts = mlp.acts(2);
-    assert!(
-        mlp.forward(1, &p[1..], &[0.0; 6], 2, &mut acts).is_err(),
-        "short parameters"
-    );
-    assert!(
-        mlp.forward(1, &p, &[0.0; 5], 2, &mut acts).is_err(),
-        "short input"
-    );
-    assert!(
-        mlp.forward(1, &p, &[0.0; 9], 3, &mut acts).is_err(),
-        "more rows than buffers"
-    );
+    assert!(mlp.forward(1, &p[1..], &[0.0; 6], 2, &mut acts).is_err(), "short parameters");
+    assert!(mlp.forward(1, &p, &[0.0; 5], 2, &mut acts).is_err(), "short input");
+    assert!(mlp.forward(1, &p, &[0.0; 9], 3, &mut acts).is_err(), "more rows than buffers");
     mlp.forward(1, &p, &[0.0; 6], 2, &mut acts).unwrap();
     let mut s = mlp.scratch(2);
     let mut dx = vec![0.0; 2];
-    let want = Wanted {
-        grads: None,
-        dx: Some((&mut dx, 2..4)),
-    };
-    assert!(
-        mlp.backward(1, &p, &[0.0; 6], 2, &acts, &[0.0; 4], &mut s, want)
-            .is_err(),
-        "columns past the inputs"
-    );
+    let want = Wanted { grads: None, dx: Some((&mut dx, 2..4)) };
+    assert!(mlp.backward(1, &p, &[0.0; 6], 2, &acts, &[0.0; 4], &mut s, want).is_err(), "columns past the inputs");
 }
 
 const LO: f64 = -1.5;
@@ -204,11 +138,7 @@ fn squashed_gaussian_matches_finite_differences() {
     let eps: Vec<f32> = (0..rows * a).map(|_| rng.normal() as f32).collect();
     let dact = rng.vec(rows * a, 1.0);
     let dlogp = 0.37f32;
-    let sq = Squash {
-        act_dim: a,
-        log_std_min: LO as f32,
-        log_std_max: HI as f32,
-    };
+    let sq = Squash { act_dim: a, log_std_min: LO as f32, log_std_max: HI as f32 };
     let (mut act, mut logp) = (vec![0f32; rows * a], vec![0f32; rows]);
     sq.sample(&head, &eps, rows, &mut act, &mut logp).unwrap();
     let (ra, rl) = squash(&f64s(&head), &f64s(&eps), rows, a, LO, HI);
@@ -218,16 +148,11 @@ fn squashed_gaussian_matches_finite_differences() {
 
     let loss = |h: &[f64]| {
         let (a2, l2) = squash(h, &f64s(&eps), rows, a, LO, HI);
-        a2.iter()
-            .zip(&dact)
-            .map(|(x, &d)| x * d as f64)
-            .sum::<f64>()
-            + dlogp as f64 * l2.iter().sum::<f64>()
+        a2.iter().zip(&dact).map(|(x, &d)| x * d as f64).sum::<f64>() + dlogp as f64 * l2.iter().sum::<f64>()
     };
     let fd = fd_grad(&f64s(&head), 1e-6, loss);
     let mut dhead = vec![f32::NAN; rows * 2 * a];
-    sq.backward(&head, &eps, &act, rows, &dact, dlogp, &mut dhead)
-        .unwrap();
+    sq.backward(&head, &eps, &act, rows, &dact, dlogp, &mut dhead).unwrap();
     assert_close("head gradient", &dhead, &fd, 1e-5);
     // clamped log stds get no gradient
     for r in 0..rows {
@@ -246,11 +171,7 @@ fn squashed_gaussian_matches_finite_differences() {
 #[test]
 fn squashed_gaussian_survives_saturation() {
     // |u| large: tanh is +-1 in f32, the log-prob stays finite thanks to SB3's 1e-6
-    let sq = Squash {
-        act_dim: 1,
-        log_std_min: -20.0,
-        log_std_max: 2.0,
-    };
+    let sq = Squash { act_dim: 1, log_std_min: -20.0, log_std_max: 2.0 };
     let head = [40.0f32, 2.0, -40.0, -30.0];
     let eps = [3.0f32, -3.0];
     let (mut act, mut logp) = ([0f32; 2], [0f32; 2]);
@@ -258,20 +179,9 @@ fn squashed_gaussian_survives_saturation() {
     assert_eq!(act, [1.0, -1.0]);
     assert!(logp.iter().all(|v| v.is_finite()));
     let mut dhead = [0f32; 4];
-    sq.backward(&head, &eps, &act, 2, &[1.0, 1.0], 1.0, &mut dhead)
-        .unwrap();
+    sq.backward(&head, &eps, &act, 2, &[1.0, 1.0], 1.0, &mut dhead).unwrap();
     assert!(dhead.iter().all(|v| v.is_finite()));
-    let bad = Squash {
-        act_dim: 1,
-        log_std_min: 1.0,
-        log_std_max: -1.0,
-    };
-    assert!(
-        bad.sample(&head, &eps, 2, &mut act, &mut logp).is_err(),
-        "inverted bounds"
-    );
-    assert!(
-        sq.sample(&head[..3], &eps, 2, &mut act, &mut logp).is_err(),
-        "short head"
-    );
+    let bad = Squash { act_dim: 1, log_std_min: 1.0, log_std_max: -1.0 };
+    assert!(bad.sample(&head, &eps, 2, &mut act, &mut logp).is_err(), "inverted bounds");
+    assert!(sq.sample(&head[..3], &eps, 2, &mut act, &mut logp).is_err(), "short head");
 }

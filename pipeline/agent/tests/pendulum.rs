@@ -17,11 +17,7 @@ fn reset_draws_the_gymnasium_ranges() {
         hi = hi.max(o[2]);
     }
     assert!(lo < -0.95 && hi > 0.95);
-    assert_eq!(
-        env.reset(7),
-        Pendulum::new().reset(7),
-        "the seed alone decides the start"
-    );
+    assert_eq!(env.reset(7), Pendulum::new().reset(7), "the seed alone decides the start");
 }
 
 #[test]
@@ -36,9 +32,7 @@ fn step_follows_the_equations() {
     let new_thdot = (thdot + (3.0 * 10.0 / 2.0 * th.sin() + 3.0 * u) * 0.05).clamp(-8.0, 8.0);
     let new_th = th + new_thdot * 0.05;
     assert!((r as f64 + cost).abs() < 1e-5, "reward {r} vs {}", -cost);
-    assert!(
-        (obs[0] as f64 - new_th.cos()).abs() < 1e-5 && (obs[1] as f64 - new_th.sin()).abs() < 1e-5
-    );
+    assert!((obs[0] as f64 - new_th.cos()).abs() < 1e-5 && (obs[1] as f64 - new_th.sin()).abs() < 1e-5);
     assert!((obs[2] as f64 - new_thdot).abs() < 1e-5);
     assert!(!truncated);
     // the torque is clipped: an action of 5 acts as 1 (torque 2); NaN as 0
@@ -77,23 +71,13 @@ fn sac_learns_pendulum_with_sb3_defaults() {
     for seed in 0..3 {
         let t = std::time::Instant::now();
         let curve = train_pendulum(&cfg, seed, 15_000, 1_000, 10).unwrap();
-        let row: Vec<String> = curve
-            .iter()
-            .map(|(s, r)| format!("{}k:{r:.0}", s / 1000))
-            .collect();
-        println!(
-            "seed {seed} ({:.0} s): {}",
-            t.elapsed().as_secs_f64(),
-            row.join(" ")
-        );
+        let row: Vec<String> = curve.iter().map(|(s, r)| format!("{}k:{r:.0}", s / 1000)).collect();
+        println!("seed {seed} ({:.0} s): {}", t.elapsed().as_secs_f64(), row.join(" "));
         let best = curve.iter().map(|r| r.1).fold(f64::MIN, f64::max);
         assert!(best > -250.0, "seed {seed} never above -250: {curve:?}");
         finals.push(curve.last().unwrap().1);
     }
     let mean = finals.iter().sum::<f64>() / 3.0;
-    println!(
-        "final mean eval return {mean:.1}; wall time {:.0} s",
-        start.elapsed().as_secs_f64()
-    );
+    println!("final mean eval return {mean:.1}; wall time {:.0} s", start.elapsed().as_secs_f64());
     assert!(mean > -250.0, "mean final return {mean}");
 }

@@ -6,10 +6,10 @@ use std::ops::ControlFlow;
 use std::path::Path;
 use std::time::Duration;
 
+use agent::SacConfig;
 use agent::feedback::FeedbackBank;
 use agent::log::{EVAL_TOPIC, RUN_TOPIC, SCHEMAS, STEP_TOPIC};
 use agent::rollout::{Condition, Controller, Resume, RolloutConfig, RunEvent, RunIdentity, run};
-use agent::SacConfig;
 
 fn tiny() -> RolloutConfig {
     RolloutConfig {
@@ -73,7 +73,9 @@ fn every_message_matches_its_schema_and_the_run_is_complete() {
     // Evaluations at 0, 50, 100 and the final one at 120.
     let evals: Vec<(u64, bool, usize)> = m[EVAL_TOPIC]
         .iter()
-        .map(|e| (e["timestep"].as_u64().unwrap(), e["final"].as_bool().unwrap(), e["episodes"].as_array().unwrap().len()))
+        .map(|e| {
+            (e["timestep"].as_u64().unwrap(), e["final"].as_bool().unwrap(), e["episodes"].as_array().unwrap().len())
+        })
         .collect();
     assert_eq!(evals, vec![(0, false, 1), (50, false, 1), (100, false, 1), (120, true, 2)]);
     assert!(!m["/eval/tf"].is_empty() && !m["/eval/scene"].is_empty());
@@ -182,11 +184,27 @@ fn stopped_and_resumed(cfg: RolloutConfig) {
     let attempts = run_with_stops(&cfg, &rlihf(0.3), &resumed, &dir.path().join("ckpt"));
     // 120 steps in episodes of 25: checkpoints after steps 25, 50, 75 and 100.
     assert_eq!(attempts.len(), 5);
-    let resumed_at: Vec<_> = attempts.iter().filter_map(|a| a.iter().find_map(|e| match e { RunEvent::Resumed { timestep } => Some(*timestep), _ => None })).collect();
+    let resumed_at: Vec<_> = attempts
+        .iter()
+        .filter_map(|a| {
+            a.iter().find_map(|e| match e {
+                RunEvent::Resumed { timestep } => Some(*timestep),
+                _ => None,
+            })
+        })
+        .collect();
     assert_eq!(resumed_at, vec![25, 50, 75, 100]);
     assert_eq!(std::fs::read(&whole).unwrap(), std::fs::read(&resumed).unwrap(), "the resumed run's log differs");
     assert!(!dir.path().join("ckpt/log-99.mcap").exists(), "the dead attempt's segment was not removed");
-    let again = run(&cfg, &rlihf(0.3), Some(&bank()), &dir.path().join("again.mcap"), Some(&Resume { dir: dir.path().join("fresh"), every: Duration::from_secs(3600) }), &mut go).unwrap();
+    let again = run(
+        &cfg,
+        &rlihf(0.3),
+        Some(&bank()),
+        &dir.path().join("again.mcap"),
+        Some(&Resume { dir: dir.path().join("fresh"), every: Duration::from_secs(3600) }),
+        &mut go,
+    )
+    .unwrap();
     assert_eq!(again, expected, "checkpointing changed the summary");
     // No checkpoint was due: the one segment became the log.
     assert_eq!(std::fs::read(&whole).unwrap(), std::fs::read(dir.path().join("again.mcap")).unwrap());
@@ -198,25 +216,47 @@ fn a_checkpoint_of_another_run_or_a_damaged_one_is_not_used() {
     let dir = tempfile::tempdir().unwrap();
     let ckpt = dir.path().join("ckpt");
     let resume = Resume { dir: ckpt.clone(), every: Duration::ZERO };
-    let stop_at_first = |e: RunEvent| if matches!(e, RunEvent::Checkpointed { .. }) { ControlFlow::Break(()) } else { ControlFlow::Continue(()) };
-    let err = run(&tiny(), &rlihf(0.1), Some(&bank()), &dir.path().join("a.mcap"), Some(&resume), &mut { stop_at_first }).unwrap_err();
+    let stop_at_first = |e: RunEvent| {
+        if matches!(e, RunEvent::Checkpointed { .. }) { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
+    };
+    let err =
+        run(&tiny(), &rlihf(0.1), Some(&bank()), &dir.path().join("a.mcap"), Some(&resume), &mut { stop_at_first })
+            .unwrap_err();
     assert!(matches!(err, agent::AgentError::Interrupted { timestep: 25 }), "{err}");
 
     let expected = dir.path().join("expected.mcap");
     run(&tiny(), &rlihf(0.4), Some(&bank()), &expected, None, &mut go).unwrap();
     let mut events = Vec::new();
     let out = dir.path().join("b.mcap");
-    run(&tiny(), &rlihf(0.4), Some(&bank()), &out, Some(&resume), &mut |e| { events.push(e); ControlFlow::Continue(()) }).unwrap();
-    let reason = events.iter().find_map(|e| match e { RunEvent::Discarded { reason } => Some(reason.clone()), _ => None }).expect("the other run's checkpoint was used");
+    run(&tiny(), &rlihf(0.4), Some(&bank()), &out, Some(&resume), &mut |e| {
+        events.push(e);
+        ControlFlow::Continue(())
+    })
+    .unwrap();
+    let reason = events
+        .iter()
+        .find_map(|e| match e {
+            RunEvent::Discarded { reason } => Some(reason.clone()),
+            _ => None,
+        })
+        .expect("the other run's checkpoint was used");
     assert!(reason.contains("another run"), "{reason}");
     assert_eq!(std::fs::read(&expected).unwrap(), std::fs::read(&out).unwrap());
 
     let _ = std::fs::remove_dir_all(&ckpt);
-    run(&tiny(), &rlihf(0.4), Some(&bank()), &dir.path().join("c.mcap"), Some(&resume), &mut { stop_at_first }).unwrap_err();
+    run(&tiny(), &rlihf(0.4), Some(&bank()), &dir.path().join("c.mcap"), Some(&resume), &mut { stop_at_first })
+        .unwrap_err();
     std::fs::write(ckpt.join("agent-0.safetensors"), b"not safetensors").unwrap();
     let mut events = Vec::new();
     let out = dir.path().join("d.mcap");
-    run(&tiny(), &rlihf(0.4), Some(&bank()), &out, Some(&resume), &mut |e| { events.push(e); ControlFlow::Continue(()) }).unwrap();
-    assert!(events.iter().any(|e| matches!(e, RunEvent::Discarded { reason } if reason.contains("agent-0.safetensors"))), "{events:?}");
+    run(&tiny(), &rlihf(0.4), Some(&bank()), &out, Some(&resume), &mut |e| {
+        events.push(e);
+        ControlFlow::Continue(())
+    })
+    .unwrap();
+    assert!(
+        events.iter().any(|e| matches!(e, RunEvent::Discarded { reason } if reason.contains("agent-0.safetensors"))),
+        "{events:?}"
+    );
     assert_eq!(std::fs::read(&expected).unwrap(), std::fs::read(&out).unwrap());
 }

@@ -36,13 +36,7 @@ fn agent_with_data(dir: &std::path::Path) -> (Sac, Vec<Transition>) {
     let mut rng = TestRng(5);
     let mut data = Vec::new();
     for i in 0..12 {
-        let t = (
-            rng.vec(OBS, 1.5),
-            rng.vec(ACT, 1.0),
-            rng.sym() as f32,
-            rng.vec(OBS, 1.5),
-            i % 3 == 2,
-        );
+        let t = (rng.vec(OBS, 1.5), rng.vec(ACT, 1.0), rng.sym() as f32, rng.vec(OBS, 1.5), i % 3 == 2);
         assert_eq!(sac.observe(&t.0, &t.1, t.2, &t.3, t.4).unwrap(), None);
         data.push(t);
     }
@@ -63,11 +57,7 @@ fn reference(sac: &Sac, dir: &std::path::Path) -> RefSac {
         critic: f64s(&critic),
         target: f64s(&target),
         log_alpha: la[0] as f64,
-        opt: [
-            AdamRef::new(actor.len()),
-            AdamRef::new(critic.len()),
-            AdamRef::new(1),
-        ],
+        opt: [AdamRef::new(actor.len()), AdamRef::new(critic.len()), AdamRef::new(1)],
         lr: [cfg.actor_lr, cfg.critic_lr, cfg.alpha_lr],
         gamma: cfg.gamma,
         tau: cfg.tau,
@@ -78,13 +68,7 @@ fn reference(sac: &Sac, dir: &std::path::Path) -> RefSac {
 }
 
 fn batch(data: &[Transition], idx: &[usize]) -> Batch {
-    let mut b = Batch {
-        obs: vec![],
-        act: vec![],
-        rew: vec![],
-        next: vec![],
-        not_done: vec![],
-    };
+    let mut b = Batch { obs: vec![], act: vec![], rew: vec![], next: vec![], not_done: vec![] };
     for &i in idx {
         let (s, a, r, s2, d) = &data[i];
         b.obs.extend(f64s(s));
@@ -111,22 +95,13 @@ fn compare(name: &str, ours: &[f32], reference: &[f64], ill: &[bool], max_move: 
     for i in 0..ours.len() {
         let d = (ours[i] as f64 - reference[i]).abs();
         let tol = if ill[i] { max_move + 5e-7 } else { 5e-7 };
-        assert!(
-            d <= tol,
-            "{name}[{i}]: ours {} reference {} (ill-conditioned: {})",
-            ours[i],
-            reference[i],
-            ill[i]
-        );
+        assert!(d <= tol, "{name}[{i}]: ours {} reference {} (ill-conditioned: {})", ours[i], reference[i], ill[i]);
         if !ill[i] {
             worst = worst.max(d);
         }
     }
     let n_ill = ill.iter().filter(|&&x| x).count();
-    println!(
-        "{name}: max deviation {worst:.2e} over {} well-conditioned values ({n_ill} ill)",
-        ours.len() - n_ill
-    );
+    println!("{name}: max deviation {worst:.2e} over {} well-conditioned values ({n_ill} ill)", ours.len() - n_ill);
 }
 
 #[test]
@@ -146,9 +121,7 @@ fn three_updates_match_the_f64_reference() {
     };
     for step in 0..3 {
         // repeated rows on purpose: sampling is with replacement
-        let idx: Vec<usize> = (0..BATCH)
-            .map(|i| if i == 3 { 0 } else { rng.below(data.len()) })
-            .collect();
+        let idx: Vec<usize> = (0..BATCH).map(|i| if i == 3 { 0 } else { rng.below(data.len()) }).collect();
         let eps: Vec<f32> = (0..2 * BATCH * ACT).map(|_| rng.normal() as f32).collect();
         let ours = sac.update_with(&idx, &eps).unwrap();
         let theirs = r.update(&batch(&data, &idx), &f64s(&eps));
@@ -167,18 +140,8 @@ fn three_updates_match_the_f64_reference() {
             ours.actor_loss,
             theirs.actor_loss
         );
-        assert!(
-            close(ours.alpha as f64, theirs.alpha, 1e-6),
-            "alpha {} vs {}",
-            ours.alpha,
-            theirs.alpha
-        );
-        assert!(
-            close(ours.entropy as f64, theirs.entropy, 1e-4),
-            "entropy {} vs {}",
-            ours.entropy,
-            theirs.entropy
-        );
+        assert!(close(ours.alpha as f64, theirs.alpha, 1e-6), "alpha {} vs {}", ours.alpha, theirs.alpha);
+        assert!(close(ours.entropy as f64, theirs.entropy, 1e-4), "entropy {} vs {}", ours.entropy, theirs.entropy);
     }
     assert_eq!(sac.updates(), 3);
     sac.save(&dir.path().join("end.safetensors")).unwrap();
@@ -188,20 +151,12 @@ fn three_updates_match_the_f64_reference() {
     compare("critic", &critic, &r.critic, &ill_c, 3.0 * r.lr[1]);
     // The target moves by tau times the critic's moves: tighter than the critics themselves.
     compare("critic_target", &target, &r.target, &ill_c, 3.0 * r.lr[1]);
-    assert!(
-        (la[0] as f64 - r.log_alpha).abs() < 1e-6,
-        "log alpha {} vs {}",
-        la[0],
-        r.log_alpha
-    );
+    assert!((la[0] as f64 - r.log_alpha).abs() < 1e-6, "log alpha {} vs {}", la[0], r.log_alpha);
     // Adam's state is in the checkpoint too: the first moments match the reference's.
     let [m_actor, ..] = flat_params(&t, 3, "adam.exp_avg.");
     let scale = r.opt[0].m.iter().fold(0f64, |a, x| a.max(x.abs()));
     for (i, (&ours, &theirs)) in m_actor.iter().zip(&r.opt[0].m).enumerate() {
-        assert!(
-            (ours as f64 - theirs).abs() <= 1e-4 * scale,
-            "exp_avg[{i}]: {ours} vs {theirs}"
-        );
+        assert!((ours as f64 - theirs).abs() <= 1e-4 * scale, "exp_avg[{i}]: {ours} vs {theirs}");
     }
 }
 
@@ -216,8 +171,7 @@ fn target_critics_move_by_tau() {
     sac.update_with(&[7, 6, 5, 4, 3, 2, 1, 0], &eps).unwrap();
     sac.save(&dir.path().join("b.safetensors")).unwrap();
     let [_, _, target_a, _] = flat_params(&read_tensors(&dir.path().join("a.safetensors")), 3, "");
-    let [_, critic_b, target_b, _] =
-        flat_params(&read_tensors(&dir.path().join("b.safetensors")), 3, "");
+    let [_, critic_b, target_b, _] = flat_params(&read_tensors(&dir.path().join("b.safetensors")), 3, "");
     let mut moved = 0;
     for i in 0..target_a.len() {
         // SB3's polyak_update: target.mul_(1 - tau); target.add_(online, alpha=tau), in f32
@@ -225,11 +179,7 @@ fn target_critics_move_by_tau() {
         assert_eq!(target_b[i].to_bits(), expect.to_bits(), "target[{i}]");
         moved += (target_b[i] != target_a[i]) as usize;
     }
-    assert!(
-        moved > target_a.len() / 2,
-        "the targets moved ({moved} of {})",
-        target_a.len()
-    );
+    assert!(moved > target_a.len() / 2, "the targets moved ({moved} of {})", target_a.len());
 }
 
 #[test]
@@ -238,10 +188,7 @@ fn update_hook_rejects_bad_batches() {
     let (mut sac, _) = agent_with_data(dir.path());
     let eps = vec![0.0f32; 2 * BATCH * ACT];
     assert!(sac.update_with(&[0; BATCH - 1], &eps).is_err());
-    assert!(
-        sac.update_with(&[12; BATCH], &eps).is_err(),
-        "index past the buffer"
-    );
+    assert!(sac.update_with(&[12; BATCH], &eps).is_err(), "index past the buffer");
     assert!(sac.update_with(&[0; BATCH], &eps[1..]).is_err());
     let mut nan = eps.clone();
     nan[3] = f32::NAN;

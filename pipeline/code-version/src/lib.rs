@@ -188,7 +188,8 @@ fn hash_rust_file(
     parts: &mut BTreeMap<String, String>,
     files: &mut Vec<PathBuf>,
 ) -> Result<tokens::RustSource, Error> {
-    let source = tokens::parse(&read(path)?).map_err(|e| Error::Parse { path: path.to_path_buf(), message: e.to_string() })?;
+    let source =
+        tokens::parse(&read(path)?).map_err(|e| Error::Parse { path: path.to_path_buf(), message: e.to_string() })?;
     parts.insert(rel(root, path), short_digest(source.canonical.as_bytes()));
     files.push(path.to_path_buf());
     let dir = path.parent().unwrap_or(root);
@@ -212,11 +213,7 @@ fn walk_module(
 ) -> Result<(), Error> {
     let source = hash_rust_file(root, path, parts, files)?;
     let owns_dir = matches!(path.file_name().and_then(|n| n.to_str()), Some("lib.rs" | "mod.rs" | "main.rs"));
-    let base = if owns_dir {
-        path.parent().unwrap_or(root).to_path_buf()
-    } else {
-        path.with_extension("")
-    };
+    let base = if owns_dir { path.parent().unwrap_or(root).to_path_buf() } else { path.with_extension("") };
     for decl in &source.modules {
         let mut child_path = module_path.to_string();
         for n in decl.nested.iter().chain([&decl.name]) {
@@ -234,7 +231,11 @@ fn walk_module(
             }
         };
         if !file.is_file() {
-            return Err(Error::Missing(format!("module {child_path} (declared in {}): no file {}", path.display(), file.display())));
+            return Err(Error::Missing(format!(
+                "module {child_path} (declared in {}): no file {}",
+                path.display(),
+                file.display()
+            )));
         }
         walk_module(root, &file, &child_path, family, parts, files)?;
     }

@@ -36,9 +36,15 @@ impl Workspace {
     pub fn read(root: &Path) -> Result<Workspace, Error> {
         let root_manifest = root.join("Cargo.toml");
         let top = parse_toml(&root_manifest)?;
-        let shared = top.get("workspace").and_then(|w| w.get("dependencies")).and_then(Value::as_table).cloned().unwrap_or_default();
+        let shared = top
+            .get("workspace")
+            .and_then(|w| w.get("dependencies"))
+            .and_then(Value::as_table)
+            .cloned()
+            .unwrap_or_default();
         let mut members = BTreeMap::new();
-        let listed = top.get("workspace").and_then(|w| w.get("members")).and_then(Value::as_array).cloned().unwrap_or_default();
+        let listed =
+            top.get("workspace").and_then(|w| w.get("members")).and_then(Value::as_array).cloned().unwrap_or_default();
         for dir in listed.iter().filter_map(Value::as_str) {
             let dir = root.join(dir);
             let manifest = dir.join("Cargo.toml");
@@ -162,7 +168,8 @@ impl Workspace {
         let mut words = reference.split(' ');
         let name = words.next().unwrap_or_default();
         let version = words.next();
-        let mut candidates = self.packages.iter().enumerate().filter(|(_, p)| p.name == name && version.is_none_or(|v| p.version == v));
+        let mut candidates =
+            self.packages.iter().enumerate().filter(|(_, p)| p.name == name && version.is_none_or(|v| p.version == v));
         match (candidates.next(), candidates.next()) {
             (Some((i, _)), None) => Ok(i),
             (None, _) => Err(Error::Missing(format!("Cargo.lock names {reference:?} but has no such package"))),
@@ -172,7 +179,10 @@ impl Workspace {
 }
 
 fn parse_toml(path: &Path) -> Result<Value, Error> {
-    read(path)?.parse::<toml::Table>().map(Value::Table).map_err(|e| Error::Parse { path: path.to_path_buf(), message: e.to_string() })
+    read(path)?
+        .parse::<toml::Table>()
+        .map(Value::Table)
+        .map_err(|e| Error::Parse { path: path.to_path_buf(), message: e.to_string() })
 }
 
 /// A member's `dep = { workspace = true, features = [...] }` as the workspace entry it stands

@@ -59,9 +59,9 @@ impl Unbrace {
         }
         match b.block.stmts.as_slice() {
             [syn::Stmt::Expr(inner, None)] => Some(inner.clone()),
-            [syn::Stmt::Expr(jump @ (syn::Expr::Return(_) | syn::Expr::Break(_) | syn::Expr::Continue(_)), Some(_))] => {
-                Some(jump.clone())
-            }
+            [
+                syn::Stmt::Expr(jump @ (syn::Expr::Return(_) | syn::Expr::Break(_) | syn::Expr::Continue(_)), Some(_)),
+            ] => Some(jump.clone()),
             _ => None,
         }
     }
@@ -121,15 +121,16 @@ fn strip_test_items(items: &mut Vec<Item>) {
 /// of imports, and a formatter reorders both.
 fn sort_declarations(items: &mut Vec<Item>) {
     let key = |item: &Item| canonical_tokens(item.to_token_stream()).to_string();
-    let (mut uses, rest): (Vec<Item>, Vec<Item>) = std::mem::take(items).into_iter().partition(|i| matches!(i, Item::Use(_)));
+    let (mut uses, rest): (Vec<Item>, Vec<Item>) =
+        std::mem::take(items).into_iter().partition(|i| matches!(i, Item::Use(_)));
     for item in &mut uses {
         if let Item::Use(u) = item {
             sort_use_tree(&mut u.tree);
         }
     }
-    let (mut mods, mut rest): (Vec<Item>, Vec<Item>) = rest.into_iter().partition(|i| {
-        matches!(i, Item::Mod(m) if m.content.is_none() && !m.attrs.iter().any(|a| a.path().is_ident("macro_use")))
-    });
+    let (mut mods, mut rest): (Vec<Item>, Vec<Item>) = rest.into_iter().partition(
+        |i| matches!(i, Item::Mod(m) if m.content.is_none() && !m.attrs.iter().any(|a| a.path().is_ident("macro_use"))),
+    );
     uses.sort_by_cached_key(key);
     mods.sort_by_cached_key(key);
     for item in &mut rest {
@@ -220,14 +221,17 @@ fn canonical_tokens(tokens: TokenStream) -> TokenStream {
 }
 
 /// Keywords after which parentheses hold an expression or a pattern, not arguments.
-const NOT_A_NAME: &[&str] = &["return", "break", "in", "match", "if", "while", "let", "for", "yield", "move", "else", "mut", "ref"];
+const NOT_A_NAME: &[&str] =
+    &["return", "break", "in", "match", "if", "while", "let", "for", "yield", "move", "else", "mut", "ref"];
 
 /// Whether parentheses that follow `before` are an argument or parameter list: after a name,
 /// a macro's `!`, or the `>` closing generics (not the one of `->` or `=>`).
 fn is_call_like(before: &[TokenTree]) -> bool {
     match before {
         [.., TokenTree::Ident(id)] => !NOT_A_NAME.iter().any(|k| id == k),
-        [.., prev, TokenTree::Punct(p)] if p.as_char() == '>' => !is_punct(Some(prev), '-') && !is_punct(Some(prev), '='),
+        [.., prev, TokenTree::Punct(p)] if p.as_char() == '>' => {
+            !is_punct(Some(prev), '-') && !is_punct(Some(prev), '=')
+        }
         [.., TokenTree::Punct(p)] => p.as_char() == '!',
         _ => false,
     }
@@ -270,7 +274,8 @@ fn canonical_group(tokens: TokenStream, delimiter: Delimiter, call_like: bool) -
         out.push(match tree {
             TokenTree::Group(g) => {
                 let call_like = g.delimiter() == Delimiter::Parenthesis && is_call_like(&out);
-                let mut kept = proc_macro2::Group::new(g.delimiter(), canonical_group(g.stream(), g.delimiter(), call_like));
+                let mut kept =
+                    proc_macro2::Group::new(g.delimiter(), canonical_group(g.stream(), g.delimiter(), call_like));
                 kept.set_span(g.span());
                 TokenTree::Group(kept)
             }
@@ -301,7 +306,8 @@ fn drop_semicolon_after_final_jump(out: &mut Vec<TokenTree>) {
         return;
     }
     let body = &out[..out.len() - 1];
-    let start = body.iter().rposition(|t| is_punct(Some(t), ';') || is_group(Some(t), Delimiter::Brace)).map_or(0, |p| p + 1);
+    let start =
+        body.iter().rposition(|t| is_punct(Some(t), ';') || is_group(Some(t), Delimiter::Brace)).map_or(0, |p| p + 1);
     if matches!(body.get(start), Some(TokenTree::Ident(id)) if id == "return" || id == "break" || id == "continue") {
         out.pop();
     }
@@ -313,7 +319,8 @@ fn collect_embedded(tokens: &TokenStream, out: &mut Vec<String>) {
     for (i, tree) in trees.iter().enumerate() {
         match tree {
             TokenTree::Ident(id) if id == "include_str" || id == "include_bytes" => {
-                if let (Some(TokenTree::Punct(bang)), Some(TokenTree::Group(args))) = (trees.get(i + 1), trees.get(i + 2))
+                if let (Some(TokenTree::Punct(bang)), Some(TokenTree::Group(args))) =
+                    (trees.get(i + 1), trees.get(i + 2))
                     && bang.as_char() == '!'
                     && let Ok(lit) = syn::parse2::<syn::LitStr>(args.stream())
                 {

@@ -86,8 +86,12 @@ fn a_one_token_change_in_the_agent_changes_the_rollout_version_only() {
     edit(tree.path(), "pipeline/agent/src/sac.rs", |t| t.replace("const _EDITED: u8 = 0;", "const _EDITED: u8 = 1;"));
     let after = versions(tree.path());
     assert_eq!(changed(&before, &after), vec!["ROLLOUT"]);
-    let parts: Vec<&String> =
-        after["ROLLOUT"].parts.iter().filter(|(k, v)| before["ROLLOUT"].parts.get(*k) != Some(v)).map(|(k, _)| k).collect();
+    let parts: Vec<&String> = after["ROLLOUT"]
+        .parts
+        .iter()
+        .filter(|(k, v)| before["ROLLOUT"].parts.get(*k) != Some(v))
+        .map(|(k, _)| k)
+        .collect();
     assert_eq!(parts, vec!["pipeline/agent/src/sac.rs"]);
 }
 
@@ -122,7 +126,9 @@ fn an_embedded_file_counts_byte_for_byte() {
 /// Sets the locked version of `name` (a package with one version in the lock file).
 fn bump(root: &Path, name: &str) {
     edit(root, "Cargo.lock", |t| {
-        let at = t.find(&format!("name = \"{name}\"\nversion = \"")).unwrap_or_else(|| panic!("{name} is not in Cargo.lock"));
+        let at = t
+            .find(&format!("name = \"{name}\"\nversion = \""))
+            .unwrap_or_else(|| panic!("{name} is not in Cargo.lock"));
         let start = at + format!("name = \"{name}\"\nversion = \"").len();
         let end = start + t[start..].find('"').unwrap();
         format!("{}999.0.0{}", &t[..start], &t[end..])

@@ -13,16 +13,11 @@ fn bench(c: &mut Criterion) {
     let cfg = EegNetConfig::published(27, 128, 128.0).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let b = 64;
-    let x: Vec<f32> = (0..b * 27 * 128)
-        .map(|_| rng.random_range(-20.0f32..20.0))
-        .collect();
+    let x: Vec<f32> = (0..b * 27 * 128).map(|_| rng.random_range(-20.0f32..20.0)).collect();
     let labels: Vec<u8> = (0..b).map(|i| (i % 3 == 0) as u8).collect();
     let xt = Tensor::from_vec(x.clone(), (b, 1, 27, 128), &Device::Cpu).unwrap();
     for threads in [1usize, 2] {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
         let mut net = EegNet::new(cfg, 1).unwrap();
         let mut adam = Adam::new(1e-3, &net.vars());
         let mut drng = ChaCha8Rng::seed_from_u64(2);
@@ -31,10 +26,7 @@ fn bench(c: &mut Criterion) {
         g.bench_function("train_step_b64", |bch| {
             bch.iter(|| {
                 pool.install(|| {
-                    let d = Dropout {
-                        rate: 0.25,
-                        rng: &mut drng,
-                    };
+                    let d = Dropout { rate: 0.25, rng: &mut drng };
                     train_step(&mut net, &mut adam, &xt, &labels, &[1.0, 1.5], d).unwrap()
                 })
             })

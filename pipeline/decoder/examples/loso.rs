@@ -7,10 +7,7 @@ use std::path::PathBuf;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().collect();
-    let dir = PathBuf::from(
-        args.get(1)
-            .ok_or("usage: loso DIR [HELDOUT|all] [MAX_EPOCHS] [THREADS] [OUT]")?,
-    );
+    let dir = PathBuf::from(args.get(1).ok_or("usage: loso DIR [HELDOUT|all] [MAX_EPOCHS] [THREADS] [OUT]")?);
     let which = args.get(2).cloned().unwrap_or_else(|| "all".into());
     let mut p = DecoderParams::default();
     if let Some(m) = args.get(3) {
@@ -20,21 +17,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         p.threads = t.parse()?;
     }
     let out = args.get(5).map(PathBuf::from);
-    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .collect();
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)?.filter_map(|e| e.ok().map(|e| e.path())).collect();
     files.sort();
-    let mut all: Vec<eeg::preprocess::Epochs> = files
-        .iter()
-        .map(|f| eeg::preprocess::read_epochs_parquet(f))
-        .collect::<Result<_, _>>()?;
+    let mut all: Vec<eeg::preprocess::Epochs> =
+        files.iter().map(|f| eeg::preprocess::read_epochs_parquet(f)).collect::<Result<_, _>>()?;
     all.sort_by(|a, b| a.subject.cmp(&b.subject));
     println!(
         "subjects: {}",
-        all.iter()
-            .map(|e| format!("{} ({})", e.subject, e.labels.len()))
-            .collect::<Vec<_>>()
-            .join(", ")
+        all.iter().map(|e| format!("{} ({})", e.subject, e.labels.len())).collect::<Vec<_>>().join(", ")
     );
     println!("| subject | balanced acc | AUC | TPR | TNR | best epoch | epochs | s/epoch |");
     println!("|---|---|---|---|---|---|---|---|");
@@ -43,19 +33,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         if which != "all" && all[i].subject != which {
             continue;
         }
-        let train: Vec<_> = all
-            .iter()
-            .enumerate()
-            .filter(|(j, _)| *j != i)
-            .map(|(_, e)| e.clone())
-            .collect();
+        let train: Vec<_> = all.iter().enumerate().filter(|(j, _)| *j != i).map(|(_, e)| e.clone()).collect();
         let mut prog = |e: usize, m: usize| eprint!("\r{} epoch {e}/{m}   ", all[i].subject);
         let o = train_fold(&train, &all[i], &p, &mut prog)?;
         eprintln!();
-        eprintln!(
-            "{} seconds per training epoch: {:.3?}",
-            all[i].subject, o.epoch_seconds
-        );
+        eprintln!("{} seconds per training epoch: {:.3?}", all[i].subject, o.epoch_seconds);
         let m = o.metrics();
         let spe = o.epoch_seconds.iter().sum::<f64>() / o.epoch_seconds.len() as f64;
         let f = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.3}"));
@@ -70,10 +52,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             m.epochs_trained,
             spe
         );
-        baccs.push((
-            m.balanced_accuracy.unwrap_or(f64::NAN),
-            m.auc.unwrap_or(f64::NAN),
-        ));
+        baccs.push((m.balanced_accuracy.unwrap_or(f64::NAN), m.auc.unwrap_or(f64::NAN)));
         if let Some(out) = &out {
             o.write(&out.join(&m.subject))?;
         }

@@ -95,10 +95,7 @@ pub enum DecoderError {
     #[error("weights: {0}")]
     Weights(String),
     #[error("{}: {source}", path.display())]
-    Io {
-        path: PathBuf,
-        source: std::io::Error,
-    },
+    Io { path: PathBuf, source: std::io::Error },
     #[error("{}: {message}", path.display())]
     Table { path: PathBuf, message: String },
     #[error("could not start the training threads: {0}")]
@@ -107,10 +104,7 @@ pub enum DecoderError {
 
 impl DecoderError {
     pub(crate) fn io(path: &Path, source: std::io::Error) -> DecoderError {
-        DecoderError::Io {
-            path: path.to_path_buf(),
-            source,
-        }
+        DecoderError::Io { path: path.to_path_buf(), source }
     }
 }
 
@@ -162,12 +156,7 @@ impl Default for DecoderParams {
 
 impl DecoderParams {
     pub fn validate(&self) -> Result<(), DecoderError> {
-        let bad = |name: &'static str, message: &str| {
-            Err(DecoderError::Param {
-                name,
-                message: message.into(),
-            })
-        };
+        let bad = |name: &'static str, message: &str| Err(DecoderError::Param { name, message: message.into() });
         if self.batch_size == 0 {
             return bad("batch_size", "must be at least 1");
         }
@@ -254,8 +243,7 @@ impl LosoOutput {
         let c = out_dir.join(CURVE_FILE);
         tables::write_curve(&self.curve, &self.metrics.subject, &c)?;
         let m = out_dir.join(METRICS_FILE);
-        let json = serde_json::to_string_pretty(&self.metrics)
-            .map_err(|e| DecoderError::Data(e.to_string()))?;
+        let json = serde_json::to_string_pretty(&self.metrics).map_err(|e| DecoderError::Data(e.to_string()))?;
         std::fs::write(&m, json + "\n").map_err(|e| DecoderError::io(&m, e))?;
         let b = out_dir.join(BANK_FILE);
         self.bank.write(&b)?;

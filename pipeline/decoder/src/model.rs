@@ -37,16 +37,10 @@ pub struct EegNetConfig {
 
 impl EegNetConfig {
     /// F1 = 8, D = 2, F2 = 16, kernel = sfreq / 2, separable (1, 16), pools 4 and 8, 2 classes.
-    pub fn published(
-        n_channels: usize,
-        n_times: usize,
-        sfreq: f64,
-    ) -> Result<EegNetConfig, DecoderError> {
+    pub fn published(n_channels: usize, n_times: usize, sfreq: f64) -> Result<EegNetConfig, DecoderError> {
         let kern = (sfreq / 2.0).round();
         if !(1.0..4096.0).contains(&kern) {
-            return Err(DecoderError::Data(format!(
-                "sampling rate {sfreq} Hz gives no usable temporal kernel"
-            )));
+            return Err(DecoderError::Data(format!("sampling rate {sfreq} Hz gives no usable temporal kernel")));
         }
         let c = EegNetConfig {
             n_channels,
@@ -103,12 +97,7 @@ impl BatchNormLayer {
         })
     }
 
-    fn forward(
-        &self,
-        x: &Tensor,
-        train: bool,
-        saved: &mut Vec<Arc<Mutex<BnStats>>>,
-    ) -> candle_core::Result<Tensor> {
+    fn forward(&self, x: &Tensor, train: bool, saved: &mut Vec<Arc<Mutex<BnStats>>>) -> candle_core::Result<Tensor> {
         if train {
             let (op, st) = BatchNorm::train(BN_EPS);
             saved.push(st);
@@ -125,10 +114,9 @@ impl BatchNormLayer {
     /// Keras' moving averages: `moving = momentum * moving + (1 - momentum) * batch`.
     fn update_running(&mut self, st: &BnStats) {
         for c in 0..self.running_mean.len().min(st.mean.len()) {
-            self.running_mean[c] = (BN_MOMENTUM * self.running_mean[c] as f64
-                + (1.0 - BN_MOMENTUM) * st.mean[c]) as f32;
-            self.running_var[c] =
-                (BN_MOMENTUM * self.running_var[c] as f64 + (1.0 - BN_MOMENTUM) * st.var[c]) as f32;
+            self.running_mean[c] =
+                (BN_MOMENTUM * self.running_mean[c] as f64 + (1.0 - BN_MOMENTUM) * st.mean[c]) as f32;
+            self.running_var[c] = (BN_MOMENTUM * self.running_var[c] as f64 + (1.0 - BN_MOMENTUM) * st.var[c]) as f32;
         }
     }
 }
@@ -146,15 +134,8 @@ impl Dropout<'_> {
             return Ok(x.clone());
         }
         let keep = 1.0 / (1.0 - self.rate);
-        let mask: Vec<f32> = (0..x.elem_count())
-            .map(|_| {
-                if self.rng.random::<f64>() < self.rate {
-                    0.0
-                } else {
-                    keep as f32
-                }
-            })
-            .collect();
+        let mask: Vec<f32> =
+            (0..x.elem_count()).map(|_| if self.rng.random::<f64>() < self.rate { 0.0 } else { keep as f32 }).collect();
         x.mul(&Tensor::from_vec(mask, x.dims(), x.device())?)
     }
 }
@@ -186,9 +167,7 @@ pub struct EegNet {
 /// Glorot-uniform values (Keras' default initialiser) for a kernel with these fans.
 fn glorot(rng: &mut ChaCha8Rng, n: usize, fan_in: usize, fan_out: usize) -> Vec<f32> {
     let limit = (6.0 / (fan_in + fan_out) as f64).sqrt();
-    (0..n)
-        .map(|_| rng.random_range(-limit..limit) as f32)
-        .collect()
+    (0..n).map(|_| rng.random_range(-limit..limit) as f32).collect()
 }
 
 impl EegNet {
@@ -198,14 +177,7 @@ impl EegNet {
         cfg.check()?;
         let dev = Device::Cpu;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let (c, k, f1, fd, f2, s) = (
-            cfg.n_channels,
-            cfg.kern_length,
-            cfg.f1,
-            cfg.f1 * cfg.d,
-            cfg.f2,
-            cfg.sep_length,
-        );
+        let (c, k, f1, fd, f2, s) = (cfg.n_channels, cfg.kern_length, cfg.f1, cfg.f1 * cfg.d, cfg.f2, cfg.sep_length);
         let nf = cfg.n_features();
         // Keras fans of a conv kernel (kh, kw, in, out): receptive field x in / x out.
         let temporal = glorot(&mut rng, f1 * k, k, k * f1);
@@ -283,8 +255,7 @@ impl EegNet {
         let h = TemporalConv { input_grad: true }.apply(&h, self.sep_depth.as_tensor())?;
         let fd = cfg.f1 * cfg.d;
         let t1 = t / cfg.pool1;
-        let h = ChannelMix { input_grad: true }
-            .apply(&h.reshape((n, 1, fd, t1))?, self.sep_point.as_tensor())?;
+        let h = ChannelMix { input_grad: true }.apply(&h.reshape((n, 1, fd, t1))?, self.sep_point.as_tensor())?;
         let h = self.bn3.forward(&h, train, &mut saved)?;
         let h = h.elu(1.0)?.avg_pool2d((1, cfg.pool2))?;
         let h = match dropout.as_mut() {
@@ -292,28 +263,16 @@ impl EegNet {
             None => h,
         };
         let h = h.flatten_from(1)?;
-        let logits = h
-            .matmul(&self.dense_w.as_tensor().t()?)?
-            .broadcast_add(self.dense_b.as_tensor())?;
+        let logits = h.matmul(&self.dense_w.as_tensor().t()?)?.broadcast_add(self.dense_b.as_tensor())?;
         Ok((logits, saved))
     }
 
     /// Folds one training forward's batch statistics into the running averages.
-    pub fn update_running_stats(
-        &mut self,
-        saved: &[Arc<Mutex<BnStats>>],
-    ) -> Result<(), DecoderError> {
+    pub fn update_running_stats(&mut self, saved: &[Arc<Mutex<BnStats>>]) -> Result<(), DecoderError> {
         if saved.len() != 3 {
-            return Err(DecoderError::Data(
-                "expected the statistics of three batch norms".into(),
-            ));
+            return Err(DecoderError::Data("expected the statistics of three batch norms".into()));
         }
-        let get = |i: usize| {
-            saved[i]
-                .lock()
-                .map(|s| s.clone())
-                .map_err(|_| DecoderError::Data("poisoned".into()))
-        };
+        let get = |i: usize| saved[i].lock().map(|s| s.clone()).map_err(|_| DecoderError::Data("poisoned".into()));
         let (a, b, c) = (get(0)?, get(1)?, get(2)?);
         self.bn1.update_running(&a);
         self.bn2.update_running(&b);
@@ -333,17 +292,10 @@ impl EegNet {
 
     /// Probabilities of the error class (class 1) for `x` (N, 1, C, T), in inference mode,
     /// computed in batches of `batch`.
-    pub fn predict_error_proba(
-        &self,
-        x: &[f32],
-        n: usize,
-        batch: usize,
-    ) -> Result<Vec<f32>, DecoderError> {
+    pub fn predict_error_proba(&self, x: &[f32], n: usize, batch: usize) -> Result<Vec<f32>, DecoderError> {
         let per = self.cfg.n_channels * self.cfg.n_times;
         if x.len() != n * per {
-            return Err(DecoderError::Data(
-                "input length does not match N x C x T".into(),
-            ));
+            return Err(DecoderError::Data("input length does not match N x C x T".into()));
         }
         let mut out = Vec::with_capacity(n);
         let batch = batch.max(1);
@@ -367,68 +319,22 @@ impl EegNet {
     pub fn named_tensors(&self) -> Result<Vec<(String, Vec<usize>, NamedData)>, DecoderError> {
         let cfg = self.cfg;
         let fd = cfg.f1 * cfg.d;
-        let v = |t: &Var| -> Result<Vec<f32>, DecoderError> {
-            Ok(t.as_tensor().flatten_all()?.to_vec1::<f32>()?)
-        };
+        let v = |t: &Var| -> Result<Vec<f32>, DecoderError> { Ok(t.as_tensor().flatten_all()?.to_vec1::<f32>()?) };
         let mut out: Vec<(String, Vec<usize>, NamedData)> = vec![
-            (
-                "conv_temporal.weight".into(),
-                vec![cfg.f1, 1, 1, cfg.kern_length],
-                NamedData::F32(v(&self.temporal)?),
-            ),
-            (
-                "conv_spatial.weight".into(),
-                vec![fd, 1, cfg.n_channels, 1],
-                NamedData::F32(v(&self.spatial)?),
-            ),
-            (
-                "conv_separable_depth.weight".into(),
-                vec![fd, 1, 1, cfg.sep_length],
-                NamedData::F32(v(&self.sep_depth)?),
-            ),
-            (
-                "conv_separable_point.weight".into(),
-                vec![cfg.f2, fd, 1, 1],
-                NamedData::F32(v(&self.sep_point)?),
-            ),
-            (
-                "classifier.weight".into(),
-                vec![cfg.n_classes, cfg.n_features()],
-                NamedData::F32(v(&self.dense_w)?),
-            ),
-            (
-                "classifier.bias".into(),
-                vec![cfg.n_classes],
-                NamedData::F32(v(&self.dense_b)?),
-            ),
+            ("conv_temporal.weight".into(), vec![cfg.f1, 1, 1, cfg.kern_length], NamedData::F32(v(&self.temporal)?)),
+            ("conv_spatial.weight".into(), vec![fd, 1, cfg.n_channels, 1], NamedData::F32(v(&self.spatial)?)),
+            ("conv_separable_depth.weight".into(), vec![fd, 1, 1, cfg.sep_length], NamedData::F32(v(&self.sep_depth)?)),
+            ("conv_separable_point.weight".into(), vec![cfg.f2, fd, 1, 1], NamedData::F32(v(&self.sep_point)?)),
+            ("classifier.weight".into(), vec![cfg.n_classes, cfg.n_features()], NamedData::F32(v(&self.dense_w)?)),
+            ("classifier.bias".into(), vec![cfg.n_classes], NamedData::F32(v(&self.dense_b)?)),
         ];
         for (name, bn) in [("bn1", &self.bn1), ("bn2", &self.bn2), ("bn3", &self.bn3)] {
             let f = bn.running_mean.len();
-            out.push((
-                format!("{name}.weight"),
-                vec![f],
-                NamedData::F32(v(&bn.gamma)?),
-            ));
-            out.push((
-                format!("{name}.bias"),
-                vec![f],
-                NamedData::F32(v(&bn.beta)?),
-            ));
-            out.push((
-                format!("{name}.running_mean"),
-                vec![f],
-                NamedData::F32(bn.running_mean.clone()),
-            ));
-            out.push((
-                format!("{name}.running_var"),
-                vec![f],
-                NamedData::F32(bn.running_var.clone()),
-            ));
-            out.push((
-                format!("{name}.num_batches_tracked"),
-                vec![],
-                NamedData::I64(self.steps),
-            ));
+            out.push((format!("{name}.weight"), vec![f], NamedData::F32(v(&bn.gamma)?)));
+            out.push((format!("{name}.bias"), vec![f], NamedData::F32(v(&bn.beta)?)));
+            out.push((format!("{name}.running_mean"), vec![f], NamedData::F32(bn.running_mean.clone())));
+            out.push((format!("{name}.running_var"), vec![f], NamedData::F32(bn.running_var.clone())));
+            out.push((format!("{name}.num_batches_tracked"), vec![], NamedData::I64(self.steps)));
         }
         out.sort_by(|a, b| a.0.cmp(&b.0));
         Ok(out)
@@ -441,20 +347,13 @@ impl EegNet {
         let bytes: Vec<(String, Vec<usize>, safetensors::Dtype, Vec<u8>)> = named
             .into_iter()
             .map(|(n, s, d)| match d {
-                NamedData::F32(v) => (
-                    n,
-                    s,
-                    safetensors::Dtype::F32,
-                    v.iter().flat_map(|x| x.to_le_bytes()).collect(),
-                ),
+                NamedData::F32(v) => (n, s, safetensors::Dtype::F32, v.iter().flat_map(|x| x.to_le_bytes()).collect()),
                 NamedData::I64(i) => (n, s, safetensors::Dtype::I64, i.to_le_bytes().to_vec()),
             })
             .collect();
         let views = bytes
             .iter()
-            .map(|(n, s, dt, b)| {
-                safetensors::tensor::TensorView::new(*dt, s.clone(), b).map(|v| (n.clone(), v))
-            })
+            .map(|(n, s, dt, b)| safetensors::tensor::TensorView::new(*dt, s.clone(), b).map(|v| (n.clone(), v)))
             .collect::<Result<Vec<_>, _>>()
             .map_err(|e| DecoderError::Weights(e.to_string()))?;
         let cfg = self.cfg;
@@ -480,51 +379,35 @@ impl EegNet {
 
     /// Loads weights written by [`EegNet::to_safetensors`] into a network of this config.
     pub fn from_safetensors(cfg: EegNetConfig, bytes: &[u8]) -> Result<EegNet, DecoderError> {
-        let st = safetensors::SafeTensors::deserialize(bytes)
-            .map_err(|e| DecoderError::Weights(e.to_string()))?;
+        let st = safetensors::SafeTensors::deserialize(bytes).map_err(|e| DecoderError::Weights(e.to_string()))?;
         let mut net = EegNet::new(cfg, 0)?;
         let expected = net.named_tensors()?;
         let dev = Device::Cpu;
         let mut f32s: HashMap<String, Vec<f32>> = HashMap::new();
         for (name, shape, data) in expected {
-            let view = st
-                .tensor(&name)
-                .map_err(|e| DecoderError::Weights(format!("{name}: {e}")))?;
+            let view = st.tensor(&name).map_err(|e| DecoderError::Weights(format!("{name}: {e}")))?;
             if view.shape() != shape.as_slice() {
-                return Err(DecoderError::Weights(format!(
-                    "{name}: shape {:?}, expected {shape:?}",
-                    view.shape()
-                )));
+                return Err(DecoderError::Weights(format!("{name}: shape {:?}, expected {shape:?}", view.shape())));
             }
             match data {
                 NamedData::F32(_) if view.dtype() == safetensors::Dtype::F32 => {
                     f32s.insert(
                         name,
-                        view.data()
-                            .chunks_exact(4)
-                            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-                            .collect(),
+                        view.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect(),
                     );
                 }
                 NamedData::I64(_) if view.dtype() == safetensors::Dtype::I64 => {
                     let b = view.data();
                     if b.len() == 8 {
-                        net.steps =
-                            i64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]);
+                        net.steps = i64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]);
                     }
                 }
                 _ => {
-                    return Err(DecoderError::Weights(format!(
-                        "{name}: unexpected dtype {:?}",
-                        view.dtype()
-                    )));
+                    return Err(DecoderError::Weights(format!("{name}: unexpected dtype {:?}", view.dtype())));
                 }
             }
         }
-        let mut take = |n: &str| {
-            f32s.remove(n)
-                .ok_or_else(|| DecoderError::Weights(format!("{n} missing")))
-        };
+        let mut take = |n: &str| f32s.remove(n).ok_or_else(|| DecoderError::Weights(format!("{n} missing")));
         let set = |v: &Var, data: Vec<f32>| -> Result<(), DecoderError> {
             v.set(&Tensor::from_vec(data, v.dims(), &dev)?)?;
             Ok(())
@@ -535,11 +418,7 @@ impl EegNet {
         set(&net.sep_point, take("conv_separable_point.weight")?)?;
         set(&net.dense_w, take("classifier.weight")?)?;
         set(&net.dense_b, take("classifier.bias")?)?;
-        for (name, bn) in [
-            ("bn1", &mut net.bn1),
-            ("bn2", &mut net.bn2),
-            ("bn3", &mut net.bn3),
-        ] {
+        for (name, bn) in [("bn1", &mut net.bn1), ("bn2", &mut net.bn2), ("bn3", &mut net.bn3)] {
             set(&bn.gamma, take(&format!("{name}.weight"))?)?;
             set(&bn.beta, take(&format!("{name}.bias"))?)?;
             bn.running_mean = take(&format!("{name}.running_mean"))?;
@@ -565,11 +444,7 @@ fn max_norm_rows(v: &Var, max: f32) -> Result<(), DecoderError> {
     let (r, c) = v.as_tensor().dims2()?;
     let mut w = v.as_tensor().flatten_all()?.to_vec1::<f32>()?;
     for row in w.chunks_mut(c.max(1)).take(r) {
-        let norm = row
-            .iter()
-            .map(|x| (*x as f64) * (*x as f64))
-            .sum::<f64>()
-            .sqrt() as f32;
+        let norm = row.iter().map(|x| (*x as f64) * (*x as f64)).sum::<f64>().sqrt() as f32;
         let scale = norm.clamp(0.0, max) / (MAX_NORM_EPS + norm);
         for x in row.iter_mut() {
             *x *= scale;
@@ -595,11 +470,7 @@ pub fn softmax_rows(logits: &[Vec<f32>]) -> Vec<Vec<f32>> {
 /// Weighted mean cross-entropy of logits (N, classes) against `labels`, as a candle scalar
 /// (differentiable). `weights[n]` is the class weight of sample n (Keras' `class_weight`),
 /// and the sum is divided by N (Keras' `sum_over_batch_size`).
-pub fn weighted_cross_entropy(
-    logits: &Tensor,
-    labels: &[u8],
-    class_weight: &[f32; 2],
-) -> Result<Tensor, DecoderError> {
+pub fn weighted_cross_entropy(logits: &Tensor, labels: &[u8], class_weight: &[f32; 2]) -> Result<Tensor, DecoderError> {
     let (n, k) = logits.dims2()?;
     if labels.len() != n || k != 2 {
         return Err(DecoderError::Data("labels do not match the logits".into()));

@@ -246,11 +246,7 @@ mod avx {
             while t0 + 8 <= n {
                 let mut a0 = _mm256_loadu_ps(op.add(t0));
                 for j in 0..k {
-                    a0 = _mm256_fmadd_ps(
-                        _mm256_set1_ps(*wp.add(j)),
-                        _mm256_loadu_ps(xp.add(t0 + j)),
-                        a0,
-                    );
+                    a0 = _mm256_fmadd_ps(_mm256_set1_ps(*wp.add(j)), _mm256_loadu_ps(xp.add(t0 + j)), a0);
                 }
                 _mm256_storeu_ps(op.add(t0), a0);
                 t0 += 8;
@@ -328,13 +324,7 @@ mod avx {
     /// `wgrad_row`. Caller: `xpad.len() >= ga.len() + K - 1`, `gb.len() == ga.len()`, `dwa`
     /// and `dwb` K long.
     #[target_feature(enable = "avx2,fma")]
-    pub unsafe fn wgrad_row2<const K: usize>(
-        ga: &[f32],
-        gb: &[f32],
-        xpad: &[f32],
-        dwa: &mut [f32],
-        dwb: &mut [f32],
-    ) {
+    pub unsafe fn wgrad_row2<const K: usize>(ga: &[f32], gb: &[f32], xpad: &[f32], dwa: &mut [f32], dwb: &mut [f32]) {
         let n = ga.len().min(gb.len());
         let (xp, pa, pb) = (xpad.as_ptr(), dwa.as_mut_ptr(), dwb.as_mut_ptr());
         unsafe {
@@ -365,13 +355,7 @@ mod avx {
 
     /// `corr_row2` with 512-bit vectors where the CPU has them and the row is long enough.
     /// Caller: as `corr_row2`, with AVX2 + FMA present.
-    pub unsafe fn corr_row2_any(
-        xpad: &[f32],
-        wa: &[f32],
-        wb: &[f32],
-        oa: &mut [f32],
-        ob: &mut [f32],
-    ) {
+    pub unsafe fn corr_row2_any(xpad: &[f32], wa: &[f32], wb: &[f32], oa: &mut [f32], ob: &mut [f32]) {
         unsafe {
             if oa.len() >= 64 && super::has_avx512() {
                 corr_row2_512(xpad, wa, wb, oa, ob)
@@ -401,13 +385,7 @@ mod avx {
     /// `corr_row2` with 512-bit vectors (64 outputs per block); the tail the 256-bit way.
     /// Same fused multiply-adds per output in the same order, so the same bits.
     #[target_feature(enable = "avx512f,avx2,fma")]
-    pub unsafe fn corr_row2_512(
-        xpad: &[f32],
-        wa: &[f32],
-        wb: &[f32],
-        oa: &mut [f32],
-        ob: &mut [f32],
-    ) {
+    pub unsafe fn corr_row2_512(xpad: &[f32], wa: &[f32], wb: &[f32], oa: &mut [f32], ob: &mut [f32]) {
         let (k, n) = (wa.len().min(wb.len()), oa.len().min(ob.len()));
         let (xp, pa, pb) = (xpad.as_ptr(), oa.as_mut_ptr(), ob.as_mut_ptr());
         let mut t0 = 0;
@@ -437,15 +415,7 @@ mod avx {
             }
         }
         if t0 < n {
-            unsafe {
-                corr_row2(
-                    &xpad[t0..],
-                    &wa[..k],
-                    &wb[..k],
-                    &mut oa[t0..n],
-                    &mut ob[t0..n],
-                )
-            };
+            unsafe { corr_row2(&xpad[t0..], &wa[..k], &wb[..k], &mut oa[t0..n], &mut ob[t0..n]) };
         }
     }
 
@@ -603,24 +573,12 @@ fn tc_fwd_sample_impl<const K: usize>(x: &[f32], w: &[f32], out: &mut [f32], d: 
                     let ra = &mut a[(o * d.h + hi) * t..][..t];
                     let rb = &mut b[hi * t..][..t];
                     // SAFETY: features checked; xpad is t + k - 1 long, rows t long, w rows k long.
-                    unsafe {
-                        avx::corr_row2_any(
-                            &xpad,
-                            &w[o * k..(o + 1) * k],
-                            &w[(o + 1) * k..(o + 2) * k],
-                            ra,
-                            rb,
-                        )
-                    };
+                    unsafe { avx::corr_row2_any(&xpad, &w[o * k..(o + 1) * k], &w[(o + 1) * k..(o + 2) * k], ra, rb) };
                     o += 2;
                 }
             }
             while o < o1 {
-                corr_row::<K>(
-                    &xpad,
-                    &w[o * k..(o + 1) * k],
-                    &mut out[(o * d.h + hi) * t..][..t],
-                );
+                corr_row::<K>(&xpad, &w[o * k..(o + 1) * k], &mut out[(o * d.h + hi) * t..][..t]);
                 o += 1;
             }
         }
@@ -656,11 +614,7 @@ fn tc_wgrad_sample_impl<const K: usize>(x: &[f32], g: &[f32], dw: &mut [f32], d:
                 }
             }
             while o < o1 {
-                corr_wgrad_row::<K>(
-                    &g[(o * d.h + hi) * t..][..t],
-                    &xpad,
-                    &mut dw[o * k..(o + 1) * k],
-                );
+                corr_wgrad_row::<K>(&g[(o * d.h + hi) * t..][..t], &xpad, &mut dw[o * k..(o + 1) * k]);
                 o += 1;
             }
         }
@@ -709,11 +663,9 @@ impl TemporalConv {
         let per_in = d.g * d.h * d.t;
         let per_out = d.f * d.h * d.t;
         let mut out = vec![0f32; d.n * per_out];
-        out.par_chunks_mut(per_out.max(1))
-            .zip(x.par_chunks(per_in.max(1)))
-            .for_each(|(o, xs)| {
-                by_k!(d.k, tc_fwd_sample(xs, w, o, d));
-            });
+        out.par_chunks_mut(per_out.max(1)).zip(x.par_chunks(per_in.max(1))).for_each(|(o, xs)| {
+            by_k!(d.k, tc_fwd_sample(xs, w, o, d));
+        });
         out
     }
 }
@@ -723,30 +675,15 @@ impl CustomOp2 for TemporalConv {
         "eegnet-temporal-conv"
     }
 
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
         let d = tc_dims(l1.dims(), l2.dims())?;
         let x = cpu_slice(s1, l1, self.name())?;
         let w = cpu_slice(s2, l2, self.name())?;
         let out = Self::forward_data(x, w, d);
-        Ok((
-            CpuStorage::F32(out),
-            Shape::from_dims(&[d.n, d.f, d.h, d.t]),
-        ))
+        Ok((CpuStorage::F32(out), Shape::from_dims(&[d.n, d.f, d.h, d.t])))
     }
 
-    fn bwd(
-        &self,
-        x: &Tensor,
-        w: &Tensor,
-        _res: &Tensor,
-        grad: &Tensor,
-    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+    fn bwd(&self, x: &Tensor, w: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
         let d = tc_dims(x.dims(), w.dims())?;
         let per_in = d.g * d.h * d.t;
         let per_out = d.f * d.h * d.t;
@@ -757,10 +694,7 @@ impl CustomOp2 for TemporalConv {
                 let mut parts = vec![0f32; d.n * wk];
                 parts
                     .par_chunks_mut(wk.max(1))
-                    .zip(
-                        xd.par_chunks(per_in.max(1))
-                            .zip(gd.par_chunks(per_out.max(1))),
-                    )
+                    .zip(xd.par_chunks(per_in.max(1)).zip(gd.par_chunks(per_out.max(1))))
                     .for_each(|(p, (xs, gs))| by_k!(d.k, tc_wgrad_sample(xs, gs, p, d)));
                 let mut dw = vec![0f32; wk];
                 for p in parts.chunks(wk.max(1)) {
@@ -770,10 +704,7 @@ impl CustomOp2 for TemporalConv {
                 }
                 let dx = if self.input_grad {
                     let wflip = with_data(w, self.name(), |wd| {
-                        Ok(wd
-                            .chunks(d.k)
-                            .flat_map(|r| r.iter().rev().copied())
-                            .collect::<Vec<f32>>())
+                        Ok(wd.chunks(d.k).flat_map(|r| r.iter().rev().copied()).collect::<Vec<f32>>())
                     })?;
                     let mut dx = vec![0f32; d.n * per_in];
                     dx.par_chunks_mut(per_in.max(1))
@@ -839,14 +770,7 @@ fn cm_fwd_sample_impl<const U: usize>(x: &[f32], w: &[f32], out: &mut [f32], d: 
 dispatch!(fn cm_fwd_sample<const U: usize>(x: &[f32], w: &[f32], out: &mut [f32], d: CmDims) => cm_fwd_sample_impl);
 
 #[inline(always)]
-fn cm_bwd_sample_impl<const U: usize>(
-    x: &[f32],
-    g: &[f32],
-    w: &[f32],
-    dw: &mut [f32],
-    dx: &mut [f32],
-    d: CmDims,
-) {
+fn cm_bwd_sample_impl<const U: usize>(x: &[f32], g: &[f32], w: &[f32], dw: &mut [f32], dx: &mut [f32], d: CmDims) {
     let per = d.o / d.g;
     for o in 0..d.o {
         let gi = o / per;
@@ -880,13 +804,7 @@ impl CustomOp2 for ChannelMix {
         "eegnet-channel-mix"
     }
 
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
         let d = cm_dims(l1.dims(), l2.dims())?;
         let x = cpu_slice(s1, l1, self.name())?;
         let w = cpu_slice(s2, l2, self.name())?;
@@ -898,13 +816,7 @@ impl CustomOp2 for ChannelMix {
         Ok((CpuStorage::F32(out), Shape::from_dims(&[d.n, d.o, 1, d.t])))
     }
 
-    fn bwd(
-        &self,
-        x: &Tensor,
-        w: &Tensor,
-        _res: &Tensor,
-        grad: &Tensor,
-    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+    fn bwd(&self, x: &Tensor, w: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
         let d = cm_dims(x.dims(), w.dims())?;
         let (per_in, per_out, wn) = (d.g * d.h * d.t, d.o * d.t, d.o * d.h);
         let xn = if self.input_grad { per_in } else { 0 };
@@ -921,10 +833,7 @@ impl CustomOp2 for ChannelMix {
                     parts
                         .par_chunks_mut(wn.max(1))
                         .zip(dx_chunks)
-                        .zip(
-                            xd.par_chunks(per_in.max(1))
-                                .zip(gd.par_chunks(per_out.max(1))),
-                        )
+                        .zip(xd.par_chunks(per_in.max(1)).zip(gd.par_chunks(per_out.max(1))))
                         .for_each(|((p, dxs), (xs, gs))| cm_bwd_sample::<0>(xs, gs, wd, p, dxs, d));
                     let mut dw = vec![0f32; wn];
                     for p in parts.chunks(wn.max(1)) {
@@ -1032,14 +941,7 @@ fn sum_g_gx(g: &[f32], x: &[f32], m: f64) -> (f64, f64) {
 
 /// Mean and biased variance of channel `c` over all samples (two passes, samples in order).
 #[inline(always)]
-fn channel_moments_impl<const U: usize>(
-    x: &[f32],
-    n: usize,
-    per: usize,
-    c: usize,
-    hw: usize,
-    out: &mut [f64; 2],
-) {
+fn channel_moments_impl<const U: usize>(x: &[f32], n: usize, per: usize, c: usize, hw: usize, out: &mut [f64; 2]) {
     let count = (n * hw).max(1) as f64;
     let mut s = 0f64;
     for i in 0..n {
@@ -1069,11 +971,7 @@ fn channel_bwd_sums_impl<const U: usize>(
 ) {
     let (mut s1, mut s2) = (0f64, 0f64);
     for i in 0..n {
-        let (a, b) = sum_g_gx(
-            &g[i * per + c * hw..][..hw],
-            &x[i * per + c * hw..][..hw],
-            mean,
-        );
+        let (a, b) = sum_g_gx(&g[i * per + c * hw..][..hw], &x[i * per + c * hw..][..hw], mean);
         s1 += a;
         s2 += b;
     }
@@ -1086,10 +984,7 @@ dispatch!(fn channel_bwd_sums<const U: usize>(x: &[f32], g: &[f32], n: usize, pe
 fn affine_sample_impl<const U: usize>(xs: &[f32], ys: &mut [f32], a: &[f32], b: &[f32], hw: usize) {
     for c in 0..a.len().min(b.len()) {
         let (ac, bc) = (a[c], b[c]);
-        for (yv, &xv) in ys[c * hw..(c + 1) * hw]
-            .iter_mut()
-            .zip(&xs[c * hw..(c + 1) * hw])
-        {
+        for (yv, &xv) in ys[c * hw..(c + 1) * hw].iter_mut().zip(&xs[c * hw..(c + 1) * hw]) {
             *yv = ac.mul_add(xv, bc);
         }
     }
@@ -1128,9 +1023,7 @@ fn affine_per_channel(x: &[f32], a: &[f32], b: &[f32], f: usize, hw: usize) -> V
 }
 
 fn bn_dims(xs: &[usize], gs: &[usize], bs: &[usize]) -> Result<(usize, usize, usize)> {
-    let &[n, f, h, w] = xs else {
-        bail!("batch-norm: expected (N, F, H, W), got {xs:?}")
-    };
+    let &[n, f, h, w] = xs else { bail!("batch-norm: expected (N, F, H, W), got {xs:?}") };
     if gs != [f] || bs != [f] {
         bail!("batch-norm: gamma {gs:?} / beta {bs:?} must be [{f}]");
     }
@@ -1141,28 +1034,16 @@ impl BatchNorm {
     /// A training-mode op; its batch statistics land in the returned handle.
     pub fn train(eps: f64) -> (BatchNorm, Arc<Mutex<BnStats>>) {
         let saved = Arc::new(Mutex::new(BnStats::default()));
-        (
-            BatchNorm {
-                eps,
-                running: None,
-                saved: saved.clone(),
-            },
-            saved,
-        )
+        (BatchNorm { eps, running: None, saved: saved.clone() }, saved)
     }
 
     /// An inference-mode op with running statistics.
     pub fn eval(eps: f64, mean: Vec<f32>, var: Vec<f32>) -> BatchNorm {
-        BatchNorm {
-            eps,
-            running: Some((mean, var)),
-            saved: Arc::new(Mutex::new(BnStats::default())),
-        }
+        BatchNorm { eps, running: Some((mean, var)), saved: Arc::new(Mutex::new(BnStats::default())) }
     }
 
     pub fn apply(self, x: &Tensor, gamma: &Tensor, beta: &Tensor) -> Result<Tensor> {
-        x.contiguous()?
-            .apply_op3(&gamma.contiguous()?, &beta.contiguous()?, self)
+        x.contiguous()?.apply_op3(&gamma.contiguous()?, &beta.contiguous()?, self)
     }
 }
 
@@ -1203,34 +1084,22 @@ impl CustomOp3 for BatchNorm {
         let x = cpu_slice(s1, l1, self.name())?;
         let gamma = cpu_slice(s2, l2, self.name())?;
         let beta = cpu_slice(s3, l3, self.name())?;
-        let (mean, inv_std): (Vec<f64>, Vec<f64>) =
-            match &self.running {
-                Some((m, v)) => {
-                    if m.len() != f || v.len() != f {
-                        bail!("batch-norm: running statistics must have {f} channels");
-                    }
-                    (
-                        m.iter().map(|&v| v as f64).collect(),
-                        v.iter()
-                            .map(|&v| 1.0 / (v as f64 + self.eps).sqrt())
-                            .collect(),
-                    )
+        let (mean, inv_std): (Vec<f64>, Vec<f64>) = match &self.running {
+            Some((m, v)) => {
+                if m.len() != f || v.len() != f {
+                    bail!("batch-norm: running statistics must have {f} channels");
                 }
-                None => {
-                    let st = channel_stats(x, n, f, hw, self.eps);
-                    let out = (st.mean.clone(), st.inv_std.clone());
-                    *self.saved.lock().map_err(|_| {
-                        candle_core::Error::Msg("batch-norm: poisoned state".into())
-                    })? = st;
-                    out
-                }
-            };
-        let a: Vec<f32> = (0..f)
-            .map(|c| (gamma[c] as f64 * inv_std[c]) as f32)
-            .collect();
-        let b: Vec<f32> = (0..f)
-            .map(|c| (beta[c] as f64 - mean[c] * gamma[c] as f64 * inv_std[c]) as f32)
-            .collect();
+                (m.iter().map(|&v| v as f64).collect(), v.iter().map(|&v| 1.0 / (v as f64 + self.eps).sqrt()).collect())
+            }
+            None => {
+                let st = channel_stats(x, n, f, hw, self.eps);
+                let out = (st.mean.clone(), st.inv_std.clone());
+                *self.saved.lock().map_err(|_| candle_core::Error::Msg("batch-norm: poisoned state".into()))? = st;
+                out
+            }
+        };
+        let a: Vec<f32> = (0..f).map(|c| (gamma[c] as f64 * inv_std[c]) as f32).collect();
+        let b: Vec<f32> = (0..f).map(|c| (beta[c] as f64 - mean[c] * gamma[c] as f64 * inv_std[c]) as f32).collect();
         let y = affine_per_channel(x, &a, &b, f, hw);
         Ok((CpuStorage::F32(y), l1.shape().clone()))
     }
@@ -1247,11 +1116,7 @@ impl CustomOp3 for BatchNorm {
             bail!("batch-norm: no backward in inference mode");
         }
         let (n, f, hw) = bn_dims(x.dims(), gamma.dims(), gamma.dims())?;
-        let st = self
-            .saved
-            .lock()
-            .map_err(|_| candle_core::Error::Msg("batch-norm: poisoned state".into()))?
-            .clone();
+        let st = self.saved.lock().map_err(|_| candle_core::Error::Msg("batch-norm: poisoned state".into()))?.clone();
         if st.mean.len() != f {
             bail!("batch-norm: backward without a training forward");
         }
@@ -1289,10 +1154,6 @@ impl CustomOp3 for BatchNorm {
                 Ok((dx, dgamma, dbeta))
             })
         })?;
-        Ok((
-            Some(tensor(dx, x.dims())?),
-            Some(tensor(dgamma, &[f])?),
-            Some(tensor(dbeta, &[f])?),
-        ))
+        Ok((Some(tensor(dx, x.dims())?), Some(tensor(dgamma, &[f])?), Some(tensor(dbeta, &[f])?)))
     }
 }

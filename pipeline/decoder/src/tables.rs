@@ -3,8 +3,7 @@
 
 use crate::DecoderError;
 use arrow::array::{
-    Array, ArrayRef, BooleanArray, Float32Array, Float64Array, RecordBatch, StringArray,
-    UInt8Array, UInt32Array,
+    Array, ArrayRef, BooleanArray, Float32Array, Float64Array, RecordBatch, StringArray, UInt8Array, UInt32Array,
 };
 use arrow::datatypes::Schema;
 use eeg::schema::TableSchema;
@@ -17,41 +16,22 @@ use std::collections::HashMap;
 use std::path::Path;
 use std::sync::Arc;
 
-pub const FEEDBACK_BANK_SCHEMA_JSON: &str =
-    include_str!("../../../schemas/feedback_bank.arrow.json");
-pub const DECODER_CURVE_SCHEMA_JSON: &str =
-    include_str!("../../../schemas/decoder_curve.arrow.json");
+pub const FEEDBACK_BANK_SCHEMA_JSON: &str = include_str!("../../../schemas/feedback_bank.arrow.json");
+pub const DECODER_CURVE_SCHEMA_JSON: &str = include_str!("../../../schemas/decoder_curve.arrow.json");
 
 fn table_err(path: &Path, m: impl ToString) -> DecoderError {
-    DecoderError::Table {
-        path: path.to_path_buf(),
-        message: m.to_string(),
-    }
+    DecoderError::Table { path: path.to_path_buf(), message: m.to_string() }
 }
 
-fn schema_with(
-    json: &str,
-    md: HashMap<String, String>,
-    path: &Path,
-) -> Result<Arc<Schema>, DecoderError> {
+fn schema_with(json: &str, md: HashMap<String, String>, path: &Path) -> Result<Arc<Schema>, DecoderError> {
     let spec = TableSchema::parse(json).map_err(|m| table_err(path, m))?;
-    Ok(Arc::new(
-        spec.to_arrow()
-            .map_err(|m| table_err(path, m))?
-            .with_metadata(md),
-    ))
+    Ok(Arc::new(spec.to_arrow().map_err(|m| table_err(path, m))?.with_metadata(md)))
 }
 
-fn write_batch(
-    path: &Path,
-    schema: Arc<Schema>,
-    columns: Vec<ArrayRef>,
-) -> Result<(), DecoderError> {
+fn write_batch(path: &Path, schema: Arc<Schema>, columns: Vec<ArrayRef>) -> Result<(), DecoderError> {
     let batch = RecordBatch::try_new(schema.clone(), columns).map_err(|x| table_err(path, x))?;
     let props = WriterProperties::builder()
-        .set_compression(Compression::ZSTD(
-            ZstdLevel::try_new(3).map_err(|x| table_err(path, x))?,
-        ))
+        .set_compression(Compression::ZSTD(ZstdLevel::try_new(3).map_err(|x| table_err(path, x))?))
         .set_created_by("make-paper decoder".into())
         .build();
     let file = std::fs::File::create(path).map_err(|x| DecoderError::io(path, x))?;
@@ -81,9 +61,7 @@ impl FeedbackBank {
     }
     /// Rows whose true class is `label` (the pool the agent draws from for that oracle flag).
     pub fn rows_with_label(&self, label: u8) -> Vec<usize> {
-        (0..self.len())
-            .filter(|&i| self.label[i] == label)
-            .collect()
+        (0..self.len()).filter(|&i| self.label[i] == label).collect()
     }
 
     pub fn write(&self, path: &Path) -> Result<(), DecoderError> {
@@ -118,12 +96,7 @@ fn column<'a, T: 'static>(b: &'a RecordBatch, name: &str) -> Result<&'a T, Strin
         .ok_or_else(|| format!("column {name} missing"))?
         .as_any()
         .downcast_ref::<T>()
-        .ok_or_else(|| {
-            format!(
-                "column {name} has type {:?}",
-                b.column_by_name(name).map(|c| c.data_type().clone())
-            )
-        })
+        .ok_or_else(|| format!("column {name} has type {:?}", b.column_by_name(name).map(|c| c.data_type().clone())))
 }
 
 /// Reads a bank written by [`FeedbackBank::write`]; checks the columns' types and that every
@@ -149,14 +122,10 @@ pub fn read_bank(path: &Path) -> Result<FeedbackBank, DecoderError> {
             if bank.subject.is_empty() && s.len() > 0 {
                 bank.subject = s.value(0).to_string();
             }
-            bank.epoch
-                .extend(column::<UInt32Array>(&b, "epoch")?.values().iter());
-            bank.trial
-                .extend(column::<UInt32Array>(&b, "trial")?.values().iter());
-            bank.label
-                .extend(column::<UInt8Array>(&b, "label")?.values().iter());
-            bank.p_error
-                .extend(column::<Float32Array>(&b, "p_error")?.values().iter());
+            bank.epoch.extend(column::<UInt32Array>(&b, "epoch")?.values().iter());
+            bank.trial.extend(column::<UInt32Array>(&b, "trial")?.values().iter());
+            bank.label.extend(column::<UInt8Array>(&b, "label")?.values().iter());
+            bank.p_error.extend(column::<Float32Array>(&b, "p_error")?.values().iter());
             Ok(())
         };
         get().map_err(|m| table_err(path, m))?;
@@ -188,21 +157,11 @@ pub fn write_curve(rows: &[CurveRow], heldout: &str, path: &Path) -> Result<(), 
         schema,
         vec![
             Arc::new(UInt32Array::from_iter_values(rows.iter().map(|r| r.epoch))),
-            Arc::new(Float64Array::from_iter_values(
-                rows.iter().map(|r| r.train_loss),
-            )),
-            Arc::new(Float64Array::from_iter_values(
-                rows.iter().map(|r| r.val_loss),
-            )),
-            Arc::new(Float64Array::from_iter_values(
-                rows.iter().map(|r| r.val_balanced_accuracy),
-            )),
-            Arc::new(Float64Array::from_iter_values(
-                rows.iter().map(|r| r.val_auc),
-            )),
-            Arc::new(BooleanArray::from(
-                rows.iter().map(|r| r.best).collect::<Vec<_>>(),
-            )),
+            Arc::new(Float64Array::from_iter_values(rows.iter().map(|r| r.train_loss))),
+            Arc::new(Float64Array::from_iter_values(rows.iter().map(|r| r.val_loss))),
+            Arc::new(Float64Array::from_iter_values(rows.iter().map(|r| r.val_balanced_accuracy))),
+            Arc::new(Float64Array::from_iter_values(rows.iter().map(|r| r.val_auc))),
+            Arc::new(BooleanArray::from(rows.iter().map(|r| r.best).collect::<Vec<_>>())),
         ],
     )
 }

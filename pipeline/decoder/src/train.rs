@@ -55,15 +55,10 @@ impl Adam {
         }
     }
 
-    pub fn step(
-        &mut self,
-        vars: &[&Var],
-        grads: &candle_core::backprop::GradStore,
-    ) -> Result<(), DecoderError> {
+    pub fn step(&mut self, vars: &[&Var], grads: &candle_core::backprop::GradStore) -> Result<(), DecoderError> {
         self.t += 1;
         let (b1, b2) = (self.beta1 as f32, self.beta2 as f32);
-        let alpha = (self.lr * (1.0 - self.beta2.powi(self.t)).sqrt()
-            / (1.0 - self.beta1.powi(self.t))) as f32;
+        let alpha = (self.lr * (1.0 - self.beta2.powi(self.t)).sqrt() / (1.0 - self.beta1.powi(self.t))) as f32;
         let eps = self.eps as f32;
         for (i, var) in vars.iter().enumerate() {
             let Some(g) = grads.get(var.as_tensor()) else {
@@ -108,15 +103,9 @@ fn check_epochs(e: &Epochs, reference: &Epochs) -> Result<(), DecoderError> {
     let per = e.channels.len() * e.n_times;
     let n = e.labels.len();
     if e.data.len() != n * per || e.trial.len() != n {
-        return Err(DecoderError::Data(format!(
-            "subject {}: epochs arrays disagree in length",
-            e.subject
-        )));
+        return Err(DecoderError::Data(format!("subject {}: epochs arrays disagree in length", e.subject)));
     }
-    if e.channels != reference.channels
-        || e.n_times != reference.n_times
-        || e.sfreq != reference.sfreq
-    {
+    if e.channels != reference.channels || e.n_times != reference.n_times || e.sfreq != reference.sfreq {
         return Err(DecoderError::Data(format!(
             "subject {} has a different montage or epoch length than subject {} ({} ch x {} @ {} Hz vs {} ch x {} @ {} Hz)",
             e.subject,
@@ -130,27 +119,16 @@ fn check_epochs(e: &Epochs, reference: &Epochs) -> Result<(), DecoderError> {
         )));
     }
     if let Some(l) = e.labels.iter().find(|&&l| l > 1) {
-        return Err(DecoderError::Data(format!(
-            "subject {}: label {l} is not 0 or 1",
-            e.subject
-        )));
+        return Err(DecoderError::Data(format!("subject {}: label {l} is not 0 or 1", e.subject)));
     }
     if let Some(v) = e.data.iter().find(|v| !v.is_finite()) {
-        return Err(DecoderError::Data(format!(
-            "subject {}: non-finite sample {v}",
-            e.subject
-        )));
+        return Err(DecoderError::Data(format!("subject {}: non-finite sample {v}", e.subject)));
     }
     Ok(())
 }
 
 /// Host-side evaluation of a set of epochs: p_error, class-weighted loss.
-fn evaluate(
-    net: &EegNet,
-    data: &[f32],
-    labels: &[u8],
-    cw: &[f32; 2],
-) -> Result<(Vec<f32>, f64), DecoderError> {
+fn evaluate(net: &EegNet, data: &[f32], labels: &[u8], cw: &[f32; 2]) -> Result<(Vec<f32>, f64), DecoderError> {
     let n = labels.len();
     let per = net.cfg.n_channels * net.cfg.n_times;
     let mut p_error = Vec::with_capacity(n);
@@ -217,10 +195,7 @@ fn run_epoch(
     let mut loss_sum = 0f64;
     for chunk in order.chunks(p.batch_size) {
         let (x, y) = pool.batch(chunk, cfg)?;
-        let drop = Dropout {
-            rate: p.dropout,
-            rng: train_rng,
-        };
+        let drop = Dropout { rate: p.dropout, rng: train_rng };
         let loss = train_step(net, adam, &x, &y, cw, drop)?;
         loss_sum += loss.to_scalar::<f32>()? as f64 * chunk.len() as f64;
     }
@@ -242,21 +217,14 @@ pub(crate) fn train_fold_inner(
     for e in train {
         check_epochs(e, heldout)?;
         if e.subject == heldout.subject {
-            return Err(DecoderError::Data(format!(
-                "held-out subject {} is among the training subjects",
-                e.subject
-            )));
+            return Err(DecoderError::Data(format!("held-out subject {} is among the training subjects", e.subject)));
         }
     }
     let cfg = EegNetConfig::published(heldout.channels.len(), heldout.n_times, heldout.sfreq)?;
     let per = cfg.n_channels * cfg.n_times;
 
     // Pool the training subjects; split each subject's epochs of each class (stratified).
-    let mut pool = Pool {
-        data: Vec::new(),
-        labels: Vec::new(),
-        per,
-    };
+    let mut pool = Pool { data: Vec::new(), labels: Vec::new(), per };
     let mut split_rng = rng(p.seed, STREAM_SPLIT);
     let (mut tr_idx, mut va_idx) = (Vec::new(), Vec::new());
     for e in train {
@@ -264,10 +232,7 @@ pub(crate) fn train_fold_inner(
         pool.data.extend_from_slice(&e.data);
         pool.labels.extend_from_slice(&e.labels);
         for class in 0..2u8 {
-            let mut idx: Vec<usize> = (0..e.labels.len())
-                .filter(|&i| e.labels[i] == class)
-                .map(|i| base + i)
-                .collect();
+            let mut idx: Vec<usize> = (0..e.labels.len()).filter(|&i| e.labels[i] == class).map(|i| base + i).collect();
             shuffle(&mut idx, &mut split_rng);
             let n_val = (idx.len() as f64 * p.validation_fraction).round() as usize;
             va_idx.extend_from_slice(&idx[..n_val]);
@@ -287,10 +252,7 @@ pub(crate) fn train_fold_inner(
     // Keras-style "balanced" class weights: n / (classes * n_c).
     let cw: [f32; 2] = if p.class_weights {
         let n = (n0 + n1) as f64;
-        [
-            (n / (2.0 * n0 as f64)) as f32,
-            (n / (2.0 * n1 as f64)) as f32,
-        ]
+        [(n / (2.0 * n0 as f64)) as f32, (n / (2.0 * n1 as f64)) as f32]
     } else {
         [1.0, 1.0]
     };
@@ -299,10 +261,7 @@ pub(crate) fn train_fold_inner(
         for &i in &va_idx {
             d.extend_from_slice(&pool.data[i * per..(i + 1) * per]);
         }
-        (
-            d,
-            va_idx.iter().map(|&i| pool.labels[i]).collect::<Vec<u8>>(),
-        )
+        (d, va_idx.iter().map(|&i| pool.labels[i]).collect::<Vec<u8>>())
     };
 
     let mut init_rng = rng(p.seed, STREAM_INIT);
@@ -330,15 +289,10 @@ pub(crate) fn train_fold_inner(
                 &va_labels,
             ));
         });
-        let (train_loss, secs, pv, val_loss) = out.unwrap_or_else(|| {
-            Err(DecoderError::Threads(
-                "the training epoch did not run".into(),
-            ))
-        })?;
+        let (train_loss, secs, pv, val_loss) =
+            out.unwrap_or_else(|| Err(DecoderError::Threads("the training epoch did not run".into())))?;
         epoch_seconds.push(secs);
-        let vb = Confusion::from_scores(&va_labels, &pv, 0.5)
-            .balanced_accuracy()
-            .unwrap_or(f64::NAN);
+        let vb = Confusion::from_scores(&va_labels, &pv, 0.5).balanced_accuracy().unwrap_or(f64::NAN);
         let va = auc(&va_labels, &pv).unwrap_or(f64::NAN);
         let best = val_loss < best_loss;
         if best {
@@ -359,10 +313,7 @@ pub(crate) fn train_fold_inner(
         });
         progress(epoch + 1, p.max_epochs);
         if !train_loss.is_finite() {
-            return Err(DecoderError::Data(format!(
-                "training diverged at epoch {} (loss {train_loss})",
-                epoch + 1
-            )));
+            return Err(DecoderError::Data(format!("training diverged at epoch {} (loss {train_loss})", epoch + 1)));
         }
         if wait >= p.patience {
             break;
@@ -376,8 +327,7 @@ pub(crate) fn train_fold_inner(
     let net = EegNet::from_safetensors(cfg, &best_weights)?;
     let mut out = None;
     exec(&mut || out = Some(net.predict_error_proba(&heldout.data, heldout.labels.len(), 256)));
-    let pv =
-        out.unwrap_or_else(|| Err(DecoderError::Threads("the evaluation did not run".into())))?;
+    let pv = out.unwrap_or_else(|| Err(DecoderError::Threads("the evaluation did not run".into())))?;
     let conf = Confusion::from_scores(&heldout.labels, &pv, 0.5);
     let bank = FeedbackBank {
         subject: heldout.subject.clone(),

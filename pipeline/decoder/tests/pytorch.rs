@@ -11,8 +11,7 @@ fn eval_forward_matches_pytorch_on_the_documented_module() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/pytorch");
     let weights = std::fs::read(dir.join("weights.safetensors")).unwrap();
     let expected: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("torch_output.json")).unwrap())
-            .unwrap();
+        serde_json::from_str(&std::fs::read_to_string(dir.join("torch_output.json")).unwrap()).unwrap();
     let size = |k: &str| expected[k].as_u64().unwrap() as usize;
     let (n, c, t) = (size("n"), size("n_channels"), size("n_times"));
     let cfg = EegNetConfig::published(c, t, 128.0).unwrap();
@@ -23,8 +22,7 @@ fn eval_forward_matches_pytorch_on_the_documented_module() {
         for ch in 0..c {
             for s in 0..t {
                 let (i, ch, s) = (i as f64, ch as f64, s as f64);
-                let v = (1.0 + 2.0 * i) * (0.05 * (s + 1.0) * (ch + 1.0) + 0.7 * i).sin()
-                    + 3.0 * (0.3 * s + ch).cos();
+                let v = (1.0 + 2.0 * i) * (0.05 * (s + 1.0) * (ch + 1.0) + 0.7 * i).sin() + 3.0 * (0.3 * s + ch).cos();
                 x.push(v as f32);
             }
         }
@@ -37,10 +35,7 @@ fn eval_forward_matches_pytorch_on_the_documented_module() {
     for (row, w) in logits.iter().zip(want) {
         for (a, b) in row.iter().zip(w.as_array().unwrap()) {
             let b = b.as_f64().unwrap() as f32;
-            assert!(
-                (a - b).abs() <= 1e-4 * (1.0 + b.abs()),
-                "logit {a} vs PyTorch {b}"
-            );
+            assert!((a - b).abs() <= 1e-4 * (1.0 + b.abs()), "logit {a} vs PyTorch {b}");
         }
     }
     let p = net.predict_error_proba(&x, n, 256).unwrap();

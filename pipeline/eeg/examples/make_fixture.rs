@@ -19,7 +19,8 @@ fn main() {
     let p = SyntheticParams { trials_per_subject: 8, block_size: 4, ..SyntheticParams::default() };
     let mut rec = generate_subject(&p, "s02").expect("generate");
     let keep = ["Fp1", "Fz", "FC1", "FC2", "Cz", "Pz", "O1", "EOG1"];
-    let idx: Vec<usize> = keep.iter().map(|k| rec.channels.iter().position(|c| &c.name == k).expect("channel")).collect();
+    let idx: Vec<usize> =
+        keep.iter().map(|k| rec.channels.iter().position(|c| &c.name == k).expect("channel")).collect();
     rec.channels = idx.iter().map(|&i| rec.channels[i].clone()).collect();
     rec.data = idx.iter().map(|&i| rec.data[i].clone()).collect();
     let out = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../datasets/fixtures/eeg/tiny_robot.set");

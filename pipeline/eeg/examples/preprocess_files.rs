@@ -37,7 +37,8 @@ fn run(files: &[PathBuf], threads: usize, out: Option<&std::path::Path>, repeat:
     let start = Instant::now();
     for _ in 0..repeat {
         for f in files {
-            let subject = f.file_stem().and_then(|s| s.to_str()).unwrap_or("x").split('_').next().unwrap_or("x").to_string();
+            let subject =
+                f.file_stem().and_then(|s| s.to_str()).unwrap_or("x").split('_').next().unwrap_or("x").to_string();
             bytes += std::fs::metadata(f).map(|m| m.len()).unwrap_or(0);
             bytes += std::fs::metadata(f.with_extension("fdt")).map(|m| m.len()).unwrap_or(0);
             let t0 = Instant::now();
@@ -46,7 +47,8 @@ fn run(files: &[PathBuf], threads: usize, out: Option<&std::path::Path>, repeat:
             let e = epochs_from_recording(&rec, &subject, &p).expect("preprocess");
             let t2 = Instant::now();
             if let Some(dir) = out {
-                eeg::preprocess::write_epochs_parquet(&e, &dir.join(format!("{subject}_epochs.parquet"))).expect("write");
+                eeg::preprocess::write_epochs_parquet(&e, &dir.join(format!("{subject}_epochs.parquet")))
+                    .expect("write");
             }
             let t3 = Instant::now();
             n_epochs += e.n_epochs();

@@ -24,7 +24,13 @@ fn auc(scores: &[f64], labels: &[u8]) -> f64 {
     let mut wins = 0.0;
     for p in &pos {
         for n in &neg {
-            wins += if p > n { 1.0 } else if p == n { 0.5 } else { 0.0 };
+            wins += if p > n {
+                1.0
+            } else if p == n {
+                0.5
+            } else {
+                0.0
+            };
         }
     }
     wins / (pos.len() * neg.len()) as f64
@@ -46,8 +52,11 @@ fn main() {
         let t2 = Instant::now();
         let e = epochs_from_recording(&rec, &s, &pp).expect("preprocess");
         let t_pre = t2.elapsed().as_secs_f64();
-        println!("{s}: generate+write {t_gen:.2} s, read {t_read:.2} s, preprocess {t_pre:.2} s, {} epochs ({} errors)",
-            e.n_epochs(), e.labels.iter().filter(|&&l| l == 1).count());
+        println!(
+            "{s}: generate+write {t_gen:.2} s, read {t_read:.2} s, preprocess {t_pre:.2} s, {} epochs ({} errors)",
+            e.n_epochs(),
+            e.labels.iter().filter(|&&l| l == 1).count()
+        );
         let traces: Vec<Vec<f64>> = (0..e.n_epochs()).map(|i| frontocentral(&e, i)).collect();
         all.push((s, traces, e.labels.clone()));
     }
@@ -57,23 +66,41 @@ fn main() {
         let nt = traces[0].len();
         let (mut err, mut cor, mut ne, mut nc) = (vec![0.0; nt], vec![0.0; nt], 0.0, 0.0);
         for (j, (_, tr, lab)) in all.iter().enumerate() {
-            if j == k { continue; }
+            if j == k {
+                continue;
+            }
             for (x, &l) in tr.iter().zip(lab) {
-                let acc = if l == 1 { ne += 1.0; &mut err } else { nc += 1.0; &mut cor };
+                let acc = if l == 1 {
+                    ne += 1.0;
+                    &mut err
+                } else {
+                    nc += 1.0;
+                    &mut cor
+                };
                 acc.iter_mut().zip(x).for_each(|(a, v)| *a += v);
             }
         }
         let tpl: Vec<f64> = err.iter().zip(&cor).map(|(e, c)| e / ne - c / nc).collect();
         let score = |x: &Vec<f64>| x.iter().zip(&tpl).map(|(a, b)| a * b).sum::<f64>();
-        let mut train: Vec<f64> = all.iter().enumerate().filter(|(j, _)| *j != k)
-            .flat_map(|(_, (_, tr, _))| tr.iter().map(score)).collect();
+        let mut train: Vec<f64> =
+            all.iter().enumerate().filter(|(j, _)| *j != k).flat_map(|(_, (_, tr, _))| tr.iter().map(score)).collect();
         train.sort_by(|a, b| a.total_cmp(b));
         // Threshold at the training subjects' quantile matching their error rate.
         let thr = train[(train.len() as f64 * (1.0 - ne / (ne + nc))) as usize];
         let scores: Vec<f64> = traces.iter().map(score).collect();
         let (mut tp, mut tn, mut p, mut q) = (0.0, 0.0, 0.0, 0.0);
         for (s, &l) in scores.iter().zip(labels) {
-            if l == 1 { p += 1.0; if *s > thr { tp += 1.0 } } else { q += 1.0; if *s <= thr { tn += 1.0 } }
+            if l == 1 {
+                p += 1.0;
+                if *s > thr {
+                    tp += 1.0
+                }
+            } else {
+                q += 1.0;
+                if *s <= thr {
+                    tn += 1.0
+                }
+            }
         }
         let ba = 0.5 * (tp / p + tn / q);
         bas.push(ba);

@@ -89,12 +89,19 @@ pub fn read_vhdr(path: &Path) -> Result<Recording, EegError> {
 fn parse_header(path: &Path) -> Result<Header, EegError> {
     let text = read_text(path)?;
     let first = text.lines().next().unwrap_or("").trim_start_matches('\u{feff}').trim();
-    if !(first.starts_with("Brain Vision Data Exchange Header File") || first.starts_with("BrainVision Data Exchange Header File")) {
-        return Err(EegError::format(path, FORMAT, format!("first line {first:?} is not a BrainVision header identification")));
+    if !(first.starts_with("Brain Vision Data Exchange Header File")
+        || first.starts_with("BrainVision Data Exchange Header File"))
+    {
+        return Err(EegError::format(
+            path,
+            FORMAT,
+            format!("first line {first:?} is not a BrainVision header identification"),
+        ));
     }
     let ini = parse_ini(&text);
     let common = ini.get("Common Infos").ok_or_else(|| EegError::format(path, FORMAT, "no [Common Infos] section"))?;
-    let get = |k: &str| common.get(k).ok_or_else(|| EegError::format(path, FORMAT, format!("[Common Infos] lacks {k}")));
+    let get =
+        |k: &str| common.get(k).ok_or_else(|| EegError::format(path, FORMAT, format!("[Common Infos] lacks {k}")));
     let dir = path.parent().unwrap_or(Path::new("."));
     let data_file = dir.join(get("DataFile")?);
     let marker_file = common.get("MarkerFile").map(|m| dir.join(m));
@@ -102,11 +109,12 @@ fn parse_header(path: &Path) -> Result<Header, EegError> {
     if !format.eq_ignore_ascii_case("BINARY") {
         return Err(EegError::unsupported(path, FORMAT, format!("DataFormat={format}; only BINARY is read")));
     }
-    let vectorized = match common.get("DataOrientation").map_or("MULTIPLEXED", String::as_str).to_ascii_uppercase().as_str() {
-        "MULTIPLEXED" => false,
-        "VECTORIZED" => true,
-        other => return Err(EegError::unsupported(path, FORMAT, format!("DataOrientation={other}"))),
-    };
+    let vectorized =
+        match common.get("DataOrientation").map_or("MULTIPLEXED", String::as_str).to_ascii_uppercase().as_str() {
+            "MULTIPLEXED" => false,
+            "VECTORIZED" => true,
+            other => return Err(EegError::unsupported(path, FORMAT, format!("DataOrientation={other}"))),
+        };
     let n_ch: usize = get("NumberOfChannels")?
         .parse()
         .map_err(|_| EegError::format(path, FORMAT, "NumberOfChannels is not a count"))?;
@@ -117,7 +125,11 @@ fn parse_header(path: &Path) -> Result<Header, EegError> {
         .parse()
         .map_err(|_| EegError::format(path, FORMAT, "SamplingInterval is not a number"))?;
     if !(interval.is_finite() && interval > 0.0) {
-        return Err(EegError::format(path, FORMAT, format!("SamplingInterval={interval} (microseconds) must be positive")));
+        return Err(EegError::format(
+            path,
+            FORMAT,
+            format!("SamplingInterval={interval} (microseconds) must be positive"),
+        ));
     }
     let bin = ini.get("Binary Infos").and_then(|b| b.get("BinaryFormat")).map_or("INT_16", String::as_str);
     let binary = match bin.to_ascii_uppercase().as_str() {
@@ -125,24 +137,34 @@ fn parse_header(path: &Path) -> Result<Header, EegError> {
         "INT_32" => Binary::Int32,
         "IEEE_FLOAT_32" => Binary::Float32,
         other => {
-            return Err(EegError::unsupported(path, FORMAT, format!("BinaryFormat={other} (expected INT_16, INT_32 or IEEE_FLOAT_32)")));
+            return Err(EegError::unsupported(
+                path,
+                FORMAT,
+                format!("BinaryFormat={other} (expected INT_16, INT_32 or IEEE_FLOAT_32)"),
+            ));
         }
     };
     let (channels, scales) = parse_channels(path, ini.get("Channel Infos"), n_ch)?;
     Ok(Header { data_file, marker_file, binary, vectorized, channels, scales, sfreq: 1e6 / interval })
 }
 
-fn parse_channels(path: &Path, infos: Option<&HashMap<String, String>>, n_ch: usize) -> Result<(Vec<Channel>, Vec<f64>), EegError> {
+fn parse_channels(
+    path: &Path,
+    infos: Option<&HashMap<String, String>>,
+    n_ch: usize,
+) -> Result<(Vec<Channel>, Vec<f64>), EegError> {
     let mut channels = Vec::with_capacity(n_ch);
     let mut scales = Vec::with_capacity(n_ch);
     for i in 1..=n_ch {
-        let line = infos
-            .and_then(|m| m.get(&format!("Ch{i}")))
-            .ok_or_else(|| EegError::format(path, FORMAT, format!("[Channel Infos] lacks Ch{i} (NumberOfChannels = {n_ch})")))?;
+        let line = infos.and_then(|m| m.get(&format!("Ch{i}"))).ok_or_else(|| {
+            EegError::format(path, FORMAT, format!("[Channel Infos] lacks Ch{i} (NumberOfChannels = {n_ch})"))
+        })?;
         let parts: Vec<String> = line.split(',').map(|p| p.replace("\\1", ",")).collect();
         let name = parts.first().cloned().unwrap_or_default();
         let resolution = match parts.get(2).map(|s| s.trim()).filter(|s| !s.is_empty()) {
-            Some(r) => r.parse::<f64>().map_err(|_| EegError::format(path, FORMAT, format!("Ch{i}: resolution {r:?} is not a number")))?,
+            Some(r) => r
+                .parse::<f64>()
+                .map_err(|_| EegError::format(path, FORMAT, format!("Ch{i}: resolution {r:?} is not a number")))?,
             None => 1.0,
         };
         let unit = parts.get(3).map(|s| s.trim().to_string()).unwrap_or_default();
@@ -168,7 +190,11 @@ fn read_binary(h: &Header) -> Result<Vec<Vec<f32>>, EegError> {
         return Err(EegError::format(
             path,
             FORMAT,
-            format!("{} bytes is not a whole number of samples of {n_ch} channels x {} bytes", bytes.len(), h.binary.width()),
+            format!(
+                "{} bytes is not a whole number of samples of {n_ch} channels x {} bytes",
+                bytes.len(),
+                h.binary.width()
+            ),
         ));
     }
     let n = bytes.len() / frame;
@@ -198,7 +224,11 @@ pub fn read_vmrk(path: &Path) -> Result<Vec<Event>, EegError> {
         let Some(num) = k.strip_prefix("Mk").and_then(|n| n.parse::<u64>().ok()) else { continue };
         let parts: Vec<&str> = v.split(',').collect();
         let pos = parts.get(2).and_then(|p| p.trim().parse::<u64>().ok()).ok_or_else(|| {
-            EegError::format(path, "BrainVision marker file", format!("{k}: position {:?} is not a 1-based sample", parts.get(2)))
+            EegError::format(
+                path,
+                "BrainVision marker file",
+                format!("{k}: position {:?} is not a 1-based sample", parts.get(2)),
+            )
         })?;
         let desc = parts.get(1).map(|s| s.replace("\\1", ",")).unwrap_or_default();
         let label = if desc.trim().is_empty() { parts.first().unwrap_or(&"").to_string() } else { desc };

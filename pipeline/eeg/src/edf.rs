@@ -65,10 +65,15 @@ pub fn parse_edf(bytes: &[u8], path: &Path, opts: &EdfOptions) -> Result<Recordi
         return Err(EegError::format(
             path,
             fmt,
-            format!("header announces {} records of {record_len} bytes but only {} data bytes follow (truncated)", h.n_records, body.len()),
+            format!(
+                "header announces {} records of {record_len} bytes but only {} data bytes follow (truncated)",
+                h.n_records,
+                body.len()
+            ),
         ));
     }
-    let mut data: Vec<Vec<f32>> = keep.iter().map(|&i| Vec::with_capacity(n_records * h.signals[i].samples_per_record)).collect();
+    let mut data: Vec<Vec<f32>> =
+        keep.iter().map(|&i| Vec::with_capacity(n_records * h.signals[i].samples_per_record)).collect();
     let mut events = Vec::new();
     for r in 0..n_records {
         let rec = &body[r * record_len..(r + 1) * record_len];
@@ -97,7 +102,9 @@ fn width(bdf: bool) -> usize {
 
 fn channel(s: &Signal) -> Channel {
     let (name, kind) = match s.label.split_once(' ') {
-        Some((ty, rest)) if ["EEG", "EOG", "ECG", "EMG"].contains(&ty) => (rest.trim().to_string(), ChannelKind::from_type_str(ty)),
+        Some((ty, rest)) if ["EEG", "EOG", "ECG", "EMG"].contains(&ty) => {
+            (rest.trim().to_string(), ChannelKind::from_type_str(ty))
+        }
         _ => (s.label.clone(), ChannelKind::from_name(&s.label)),
     };
     let unit = if to_microvolts(&s.unit).is_some() && !s.unit.is_empty() { "uV".to_string() } else { s.unit.clone() };
@@ -105,15 +112,25 @@ fn channel(s: &Signal) -> Channel {
 }
 
 fn parse_header(bytes: &[u8], path: &Path) -> Result<EdfHeader, EegError> {
-    let h = bytes.get(..256).ok_or_else(|| EegError::format(path, "EDF/BDF", format!("{} bytes, shorter than the 256-byte header", bytes.len())))?;
+    let h = bytes.get(..256).ok_or_else(|| {
+        EegError::format(path, "EDF/BDF", format!("{} bytes, shorter than the 256-byte header", bytes.len()))
+    })?;
     let bdf = h[0] == 0xFF && &h[1..8] == b"BIOSEMI";
     let fmt = if bdf { "BDF" } else { "EDF" };
     if !bdf && &h[..8] != b"0       " {
-        return Err(EegError::format(path, fmt, format!("version field {:?} is neither \"0\" (EDF) nor \\xffBIOSEMI (BDF)", String::from_utf8_lossy(&h[..8]))));
+        return Err(EegError::format(
+            path,
+            fmt,
+            format!(
+                "version field {:?} is neither \"0\" (EDF) nor \\xffBIOSEMI (BDF)",
+                String::from_utf8_lossy(&h[..8])
+            ),
+        ));
     }
     let num = |start: usize, len: usize, what: &str| -> Result<f64, EegError> {
         let s = field(h, start, len);
-        s.parse::<f64>().map_err(|_| EegError::format(path, fmt, format!("header field {what} = {s:?} is not a number")))
+        s.parse::<f64>()
+            .map_err(|_| EegError::format(path, fmt, format!("header field {what} = {s:?} is not a number")))
     };
     let header_bytes = num(184, 8, "header bytes")? as usize;
     let n_records_raw = num(236, 8, "number of records")?;
@@ -124,10 +141,18 @@ fn parse_header(bytes: &[u8], path: &Path) -> Result<EdfHeader, EegError> {
     }
     let ns = ns as usize;
     if header_bytes != 256 * (ns + 1) {
-        return Err(EegError::format(path, fmt, format!("header size {header_bytes} disagrees with {ns} signals (expected {})", 256 * (ns + 1))));
+        return Err(EegError::format(
+            path,
+            fmt,
+            format!("header size {header_bytes} disagrees with {ns} signals (expected {})", 256 * (ns + 1)),
+        ));
     }
     let sh = bytes.get(256..header_bytes).ok_or_else(|| {
-        EegError::format(path, fmt, format!("file is {} bytes, shorter than its {header_bytes}-byte header", bytes.len()))
+        EegError::format(
+            path,
+            fmt,
+            format!("file is {} bytes, shorter than its {header_bytes}-byte header", bytes.len()),
+        )
     })?;
     let signals = parse_signals(sh, ns, path, fmt)?;
     let has_data = signals.iter().any(|s| s.samples_per_record > 0);
@@ -147,18 +172,38 @@ fn parse_signals(sh: &[u8], ns: usize, path: &Path, fmt: &'static str) -> Result
         let label = col(b_label, 16, i);
         let n = |block: usize, what: &str| -> Result<f64, EegError> {
             let s = col(block, 8, i);
-            s.parse::<f64>().map_err(|_| EegError::format(path, fmt, format!("signal {} ({label}): {what} = {s:?} is not a number", i + 1)))
+            s.parse::<f64>().map_err(|_| {
+                EegError::format(path, fmt, format!("signal {} ({label}): {what} = {s:?} is not a number", i + 1))
+            })
         };
-        let (phys_min, phys_max, dig_min, dig_max) = (n(b_pmin, "physical min")?, n(b_pmax, "physical max")?, n(b_dmin, "digital min")?, n(b_dmax, "digital max")?);
+        let (phys_min, phys_max, dig_min, dig_max) = (
+            n(b_pmin, "physical min")?,
+            n(b_pmax, "physical max")?,
+            n(b_dmin, "digital min")?,
+            n(b_dmax, "digital max")?,
+        );
         let spr = n(b_spr, "samples per record")?;
         if !(spr >= 0.0 && spr < 1e7) {
             return Err(EegError::format(path, fmt, format!("signal {} ({label}): samples per record {spr}", i + 1)));
         }
         let annotation = label == "EDF Annotations" || label == "BDF Annotations";
         if !annotation && dig_max == dig_min {
-            return Err(EegError::format(path, fmt, format!("signal {} ({label}): digital min equals digital max", i + 1)));
+            return Err(EegError::format(
+                path,
+                fmt,
+                format!("signal {} ({label}): digital min equals digital max", i + 1),
+            ));
         }
-        out.push(Signal { unit: col(b_unit, 8, i), label, phys_min, phys_max, dig_min, dig_max, samples_per_record: spr as usize, annotation });
+        out.push(Signal {
+            unit: col(b_unit, 8, i),
+            label,
+            phys_min,
+            phys_max,
+            dig_min,
+            dig_max,
+            samples_per_record: spr as usize,
+            annotation,
+        });
     }
     Ok(out)
 }
@@ -170,9 +215,10 @@ fn select(h: &EdfHeader, opts: &EdfOptions, path: &Path, fmt: &'static str) -> R
         Some(names) => names
             .iter()
             .map(|n| {
-                data.iter().copied().find(|&i| h.signals[i].label.trim() == n.trim()).ok_or_else(|| {
-                    EegError::format(path, fmt, format!("no signal named {n:?}"))
-                })
+                data.iter()
+                    .copied()
+                    .find(|&i| h.signals[i].label.trim() == n.trim())
+                    .ok_or_else(|| EegError::format(path, fmt, format!("no signal named {n:?}")))
             })
             .collect::<Result<_, _>>()?,
     };

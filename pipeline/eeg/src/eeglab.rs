@@ -59,7 +59,11 @@ pub fn read_set(path: &Path) -> Result<Recording, EegError> {
         ));
     }
     if nbchan > MAX_CHANNELS {
-        return Err(EegError::format(path, FORMAT, format!("EEG.nbchan = {nbchan} is implausible (more than {MAX_CHANNELS})")));
+        return Err(EegError::format(
+            path,
+            FORMAT,
+            format!("EEG.nbchan = {nbchan} is implausible (more than {MAX_CHANNELS})"),
+        ));
     }
     // Data first: its size check against the file bounds nbchan x pnts before we allocate.
     let data = read_data(&f, nbchan, pnts, path)?;
@@ -83,7 +87,11 @@ fn read_chanlocs(f: &SetFields, nbchan: usize, path: &Path) -> Result<Vec<Channe
         _ => 0,
     };
     if n_locs != 0 && n_locs != nbchan {
-        return Err(EegError::format(path, FORMAT, format!("EEG.chanlocs has {n_locs} entries but EEG.nbchan = {nbchan}")));
+        return Err(EegError::format(
+            path,
+            FORMAT,
+            format!("EEG.chanlocs has {n_locs} entries but EEG.nbchan = {nbchan}"),
+        ));
     }
     let mut channels = Vec::with_capacity(nbchan);
     for i in 0..nbchan {
@@ -104,7 +112,10 @@ fn read_data(f: &SetFields, nbchan: usize, pnts: usize, path: &Path) -> Result<V
                 return Err(EegError::format(
                     path,
                     FORMAT,
-                    format!("inline EEG.data holds {} values but nbchan x pnts = {nbchan} x {pnts} = {total}", data.len()),
+                    format!(
+                        "inline EEG.data holds {} values but nbchan x pnts = {nbchan} x {pnts} = {total}",
+                        data.len()
+                    ),
                 ));
             }
             Ok(demultiplex(nbchan, pnts, |i| data[i] as f32))
@@ -178,9 +189,10 @@ fn read_events(f: &SetFields, pnts: usize, path: &Path) -> Result<Vec<Event>, Ee
             Some(MatValue::Numeric { data, .. }) => data.first().map(|x| format_number(*x)).unwrap_or_default(),
             _ => String::new(),
         };
-        let latency = ev.field(i, "latency").and_then(MatValue::as_f64).ok_or_else(|| {
-            EegError::format(path, FORMAT, format!("EEG.event({}) has no numeric latency", i + 1))
-        })?;
+        let latency = ev
+            .field(i, "latency")
+            .and_then(MatValue::as_f64)
+            .ok_or_else(|| EegError::format(path, FORMAT, format!("EEG.event({}) has no numeric latency", i + 1)))?;
         // EEGLAB latencies are 1-based and may be fractional; MNE places the event at
         // round((latency - 1) / srate * srate) with numpy's round-half-to-even.
         let s = (latency - 1.0).round_ties_even();
@@ -316,7 +328,10 @@ fn position_values(pos: Option<&[f64; 3]>) -> Vec<MatValue> {
     let sph_theta = y.atan2(x).to_degrees();
     let sph_phi = z.atan2(x.hypot(y)).to_degrees();
     let sph_radius = (x * x + y * y + z * z).sqrt();
-    [-sph_theta, 0.5 - sph_phi / 180.0, x, y, z, sph_theta, sph_phi, sph_radius].into_iter().map(MatValue::scalar).collect()
+    [-sph_theta, 0.5 - sph_phi / 180.0, x, y, z, sph_theta, sph_phi, sph_radius]
+        .into_iter()
+        .map(MatValue::scalar)
+        .collect()
 }
 
 fn events_struct(rec: &Recording, ur: bool) -> MatValue {
@@ -329,11 +344,8 @@ fn events_struct(rec: &Recording, ur: bool) -> MatValue {
         .iter()
         .enumerate()
         .map(|(i, ev)| {
-            let mut v = vec![
-                MatValue::string(&ev.label),
-                MatValue::scalar(ev.sample as f64 + 1.0),
-                MatValue::scalar(1.0),
-            ];
+            let mut v =
+                vec![MatValue::string(&ev.label), MatValue::scalar(ev.sample as f64 + 1.0), MatValue::scalar(1.0)];
             if !ur {
                 v.push(MatValue::scalar((i + 1) as f64));
             }

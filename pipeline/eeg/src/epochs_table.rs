@@ -5,7 +5,9 @@
 use crate::EegError;
 use crate::preprocess::Epochs;
 use crate::schema::epochs_schema;
-use arrow::array::{Array, ArrayRef, FixedSizeListArray, Float32Array, Int64Array, RecordBatch, StringArray, UInt8Array, UInt32Array};
+use arrow::array::{
+    Array, ArrayRef, FixedSizeListArray, Float32Array, Int64Array, RecordBatch, StringArray, UInt8Array, UInt32Array,
+};
 use arrow::datatypes::{DataType, Schema};
 use parquet::arrow::ArrowWriter;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
@@ -44,7 +46,8 @@ pub fn write_epochs_parquet(e: &Epochs, path: &Path) -> Result<(), EegError> {
     if e.data.len() != n * per_epoch || e.trial.len() != n || e.event_sample.len() != n {
         return Err(table_err(path, "Epochs arrays disagree in length"));
     }
-    let Some(DataType::FixedSizeList(item, size)) = schema.field_with_name("data").ok().map(|f| f.data_type().clone()) else {
+    let Some(DataType::FixedSizeList(item, size)) = schema.field_with_name("data").ok().map(|f| f.data_type().clone())
+    else {
         return Err(table_err(path, "schemas/epochs.arrow.json: data is not a FixedSizeList"));
     };
     let values = Arc::new(Float32Array::from(e.data.clone())) as ArrayRef;

@@ -15,18 +15,10 @@ pub enum EegError {
     },
     /// The file exists but its bytes do not follow the format it claims (or we expected).
     #[error("{path}: {format}: {message}")]
-    Format {
-        path: PathBuf,
-        format: &'static str,
-        message: String,
-    },
+    Format { path: PathBuf, format: &'static str, message: String },
     /// A well-formed file uses a feature this crate does not read (MAT v7.3, ASCII BrainVision...).
     #[error("{path}: unsupported {format}: {message}")]
-    Unsupported {
-        path: PathBuf,
-        format: &'static str,
-        message: String,
-    },
+    Unsupported { path: PathBuf, format: &'static str, message: String },
     /// The file's extension names no format we know.
     #[error("{path}: unknown recording format (expected .set, .vhdr, .edf or .bdf)")]
     UnknownExtension { path: PathBuf },

@@ -23,7 +23,8 @@ const HAMMING_LENGTH_FACTOR: f64 = 3.3;
 /// changes no result.
 pub(crate) fn plan_fft(len: usize) -> (Arc<dyn RealToComplex<f64>>, Arc<dyn ComplexToReal<f64>>) {
     static PLANNER: std::sync::OnceLock<std::sync::Mutex<RealFftPlanner<f64>>> = std::sync::OnceLock::new();
-    let mut p = PLANNER.get_or_init(|| std::sync::Mutex::new(RealFftPlanner::new())).lock().unwrap_or_else(|e| e.into_inner());
+    let mut p =
+        PLANNER.get_or_init(|| std::sync::Mutex::new(RealFftPlanner::new())).lock().unwrap_or_else(|e| e.into_inner());
     (p.plan_fft_forward(len), p.plan_fft_inverse(len))
 }
 
@@ -115,7 +116,9 @@ fn firwin_design(n: usize, freq: &[f64], gain: &[f64]) -> Result<Vec<f64>, EegEr
             let mut this_n = (HAMMING_LENGTH_FACTOR / transition).round_ties_even() as usize;
             this_n += 1 - this_n % 2;
             if this_n > n {
-                return Err(EegError::Params(format!("transition band needs {this_n} taps, more than the filter's {n}")));
+                return Err(EegError::Params(format!(
+                    "transition band needs {this_n} taps, more than the filter's {n}"
+                )));
             }
             let lp = firwin_lowpass(this_n, (prev_f + f) / 2.0);
             let offset = (n - this_n) / 2;
@@ -247,7 +250,12 @@ impl FirFilter {
     /// Work buffers for [`Self::apply_into`].
     pub fn scratch(&self) -> FirScratch {
         let n = self.r2c.get_scratch_len().max(self.c2r.get_scratch_len());
-        FirScratch { padded: Vec::new(), time: self.r2c.make_input_vec(), spec: self.r2c.make_output_vec(), fft: vec![Complex::default(); n] }
+        FirScratch {
+            padded: Vec::new(),
+            time: self.r2c.make_input_vec(),
+            spec: self.r2c.make_output_vec(),
+            fft: vec![Complex::default(); n],
+        }
     }
 
     /// MNE's zero-phase application with reflect-limited edges; output has `x.len()` samples.

@@ -131,11 +131,7 @@ pub fn normalize_label(label: &str) -> String {
 /// Reads any supported recording, dispatching on the extension (case-insensitive):
 /// `.set` (EEGLAB), `.vhdr` (BrainVision), `.edf` (EDF/EDF+), `.bdf` (BDF/BDF+).
 pub fn read_recording(path: &Path) -> Result<Recording, EegError> {
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(str::to_ascii_lowercase)
-        .unwrap_or_default();
+    let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).unwrap_or_default();
     match ext.as_str() {
         "set" => eeglab::read_set(path),
         "vhdr" => brainvision::read_vhdr(path),
@@ -188,8 +184,7 @@ pub fn info(rec: &Recording, path: &Path) -> Info {
 impl fmt::Display for Info {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(f, "{}", self.path)?;
-        let types: Vec<String> =
-            self.channel_type_counts.iter().map(|(k, v)| format!("{v} {k}")).collect();
+        let types: Vec<String> = self.channel_type_counts.iter().map(|(k, v)| format!("{v} {k}")).collect();
         writeln!(f, "  channels: {} ({})", self.channels.len(), types.join(", "))?;
         writeln!(f, "  names:    {}", self.channels.join(" "))?;
         writeln!(f, "  sfreq:    {} Hz", self.sfreq)?;

@@ -77,8 +77,7 @@ impl MatValue {
     }
     /// A 1 x 1 struct from (field, value) pairs.
     pub fn struct1(fields: Vec<(&str, MatValue)>) -> MatValue {
-        let (names, values): (Vec<String>, Vec<MatValue>) =
-            fields.into_iter().map(|(n, v)| (n.to_string(), v)).unzip();
+        let (names, values): (Vec<String>, Vec<MatValue>) = fields.into_iter().map(|(n, v)| (n.to_string(), v)).unzip();
         MatValue::Struct { dims: vec![1, 1], fields: names, elems: vec![values] }
     }
 
@@ -87,11 +86,7 @@ impl MatValue {
         match self {
             MatValue::Char { dims, chars } => {
                 let rows = dims.first().copied().unwrap_or(0);
-                if rows <= 1 {
-                    Some(chars.iter().collect())
-                } else {
-                    Some(chars.iter().step_by(rows).collect())
-                }
+                if rows <= 1 { Some(chars.iter().collect()) } else { Some(chars.iter().step_by(rows).collect()) }
             }
             _ => None,
         }
@@ -219,7 +214,11 @@ struct Reader<'a> {
 impl<'a> Reader<'a> {
     fn take(&mut self, n: usize) -> Result<&'a [u8], String> {
         let end = self.pos.checked_add(n).filter(|&e| e <= self.buf.len()).ok_or_else(|| {
-            format!("needs {n} bytes at offset {} but only {} remain (truncated?)", self.pos, self.buf.len().saturating_sub(self.pos))
+            format!(
+                "needs {n} bytes at offset {} but only {} remain (truncated?)",
+                self.pos,
+                self.buf.len().saturating_sub(self.pos)
+            )
         })?;
         let s = &self.buf[self.pos..end];
         self.pos = end;
@@ -353,9 +352,10 @@ fn parse_char(r: &mut Reader, dims: Vec<usize>) -> Result<MatValue, String> {
                 .collect();
             char::decode_utf16(units).map(|c| c.unwrap_or('\u{fffd}')).collect()
         }
-        MI_UTF32 | MI_UINT32 | MI_INT32 => {
-            to_f64_vec(MI_UINT32, data, r.be)?.into_iter().map(|u| char::from_u32(u as u32).unwrap_or('\u{fffd}')).collect()
-        }
+        MI_UTF32 | MI_UINT32 | MI_INT32 => to_f64_vec(MI_UINT32, data, r.be)?
+            .into_iter()
+            .map(|u| char::from_u32(u as u32).unwrap_or('\u{fffd}'))
+            .collect(),
         MI_UINT8 | MI_INT8 => data.iter().map(|&b| b as char).collect(),
         other => return Err(format!("char array stored as unexpected type {other}")),
     };

@@ -11,8 +11,8 @@
 
 use crate::filter::{FirFilter, FirScratch, design_mne_fir};
 use crate::resample::{ResampleScratch, Resampler};
-use rayon::prelude::*;
 use crate::{ChannelKind, EegError, Recording, normalize_label};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Which markers make epochs, and their classes (labels compared whitespace-normalised).
@@ -231,7 +231,13 @@ fn pyround_i(x: f64) -> i64 {
     x.round_ties_even() as i64
 }
 
-fn cut_epochs(rec: &Recording, signals: &[Vec<f64>], sfreq: f64, subject: &str, p: &PreprocessParams) -> Result<Epochs, EegError> {
+fn cut_epochs(
+    rec: &Recording,
+    signals: &[Vec<f64>],
+    sfreq: f64,
+    subject: &str,
+    p: &PreprocessParams,
+) -> Result<Epochs, EegError> {
     let n = signals.first().map_or(0, Vec::len) as i64;
     let start_off = pyround_i(p.tmin * sfreq);
     let stop_off = pyround_i(p.tmax * sfreq);
@@ -252,7 +258,13 @@ fn cut_epochs(rec: &Recording, signals: &[Vec<f64>], sfreq: f64, subject: &str, 
     let mut trial = 0u32;
     for ev in &rec.events {
         let lab = normalize_label(&ev.label);
-        let label = if lab == correct { 0u8 } else if lab == error { 1u8 } else { continue };
+        let label = if lab == correct {
+            0u8
+        } else if lab == error {
+            1u8
+        } else {
+            continue;
+        };
         let onset = pyround_i(ev.sample as f64 / rec.sfreq * sfreq);
         let (first, last) = (onset + start_off, onset + stop_off);
         if first >= 0 && last < n {
@@ -268,7 +280,10 @@ fn cut_epochs(rec: &Recording, signals: &[Vec<f64>], sfreq: f64, subject: &str, 
         trial += 1;
     }
     if out.labels.is_empty() {
-        return Err(perr(subject, format!("no epochs: no {:?}/{:?} markers inside the data", p.event_map.correct, p.event_map.error)));
+        return Err(perr(
+            subject,
+            format!("no epochs: no {:?}/{:?} markers inside the data", p.event_map.correct, p.event_map.error),
+        ));
     }
     Ok(out)
 }

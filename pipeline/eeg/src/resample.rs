@@ -40,15 +40,7 @@ impl Resampler {
         let new_len = pyround(ratio * orig_len as f64).max(1);
         let final_len = pyround(ratio * x_len as f64).max(1);
         let trim_left = pyround(ratio * pads.0 as f64);
-        Resampler {
-            x_len,
-            pads,
-            new_len,
-            final_len,
-            trim_left,
-            r2c: plan_fft(orig_len).0,
-            c2r: plan_fft(new_len).1,
-        }
+        Resampler { x_len, pads, new_len, final_len, trim_left, r2c: plan_fft(orig_len).0, c2r: plan_fft(new_len).1 }
     }
 
     /// Length of every output signal.

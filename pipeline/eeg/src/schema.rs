@@ -50,8 +50,12 @@ impl FieldSpec {
         let mut n: i64 = 1;
         for k in &self.list_size {
             let v = metadata(k).ok_or_else(|| format!("field {}: metadata {k} (its list size) missing", self.name))?;
-            let v: i64 = v.trim().parse().map_err(|_| format!("field {}: metadata {k} = {v:?} is not an integer", self.name))?;
-            n = n.checked_mul(v).filter(|&n| n >= 0).ok_or_else(|| format!("field {}: list size overflows", self.name))?;
+            let v: i64 =
+                v.trim().parse().map_err(|_| format!("field {}: metadata {k} = {v:?} is not an integer", self.name))?;
+            n = n
+                .checked_mul(v)
+                .filter(|&n| n >= 0)
+                .ok_or_else(|| format!("field {}: list size overflows", self.name))?;
         }
         i32::try_from(n).map_err(|_| format!("field {}: list size {n} exceeds i32", self.name))
     }
@@ -103,7 +107,8 @@ impl TableSchema {
             .fields
             .iter()
             .map(|f| {
-                let size = if f.ty.trim().starts_with("FixedSizeList<") { Some(f.fixed_size(&metadata)?) } else { None };
+                let size =
+                    if f.ty.trim().starts_with("FixedSizeList<") { Some(f.fixed_size(&metadata)?) } else { None };
                 parse_arrow_type(&f.ty, size)
                     .map(|t| Field::new(&f.name, t, f.nullable))
                     .ok_or_else(|| format!("field {}: unknown type {:?}", f.name, f.ty))
@@ -128,7 +133,8 @@ mod tests {
     fn epochs_data_is_a_fixed_size_list_sized_by_the_metadata() {
         let spec = epochs_schema().unwrap();
         assert!(spec.to_arrow().is_err(), "the data column's size needs the file's metadata");
-        let md: HashMap<String, String> = [("eeg.n_channels", "27"), ("eeg.n_times", "128")].map(|(k, v)| (k.into(), v.into())).into();
+        let md: HashMap<String, String> =
+            [("eeg.n_channels", "27"), ("eeg.n_times", "128")].map(|(k, v)| (k.into(), v.into())).into();
         let schema = spec.to_arrow_with(|k| md.get(k).cloned()).unwrap();
         let item = Arc::new(Field::new("item", DataType::Float32, false));
         assert_eq!(schema.field_with_name("data").unwrap().data_type(), &DataType::FixedSizeList(item, 27 * 128));
@@ -139,7 +145,8 @@ mod tests {
                 assert!(spec.metadata.contains_key(k), "list_size key {k} is not a documented metadata key");
             }
         }
-        let bad: HashMap<String, String> = [("eeg.n_channels", "x"), ("eeg.n_times", "128")].map(|(k, v)| (k.into(), v.into())).into();
+        let bad: HashMap<String, String> =
+            [("eeg.n_channels", "x"), ("eeg.n_times", "128")].map(|(k, v)| (k.into(), v.into())).into();
         assert!(spec.to_arrow_with(|k| bad.get(k).cloned()).is_err());
     }
 }

@@ -25,19 +25,44 @@ use std::path::{Path, PathBuf};
 
 /// The dataset's channels, in its order: 27 EEG, then EOG1-3.
 pub const CHANNELS: [&str; 30] = [
-    "Fp1", "Fp2", "F3", "F4", "F7", "F8", "FC1", "FC2", "FC5", "FC6", "C3", "C4", "T7", "T8", "CP5", "CP6", "P3",
-    "P4", "P7", "P8", "TP9", "TP10", "O1", "O2", "Fz", "Cz", "Pz", "EOG1", "EOG2", "EOG3",
+    "Fp1", "Fp2", "F3", "F4", "F7", "F8", "FC1", "FC2", "FC5", "FC6", "C3", "C4", "T7", "T8", "CP5", "CP6", "P3", "P4",
+    "P7", "P8", "TP9", "TP10", "O1", "O2", "Fz", "Cz", "Pz", "EOG1", "EOG2", "EOG3",
 ];
 
 /// Approximate 10-20 positions in EEGLAB's polar convention (theta degrees, positive to the
 /// right; radius 0.5 at the head's equator). EOG entries are rough positions below the eyes,
 /// used only to mix background and blinks, never written as electrode locations.
 const LAYOUT: [(f64, f64); 30] = [
-    (-18.0, 0.511), (18.0, 0.511), (-39.0, 0.333), (39.0, 0.333), (-54.0, 0.511), (54.0, 0.511),
-    (-46.0, 0.179), (46.0, 0.179), (-69.0, 0.411), (69.0, 0.411), (-90.0, 0.256), (90.0, 0.256),
-    (-90.0, 0.511), (90.0, 0.511), (-111.0, 0.411), (111.0, 0.411), (-141.0, 0.333), (141.0, 0.333),
-    (-126.0, 0.511), (126.0, 0.511), (-108.0, 0.640), (108.0, 0.640), (-162.0, 0.511), (162.0, 0.511),
-    (0.0, 0.256), (0.0, 0.0), (180.0, 0.256), (0.0, 0.650), (-30.0, 0.620), (30.0, 0.620),
+    (-18.0, 0.511),
+    (18.0, 0.511),
+    (-39.0, 0.333),
+    (39.0, 0.333),
+    (-54.0, 0.511),
+    (54.0, 0.511),
+    (-46.0, 0.179),
+    (46.0, 0.179),
+    (-69.0, 0.411),
+    (69.0, 0.411),
+    (-90.0, 0.256),
+    (90.0, 0.256),
+    (-90.0, 0.511),
+    (90.0, 0.511),
+    (-111.0, 0.411),
+    (111.0, 0.411),
+    (-141.0, 0.333),
+    (141.0, 0.333),
+    (-126.0, 0.511),
+    (126.0, 0.511),
+    (-108.0, 0.640),
+    (108.0, 0.640),
+    (-162.0, 0.511),
+    (162.0, 0.511),
+    (0.0, 0.256),
+    (0.0, 0.0),
+    (180.0, 0.256),
+    (0.0, 0.650),
+    (-30.0, 0.620),
+    (30.0, 0.620),
 ];
 const N_EEG: usize = 27;
 const FCZ: (f64, f64) = (0.0, 0.128);
@@ -143,7 +168,11 @@ impl SyntheticParams {
     pub fn validate(&self) -> Result<(), EegError> {
         let bad = |m: String| Err(EegError::Params(m));
         if self.n_subjects > 12 || self.n_subjects > self.subjects.len() {
-            return bad(format!("n_subjects = {} but at most min(12, {}) subjects are defined", self.n_subjects, self.subjects.len()));
+            return bad(format!(
+                "n_subjects = {} but at most min(12, {}) subjects are defined",
+                self.n_subjects,
+                self.subjects.len()
+            ));
         }
         if !(self.sfreq >= 64.0 && self.sfreq <= 4096.0) {
             return bad(format!("sfreq = {} (expected 64 .. 4096 Hz)", self.sfreq));
@@ -151,11 +180,16 @@ impl SyntheticParams {
         if self.block_size == 0 || self.block_error_probs.is_empty() {
             return bad("block_size and block_error_probs must be non-empty".into());
         }
-        if self.block_error_probs.iter().any(|p| !(0.0..=1.0).contains(p)) || !(0.0..=1.0).contains(&self.human_error_rate) {
+        if self.block_error_probs.iter().any(|p| !(0.0..=1.0).contains(p))
+            || !(0.0..=1.0).contains(&self.human_error_rate)
+        {
             return bad("probabilities must lie in [0, 1]".into());
         }
         if !(self.trial_s >= 2.5 && self.trial_s <= 60.0) || !(self.lead_s >= 1.0 && self.lead_s <= 600.0) {
-            return bad(format!("trial_s = {} (>= 2.5 s) / lead_s = {} (>= 1 s) out of range", self.trial_s, self.lead_s));
+            return bad(format!(
+                "trial_s = {} (>= 2.5 s) / lead_s = {} (>= 1 s) out of range",
+                self.trial_s, self.lead_s
+            ));
         }
         if self.trials_per_subject == 0 || self.trials_per_subject > 100_000 {
             return bad(format!("trials_per_subject = {} (1 .. 100000)", self.trials_per_subject));
@@ -210,7 +244,8 @@ pub fn generate_subject(params: &SyntheticParams, subject: &str) -> Result<Recor
     let mut rng = ChaCha8Rng::seed_from_u64(params.seed);
     rng.set_stream(idx as u64 + 1);
     let (trials, mut events) = schedule(params, &mut rng);
-    let n = ((params.lead_s + trials.last().map_or(0.0, |t| t.feedback_s) + params.trial_s) * params.sfreq).ceil() as usize;
+    let n =
+        ((params.lead_s + trials.last().map_or(0.0, |t| t.feedback_s) + params.trial_s) * params.sfreq).ceil() as usize;
     let mut data = background(sp, params.sfreq, n, &mut rng);
     add_evoked(&mut data, &trials, sp, params.sfreq, &mut rng);
     add_blinks(&mut data, sp, params.sfreq, &mut rng);
@@ -314,7 +349,13 @@ fn dist2(a: (f64, f64), b: (f64, f64)) -> f64 {
 }
 
 /// Noise with amplitude spectrum `shape(f)`, unit RMS, by one inverse real FFT.
-fn shaped_noise(g: &mut Gauss, planner: &mut RealFftPlanner<f64>, n: usize, sfreq: f64, shape: &dyn Fn(f64) -> f64) -> Vec<f64> {
+fn shaped_noise(
+    g: &mut Gauss,
+    planner: &mut RealFftPlanner<f64>,
+    n: usize,
+    sfreq: f64,
+    shape: &dyn Fn(f64) -> f64,
+) -> Vec<f64> {
     let nfft = n.next_power_of_two().max(2);
     let c2r = planner.plan_fft_inverse(nfft);
     let mut spec = c2r.make_input_vec();
@@ -366,8 +407,10 @@ fn background(sp: &SubjectParams, sfreq: f64, n: usize, rng: &mut ChaCha8Rng) ->
     let alpha_hz = sp.alpha_hz;
     let alpha = move |f: f64| (-0.5 * ((f - alpha_hz) / 1.0).powi(2)).exp();
     for centre in [(-150.0, 0.42), (150.0, 0.42)] {
-        let w: Vec<f64> =
-            LAYOUT.iter().map(|&pos| sp.alpha_uv * (-dist2(xy(pos), xy(centre)) / (2.0 * 0.3f64.powi(2))).exp()).collect();
+        let w: Vec<f64> = LAYOUT
+            .iter()
+            .map(|&pos| sp.alpha_uv * (-dist2(xy(pos), xy(centre)) / (2.0 * 0.3f64.powi(2))).exp())
+            .collect();
         weights.push(w);
         sources.push(shaped_noise(&mut g, &mut planner, n, sfreq, &alpha));
     }
@@ -400,7 +443,8 @@ fn add_evoked(data: &mut [Vec<f64>], trials: &[Trial], sp: &SubjectParams, sfreq
     let cz = xy(LAYOUT[25]);
     let w_cz = (-dist2(cz, xy(FCZ)) / sigma2).exp();
     let errp_w: Vec<f64> = LAYOUT[..N_EEG].iter().map(|&p| (-dist2(xy(p), xy(FCZ)) / sigma2).exp() / w_cz).collect();
-    let fb_w: Vec<f64> = LAYOUT[..N_EEG].iter().map(|&p| (-dist2(xy(p), xy(PZ)) / (2.0 * 0.35f64.powi(2))).exp()).collect();
+    let fb_w: Vec<f64> =
+        LAYOUT[..N_EEG].iter().map(|&p| (-dist2(xy(p), xy(PZ)) / (2.0 * 0.35f64.powi(2))).exp()).collect();
     let len = (0.9 * sfreq) as usize;
     let mut err = vec![0.0; len];
     let mut fb = vec![0.0; len];

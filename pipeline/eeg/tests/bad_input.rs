@@ -152,7 +152,8 @@ fn mutated_files_never_panic_any_parser() {
     let vhdr_text = "BrainVision Data Exchange Header File Version 2.0\r\n[Common Infos]\r\nDataFile=r.eeg\r\nMarkerFile=r.vmrk\r\n\
         DataFormat=BINARY\r\nDataOrientation=MULTIPLEXED\r\nNumberOfChannels=2\r\nSamplingInterval=4000\r\n\
         [Binary Infos]\r\nBinaryFormat=INT_16\r\n[Channel Infos]\r\nCh1=Cz,,0.1,µV\r\nCh2=EOG1,,0.1,µV\r\n";
-    let vmrk_text = "Brain Vision Data Exchange Marker File, Version 1.0\r\n[Marker Infos]\r\nMk1=Stimulus,S  4,2,1,0\r\n";
+    let vmrk_text =
+        "Brain Vision Data Exchange Marker File, Version 1.0\r\n[Marker Infos]\r\nMk1=Stimulus,S  4,2,1,0\r\n";
     let data: Vec<u8> = (0..64u8).collect();
     let vhdr = bv.join("r.vhdr");
     std::fs::write(&vhdr, vhdr_text).unwrap();

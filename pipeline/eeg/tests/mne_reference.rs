@@ -18,7 +18,11 @@ fn f64s(name: &str) -> Vec<f64> {
 }
 
 fn f32s(name: &str) -> Vec<f64> {
-    std::fs::read(fixture(name)).unwrap().chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap()) as f64).collect()
+    std::fs::read(fixture(name))
+        .unwrap()
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes(c.try_into().unwrap()) as f64)
+        .collect()
 }
 
 fn shape(v: &serde_json::Value, key: &str) -> Vec<usize> {
@@ -66,7 +70,10 @@ fn fft_resampling_matches_mne_resample() {
     let d = max_abs_diff(data.iter().flatten().copied(), &want);
     let num: f64 = data.iter().flatten().zip(&want).map(|(x, y)| (x - y).powi(2)).sum();
     let den: f64 = want.iter().map(|y| y * y).sum();
-    eprintln!("filter+resample: max |ours - MNE| = {d:.3e} uV, relative RMS {:.2e} (reference stored as float32)", (num / den).sqrt());
+    eprintln!(
+        "filter+resample: max |ours - MNE| = {d:.3e} uV, relative RMS {:.2e} (reference stored as float32)",
+        (num / den).sqrt()
+    );
     assert!(d < 1e-4, "resampled data differ from MNE by {d} uV");
 }
 
@@ -77,7 +84,8 @@ fn epochs_match_mne_epochs() {
     let e = epochs_from_recording(&rec, "s02", &PreprocessParams::default()).unwrap();
     let sh = shape(&r, "epochs_shape");
     assert_eq!((e.n_epochs(), e.channels.len(), e.n_times), (sh[0], sh[1], sh[2]));
-    let names: Vec<String> = r["channels"].as_array().unwrap().iter().map(|x| x.as_str().unwrap().to_string()).collect();
+    let names: Vec<String> =
+        r["channels"].as_array().unwrap().iter().map(|x| x.as_str().unwrap().to_string()).collect();
     assert_eq!(e.channels, names);
     let samples: Vec<i64> = r["epoch_samples"].as_array().unwrap().iter().map(|x| x.as_i64().unwrap()).collect();
     assert_eq!(e.event_sample, samples);
@@ -88,7 +96,9 @@ fn epochs_match_mne_epochs() {
     let num: f64 = e.data.iter().zip(&want).map(|(&x, y)| (x as f64 - y).powi(2)).sum();
     let den: f64 = want.iter().map(|y| y * y).sum();
     let rel = (num / den).sqrt();
-    eprintln!("epochs (filter, resample, average reference, epoching): max |ours - MNE| = {d:.3e} uV, relative RMS {rel:.2e}");
+    eprintln!(
+        "epochs (filter, resample, average reference, epoching): max |ours - MNE| = {d:.3e} uV, relative RMS {rel:.2e}"
+    );
     assert!(rel < 1e-5, "epochs differ from MNE by relative RMS {rel}");
     assert!(d < 1e-4, "epochs differ from MNE by {d} uV");
 }

@@ -1,7 +1,9 @@
 //! Preprocessing: sample arithmetic, reference, baseline, parameters, the Parquet table.
 
 use arrow::datatypes::{DataType, Field, Schema};
-use eeg::preprocess::{Baseline, Epochs, PreprocessParams, epochs_from_recording, read_epochs_parquet, write_epochs_parquet};
+use eeg::preprocess::{
+    Baseline, Epochs, PreprocessParams, epochs_from_recording, read_epochs_parquet, write_epochs_parquet,
+};
 use eeg::schema::epochs_schema;
 use eeg::{Channel, ChannelKind, Event, Recording};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
@@ -17,7 +19,7 @@ fn ramp_recording() -> Recording {
         .collect();
     let data = (0..4).map(|c| (0..1000).map(|t| (1000 * c + t) as f32).collect()).collect();
     let events = vec![
-        Event { sample: 5, label: "S  4".into() },   // too early for tmin = -0.1: dropped
+        Event { sample: 5, label: "S  4".into() }, // too early for tmin = -0.1: dropped
         Event { sample: 100, label: "S  4".into() },
         Event { sample: 200, label: "S 6".into() },
         Event { sample: 300, label: "S  7".into() }, // not a feedback marker
@@ -27,7 +29,15 @@ fn ramp_recording() -> Recording {
 }
 
 fn raw_params() -> PreprocessParams {
-    PreprocessParams { l_freq: None, h_freq: None, resample: None, reference: "none".into(), tmin: -0.1, tmax: 0.2, ..Default::default() }
+    PreprocessParams {
+        l_freq: None,
+        h_freq: None,
+        resample: None,
+        reference: "none".into(),
+        tmin: -0.1,
+        tmax: 0.2,
+        ..Default::default()
+    }
 }
 
 #[test]

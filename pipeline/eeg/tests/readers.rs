@@ -107,7 +107,9 @@ fn write_bv(dir: &Path, bv: &Bv) -> PathBuf {
 
 #[test]
 fn reads_brainvision_in_every_supported_layout() {
-    for version in ["Brain Vision Data Exchange Header File Version 1.0", "BrainVision Data Exchange Header File Version 2.0"] {
+    for version in
+        ["Brain Vision Data Exchange Header File Version 1.0", "BrainVision Data Exchange Header File Version 2.0"]
+    {
         for format in ["INT_16", "INT_32", "IEEE_FLOAT_32"] {
             for orientation in ["MULTIPLEXED", "VECTORIZED"] {
                 let dir = tempfile::tempdir().unwrap();
@@ -129,7 +131,14 @@ fn reads_brainvision_in_every_supported_layout() {
 #[test]
 fn brainvision_with_an_unknown_binary_format_is_refused_by_name() {
     let dir = tempfile::tempdir().unwrap();
-    let vhdr = write_bv(dir.path(), &Bv { version: "BrainVision Data Exchange Header File Version 2.0", format: "IEEE_FLOAT_32", orientation: "MULTIPLEXED" });
+    let vhdr = write_bv(
+        dir.path(),
+        &Bv {
+            version: "BrainVision Data Exchange Header File Version 2.0",
+            format: "IEEE_FLOAT_32",
+            orientation: "MULTIPLEXED",
+        },
+    );
     let text = std::fs::read_to_string(&vhdr).unwrap().replace("IEEE_FLOAT_32", "UINT_16");
     std::fs::write(&vhdr, text).unwrap();
     let err = read_recording(&vhdr).unwrap_err().to_string();
@@ -207,7 +216,13 @@ fn edf_with_mixed_rates_says_how_to_pick_channels() {
     let path = dir.path().join("mixed.edf");
     std::fs::write(&path, edf_bytes(&[("Cz", 4), ("Resp", 2)])).unwrap();
     let err = read_recording(&path).unwrap_err().to_string();
-    assert!(err.contains("mixed.edf") && err.contains("4 Hz: Cz") && err.contains("2 Hz: Resp") && err.contains("read_edf_with"), "{err}");
+    assert!(
+        err.contains("mixed.edf")
+            && err.contains("4 Hz: Cz")
+            && err.contains("2 Hz: Resp")
+            && err.contains("read_edf_with"),
+        "{err}"
+    );
     let opts = eeg::edf::EdfOptions { channels: Some(vec!["Resp".into()]) };
     let rec = eeg::edf::read_edf_with(&path, &opts).unwrap();
     assert_eq!((rec.channel_names(), rec.sfreq, rec.n_samples()), (vec!["Resp".to_string()], 2.0, 4));

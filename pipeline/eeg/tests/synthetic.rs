@@ -104,8 +104,14 @@ fn difference_at(rec: &eeg::Recording, channel: &str, ms: f64) -> f64 {
         let base: f64 = (1..=26).map(|d| x[ev.sample - d] as f64).sum::<f64>() / 26.0;
         let v = v - base;
         match normalize_label(&ev.label).as_str() {
-            "S6" => { e += v; ne += 1.0 }
-            "S4" => { k += v; nk += 1.0 }
+            "S6" => {
+                e += v;
+                ne += 1.0
+            }
+            "S4" => {
+                k += v;
+                nk += 1.0
+            }
             _ => {}
         }
     }

@@ -52,7 +52,12 @@ impl StageGraph {
         }
         let edges = edges
             .into_iter()
-            .map(|((from, to, role), count)| StageEdge { from: stages[from].name.clone(), to: stages[to].name.clone(), role, count })
+            .map(|((from, to, role), count)| StageEdge {
+                from: stages[from].name.clone(),
+                to: stages[to].name.clone(),
+                role,
+                count,
+            })
             .collect();
         StageGraph { stages, edges }
     }

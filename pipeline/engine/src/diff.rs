@@ -26,8 +26,14 @@ pub fn instances_of_store(store: &Store) -> crate::error::Result<InstanceSet> {
 #[derive(Debug, Serialize, PartialEq)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum DiffEntry {
-    OnlyInA { identity: String, key: String },
-    OnlyInB { identity: String, key: String },
+    OnlyInA {
+        identity: String,
+        key: String,
+    },
+    OnlyInB {
+        identity: String,
+        key: String,
+    },
     /// Same identity, different key.
     Changed {
         identity: String,
@@ -42,7 +48,9 @@ pub enum DiffEntry {
 impl DiffEntry {
     pub fn identity(&self) -> &str {
         match self {
-            DiffEntry::OnlyInA { identity, .. } | DiffEntry::OnlyInB { identity, .. } | DiffEntry::Changed { identity, .. } => identity,
+            DiffEntry::OnlyInA { identity, .. }
+            | DiffEntry::OnlyInB { identity, .. }
+            | DiffEntry::Changed { identity, .. } => identity,
         }
     }
 }

@@ -47,10 +47,17 @@ pub enum Outcome {
     Cached,
     /// Committed by another process while this one waited for the lock.
     CommittedElsewhere,
-    Ran { seconds: f64 },
-    Failed { error: String, log: PathBuf },
+    Ran {
+        seconds: f64,
+    },
+    Failed {
+        error: String,
+        log: PathBuf,
+    },
     /// Not attempted because an instance it depends on failed.
-    Skipped { failed_input: String },
+    Skipped {
+        failed_input: String,
+    },
 }
 
 #[derive(Debug, Serialize)]
@@ -86,10 +93,8 @@ enum State {
 pub fn run_local(graph: &Graph, plan: &[PlanItem], store: &Store, opts: &RunOptions) -> Result<RunReport> {
     let _shared = store.lock_shared()?;
     store.clean_stale()?;
-    let mut state: Vec<State> = plan
-        .iter()
-        .map(|p| if p.status == Decision::Cached { State::Done } else { State::Pending })
-        .collect();
+    let mut state: Vec<State> =
+        plan.iter().map(|p| if p.status == Decision::Cached { State::Done } else { State::Pending }).collect();
     let mut outcomes: Vec<Option<Outcome>> =
         plan.iter().map(|p| (p.status == Decision::Cached).then_some(Outcome::Cached)).collect();
     let bars = Bars::new(opts.progress, state.iter().filter(|s| **s == State::Pending).count());
@@ -143,10 +148,19 @@ pub fn run_local(graph: &Graph, plan: &[PlanItem], store: &Store, opts: &RunOpti
 }
 
 /// Runs one instance under its lock and commits it. Never panics: a stage's panic is a failure.
-pub fn run_instance(graph: &Graph, node: &Node, store: &Store, opts: &RunOptions, progress: &dyn ProgressSink) -> Outcome {
+pub fn run_instance(
+    graph: &Graph,
+    node: &Node,
+    store: &Store,
+    opts: &RunOptions,
+    progress: &dyn ProgressSink,
+) -> Outcome {
     match try_run_instance(graph, node, store, opts, progress) {
         Ok(outcome) => outcome,
-        Err(e) => Outcome::Failed { error: with_fault_hint(e.to_string(), store), log: store.failed_dir(&node.key).join("log.txt") },
+        Err(e) => Outcome::Failed {
+            error: with_fault_hint(e.to_string(), store),
+            log: store.failed_dir(&node.key).join("log.txt"),
+        },
     }
 }
 
@@ -164,11 +178,20 @@ fn fail(store: &Store, staging: Staging, key: &Digest, error: String) -> Outcome
     let error = with_fault_hint(error, store);
     match store.record_failure(staging, key, &error) {
         Ok(log) => Outcome::Failed { error, log },
-        Err(e) => Outcome::Failed { error: format!("{error} (not recorded in the store: {e})"), log: store.failed_dir(key).join("log.txt") },
+        Err(e) => Outcome::Failed {
+            error: format!("{error} (not recorded in the store: {e})"),
+            log: store.failed_dir(key).join("log.txt"),
+        },
     }
 }
 
-fn try_run_instance(graph: &Graph, node: &Node, store: &Store, opts: &RunOptions, progress: &dyn ProgressSink) -> Result<Outcome> {
+fn try_run_instance(
+    graph: &Graph,
+    node: &Node,
+    store: &Store,
+    opts: &RunOptions,
+    progress: &dyn ProgressSink,
+) -> Result<Outcome> {
     let _lock = store.lock_instance(&node.key)?;
     if store.is_committed(&node.key) {
         return Ok(Outcome::CommittedElsewhere);
@@ -185,7 +208,10 @@ fn try_run_instance(graph: &Graph, node: &Node, store: &Store, opts: &RunOptions
             key: upstream.key,
             outputs_digest: manifest.outputs_digest,
         });
-        inputs.insert(role.clone(), InputArtifact { identity: upstream.identity.clone(), key: upstream.key, dir: store.out_dir(&upstream.key) });
+        inputs.insert(
+            role.clone(),
+            InputArtifact { identity: upstream.identity.clone(), key: upstream.key, dir: store.out_dir(&upstream.key) },
+        );
         input_manifests.push((upstream.key, manifest));
     }
     let staging = store.begin(&node.key)?;
@@ -262,7 +288,8 @@ fn try_run_instance(graph: &Graph, node: &Node, store: &Store, opts: &RunOptions
 fn verify_inputs(manifests: &[(Digest, Manifest)], store: &Store) -> std::result::Result<String, String> {
     use rayon::prelude::*;
     // A report reads hundreds of small instances: the per-file cost, not the bytes, dominates.
-    let corrupt: Vec<crate::store::Corruption> = manifests.par_iter().flat_map_iter(|(key, m)| store.check_outputs(key, m)).collect();
+    let corrupt: Vec<crate::store::Corruption> =
+        manifests.par_iter().flat_map_iter(|(key, m)| store.check_outputs(key, m)).collect();
     if corrupt.is_empty() {
         let files: usize = manifests.iter().map(|(_, m)| m.outputs.len()).sum();
         let bytes: u64 = manifests.iter().flat_map(|(_, m)| &m.outputs).map(|o| o.size).sum();
@@ -301,7 +328,8 @@ fn spinner_style() -> ProgressStyle {
 }
 
 fn bar_style() -> ProgressStyle {
-    ProgressStyle::with_template("  {spinner} {prefix:32} [{bar:20}] {pos}/{len} {msg}").unwrap_or_else(|_| ProgressStyle::default_bar())
+    ProgressStyle::with_template("  {spinner} {prefix:32} [{bar:20}] {pos}/{len} {msg}")
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
 }
 
 impl ProgressSink for InstanceBar {

@@ -200,8 +200,10 @@ impl Graph {
                 .inputs
                 .iter()
                 .map(|(role, input)| {
-                    let id = renumbered[input.0]
-                        .ok_or_else(|| EngineError::UnknownInput { identity: node.identity.clone(), role: role.clone() })?;
+                    let id = renumbered[input.0].ok_or_else(|| EngineError::UnknownInput {
+                        identity: node.identity.clone(),
+                        role: role.clone(),
+                    })?;
                     Ok((role.clone(), id))
                 })
                 .collect::<Result<BTreeMap<_, _>>>()?;

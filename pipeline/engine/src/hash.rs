@@ -52,7 +52,8 @@ impl Serialize for Digest {
 impl<'de> Deserialize<'de> for Digest {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Digest, D::Error> {
         let text = String::deserialize(d)?;
-        Digest::from_hex(&text).ok_or_else(|| serde::de::Error::custom(format!("`{text}` is not a 64-digit blake3 hex digest")))
+        Digest::from_hex(&text)
+            .ok_or_else(|| serde::de::Error::custom(format!("`{text}` is not a 64-digit blake3 hex digest")))
     }
 }
 

@@ -31,6 +31,6 @@ pub use plan::{Change, Decision, PlanItem, compare, compare_parts, plan};
 pub use remote::{DirRemote, Remote, Transfer, pull, push};
 pub use replay::{DifferingFile, FileDifference, ReplayResult, replay};
 pub use select::{MIN_KEY_PREFIX, glob_match, select};
-pub use stage::{CodeVersion, InputArtifact, NoProgress, ProgressSink, RunContext, Stage};
 pub use slurm::{SlurmOptions, run_slurm};
+pub use stage::{CodeVersion, InputArtifact, NoProgress, ProgressSink, RunContext, Stage};
 pub use store::{Corruption, DEFAULT_STORE_DIR, Store};

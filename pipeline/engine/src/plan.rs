@@ -5,11 +5,11 @@ use std::collections::BTreeMap;
 use serde::Serialize;
 use serde_json::Value;
 
+use crate::error::Result;
 use crate::graph::{Graph, KeyParts, Node, NodeId};
 use crate::hash::canonical_json;
 use crate::manifest::Manifest;
 use crate::store::Store;
-use crate::error::Result;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -37,18 +37,37 @@ pub struct PlanItem {
 pub enum Change {
     /// The stage's sources changed (or its explicit version was bumped, or the platform).
     /// `parts` names what changed, where the earlier manifest recorded its parts.
-    Code { before: String, after: String, parts: Vec<String> },
-    Param { name: String, before: Value, after: Value },
-    Input { role: String, identity: String },
-    InputAdded { role: String },
-    InputRemoved { role: String },
+    Code {
+        before: String,
+        after: String,
+        parts: Vec<String>,
+    },
+    Param {
+        name: String,
+        before: Value,
+        after: Value,
+    },
+    Input {
+        role: String,
+        identity: String,
+    },
+    InputAdded {
+        role: String,
+    },
+    InputRemoved {
+        role: String,
+    },
 }
 
 impl std::fmt::Display for Change {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            Change::Code { before, after, parts } if parts.is_empty() => write!(f, "code changed ({before} -> {after})"),
-            Change::Code { before, after, parts } => write!(f, "code changed ({before} -> {after}): {}", parts.join(", ")),
+            Change::Code { before, after, parts } if parts.is_empty() => {
+                write!(f, "code changed ({before} -> {after})")
+            }
+            Change::Code { before, after, parts } => {
+                write!(f, "code changed ({before} -> {after}): {}", parts.join(", "))
+            }
             Change::Param { name, before, after } => {
                 write!(f, "parameter {name}: {} -> {}", canonical_json(before), canonical_json(after))
             }
@@ -78,7 +97,9 @@ pub fn compare_parts(before: &KeyParts, after: &KeyParts) -> Vec<Change> {
     for (role, (identity, key)) in &after.inputs {
         match before.inputs.get(role) {
             None => changes.push(Change::InputAdded { role: role.clone() }),
-            Some((_, old)) if old != key => changes.push(Change::Input { role: role.clone(), identity: identity.clone() }),
+            Some((_, old)) if old != key => {
+                changes.push(Change::Input { role: role.clone(), identity: identity.clone() })
+            }
             Some(_) => {}
         }
     }

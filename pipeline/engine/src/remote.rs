@@ -50,7 +50,9 @@ impl Remote for DirRemote {
         let path = self.store.instance_dir(key).join("manifest.json");
         let Ok(meta) = fs::symlink_metadata(&path) else { return Ok(None) };
         if !meta.is_file() || meta.len() > MAX_MANIFEST_BYTES {
-            return Err(EngineError::CorruptTransfer { what: format!("remote {}: not a regular file of a manifest's size", path.display()) });
+            return Err(EngineError::CorruptTransfer {
+                what: format!("remote {}: not a regular file of a manifest's size", path.display()),
+            });
         }
         Ok(Some(fs::read(&path).at(&path)?))
     }
@@ -59,7 +61,9 @@ impl Remote for DirRemote {
         let source = self.store.out_dir(key).join(path);
         let meta = fs::symlink_metadata(&source).at(&source)?;
         if !meta.is_file() {
-            return Err(EngineError::CorruptTransfer { what: format!("{} is not a regular file (symlinks are not followed)", source.display()) });
+            return Err(EngineError::CorruptTransfer {
+                what: format!("{} is not a regular file (symlinks are not followed)", source.display()),
+            });
         }
         Ok(Box::new(fs::File::open(&source).at(&source)?))
     }
@@ -192,7 +196,9 @@ pub fn pull(store: &Store, remote: &dyn Remote, keys: &[Digest]) -> Result<Trans
 /// The remote's manifest of `key`, if it is one: parsed, its recorded key parts hashing to
 /// `key`, with plain names for its stage and outputs.
 fn checked_manifest(remote: &dyn Remote, key: &Digest, bytes: &[u8]) -> Result<Manifest> {
-    let bad = |why: String| EngineError::CorruptTransfer { what: format!("remote {} instance {key}: {why}", remote.describe()) };
+    let bad = |why: String| EngineError::CorruptTransfer {
+        what: format!("remote {} instance {key}: {why}", remote.describe()),
+    };
     if bytes.len() as u64 > MAX_MANIFEST_BYTES {
         return Err(bad("the manifest is larger than any manifest".into()));
     }

@@ -73,7 +73,8 @@ pub fn replay(stage: &dyn Stage, manifest: &Manifest, store: &Store, scratch: &P
         );
     }
     let corrupt_inputs: Vec<Corruption> = manifest.inputs.iter().flat_map(|i| store.verify_instance(&i.key)).collect();
-    let corruption: Vec<Corruption> = corrupt_inputs.iter().cloned().chain(store.verify_instance(&manifest.key)).collect();
+    let corruption: Vec<Corruption> =
+        corrupt_inputs.iter().cloned().chain(store.verify_instance(&manifest.key)).collect();
     if !corrupt_inputs.is_empty() {
         return Ok(ReplayResult {
             identity: manifest.identity.clone(),

@@ -123,7 +123,12 @@ impl SlurmOptions {
     /// `--partition` would end its `#SBATCH` line and start a directive of the caller's choosing
     /// (`--wrap=...`), and no option sbatch takes has one legitimately.
     pub fn check(&self) -> Result<()> {
-        for (option, value) in [("--partition", &self.partition), ("--time", &self.time), ("--mem", &self.mem), ("--account", &self.account)] {
+        for (option, value) in [
+            ("--partition", &self.partition),
+            ("--time", &self.time),
+            ("--mem", &self.mem),
+            ("--account", &self.account),
+        ] {
             if let Some(value) = value {
                 check_value(option, value)?;
             }
@@ -165,7 +170,14 @@ fn check_log_dir(dir: &Path) -> Result<()> {
 /// The batch script of one array: task i runs the i-th key of `keys_file`. Every value on a
 /// `#SBATCH` line goes through [`sbatch_quote`]; [`SlurmOptions::check`] has refused what no
 /// quoting can carry.
-pub fn batch_script(stage: &str, keys: &[String], keys_file: &Path, log_dir: &Path, dependencies: &[String], opts: &SlurmOptions) -> String {
+pub fn batch_script(
+    stage: &str,
+    keys: &[String],
+    keys_file: &Path,
+    log_dir: &Path,
+    dependencies: &[String],
+    opts: &SlurmOptions,
+) -> String {
     let mut s = String::from("#!/bin/bash\n");
     let _ = writeln!(s, "#SBATCH --job-name={}", sbatch_quote(&format!("mp-{stage}")));
     let parallel = opts.max_parallel.map(|k| format!("%{k}")).unwrap_or_default();
@@ -189,7 +201,11 @@ pub fn batch_script(stage: &str, keys: &[String], keys_file: &Path, log_dir: &Pa
         let _ = writeln!(s, "#SBATCH --kill-on-invalid-dep=yes");
     }
     let _ = writeln!(s, "set -euo pipefail");
-    let _ = writeln!(s, "KEY=$(sed -n \"$((SLURM_ARRAY_TASK_ID + 1))p\" {})", shell_quote(&keys_file.display().to_string()));
+    let _ = writeln!(
+        s,
+        "KEY=$(sed -n \"$((SLURM_ARRAY_TASK_ID + 1))p\" {})",
+        shell_quote(&keys_file.display().to_string())
+    );
     let command: Vec<String> = opts.command.iter().map(|a| shell_quote(a)).collect();
     let _ = writeln!(s, "exec {} \"$KEY\"", command.join(" "));
     s
@@ -240,7 +256,14 @@ pub fn dry_run(graph: &Graph, plan: &[PlanItem], store: &Store, opts: &SlurmOpti
             .map(|i| format!("<{}>", graph.node(*i).parts.stage))
             .collect();
         let dir = slurm_dir(store);
-        let script = batch_script(&stage, &keys, &dir.join(format!("{stage}.keys")), &dir.join("logs"), &deps.into_iter().collect::<Vec<_>>(), opts);
+        let script = batch_script(
+            &stage,
+            &keys,
+            &dir.join(format!("{stage}.keys")),
+            &dir.join("logs"),
+            &deps.into_iter().collect::<Vec<_>>(),
+            opts,
+        );
         let _ = writeln!(out, "# ---- array for stage {stage}: {} instances", keys.len());
         out.push_str(&script);
         out.push('\n');
@@ -261,7 +284,13 @@ fn group_by_stage<'a>(nodes: &[&'a Node]) -> Vec<(String, Vec<&'a Node>)> {
 
 /// Submits, polls and resubmits until every instance of the plan is committed or has failed
 /// `retries + 1` times. `say` receives one line per event (submissions, failures).
-pub fn run_slurm(graph: &Graph, plan: &[PlanItem], store: &Store, opts: &SlurmOptions, say: &mut dyn FnMut(String)) -> Result<RunReport> {
+pub fn run_slurm(
+    graph: &Graph,
+    plan: &[PlanItem],
+    store: &Store,
+    opts: &SlurmOptions,
+    say: &mut dyn FnMut(String),
+) -> Result<RunReport> {
     let slurm_dir = slurm_dir(store);
     check_log_dir(&slurm_dir.join("logs"))?;
     opts.check()?;
@@ -337,13 +366,21 @@ fn submissions_by_key(state: &State) -> HashMap<String, u32> {
 }
 
 /// An instance can be submitted when each input is committed, queued, or itself submittable.
-fn inputs_can_complete(graph: &Graph, store: &Store, node: &Node, in_flight: &HashSet<String>, attempts: &HashMap<String, u32>, retries: u32) -> bool {
+fn inputs_can_complete(
+    graph: &Graph,
+    store: &Store,
+    node: &Node,
+    in_flight: &HashSet<String>,
+    attempts: &HashMap<String, u32>,
+    retries: u32,
+) -> bool {
     node.inputs.values().all(|id| {
         let input = graph.node(*id);
         let key = input.key.to_hex();
         store.is_committed(&input.key)
             || in_flight.contains(&key)
-            || (attempts.get(&key).copied().unwrap_or(0) <= retries && inputs_can_complete(graph, store, input, in_flight, attempts, retries))
+            || (attempts.get(&key).copied().unwrap_or(0) <= retries
+                && inputs_can_complete(graph, store, input, in_flight, attempts, retries))
     })
 }
 
@@ -374,7 +411,14 @@ fn submit_round(
         let round = state.jobs.len();
         let keys_file = slurm_dir.join(format!("{stage}-{round}.keys"));
         std::fs::write(&keys_file, keys.join("\n") + "\n").at(&keys_file)?;
-        let script = batch_script(&stage, &keys, &keys_file, &slurm_dir.join("logs"), &deps.into_iter().collect::<Vec<_>>(), opts);
+        let script = batch_script(
+            &stage,
+            &keys,
+            &keys_file,
+            &slurm_dir.join("logs"),
+            &deps.into_iter().collect::<Vec<_>>(),
+            opts,
+        );
         let script_file = slurm_dir.join(format!("{stage}-{round}.sbatch"));
         std::fs::write(&script_file, &script).at(&script_file)?;
         let out = run_tool("sbatch", &["--parsable".into(), script_file.display().to_string()])?;
@@ -408,7 +452,9 @@ fn report(graph: &Graph, plan: &[PlanItem], store: &Store, state: &State) -> Run
                 Outcome::Cached
             } else if store.is_committed(&node.key) {
                 Outcome::Ran { seconds: store.manifest(&node.key).map(|m| m.duration_s).unwrap_or(0.0) }
-            } else if let Some(input) = node.inputs.values().map(|i| graph.node(*i)).find(|i| !store.is_committed(&i.key)) {
+            } else if let Some(input) =
+                node.inputs.values().map(|i| graph.node(*i)).find(|i| !store.is_committed(&i.key))
+            {
                 Outcome::Skipped { failed_input: input.identity.clone() }
             } else {
                 failure(node, store, last_job.get(&node.key.to_hex()), &logs)
@@ -426,14 +472,18 @@ fn failure(node: &Node, store: &Store, job: Option<&(String, usize)>, logs: &Pat
     let error = store.failure(&node.key).map(|e| e.lines().next().unwrap_or("").to_string());
     let log = logs.join(format!("{}-{job_id}_{task}.out", node.parts.stage));
     Outcome::Failed {
-        error: format!("Slurm job {job_id}_{task}: {}", error.unwrap_or_else(|| "did not commit (cancelled, or killed by Slurm)".to_string())),
+        error: format!(
+            "Slurm job {job_id}_{task}: {}",
+            error.unwrap_or_else(|| "did not commit (cancelled, or killed by Slurm)".to_string())
+        ),
         log,
     }
 }
 
 /// Used by `run-instance`: the digest of a full hex key, or an error naming it.
 pub fn parse_key(text: &str) -> Result<Digest> {
-    Digest::from_hex(text).ok_or_else(|| EngineError::NotFound { query: text.to_string(), hint: ": not a 64-digit key".to_string() })
+    Digest::from_hex(text)
+        .ok_or_else(|| EngineError::NotFound { query: text.to_string(), hint: ": not a 64-digit key".to_string() })
 }
 
 #[cfg(test)]

@@ -81,7 +81,9 @@ impl CodeVersion {
         for (part, now) in &self.parts {
             match before.parts.get(part) {
                 None => out.push(format!("{part} (new)")),
-                Some(old) if old != now && part.starts_with("dependency ") => out.push(format!("{part} {old} -> {now}")),
+                Some(old) if old != now && part.starts_with("dependency ") => {
+                    out.push(format!("{part} {old} -> {now}"))
+                }
                 Some(old) if old != now => out.push(part.clone()),
                 Some(_) => {}
             }
@@ -192,7 +194,10 @@ impl<'a> RunContext<'a> {
     }
 
     /// Inputs whose role starts with `prefix`, in role order (for example every `epochs/...`).
-    pub fn inputs_with_prefix<'s>(&'s self, prefix: &'s str) -> impl Iterator<Item = (&'s str, &'s InputArtifact)> + 's {
+    pub fn inputs_with_prefix<'s>(
+        &'s self,
+        prefix: &'s str,
+    ) -> impl Iterator<Item = (&'s str, &'s InputArtifact)> + 's {
         self.inputs.iter().filter(move |(role, _)| role.starts_with(prefix)).map(|(r, a)| (r.as_str(), a))
     }
 

@@ -149,7 +149,9 @@ impl Store {
         let out = self.out_dir(key);
         manifest.outputs.iter().find_map(|o| match fs::metadata(out.join(&o.path)) {
             Err(_) => Some(format!("{} is missing", o.path)),
-            Ok(m) if m.len() != o.size => Some(format!("{} is {} bytes, its manifest says {}", o.path, m.len(), o.size)),
+            Ok(m) if m.len() != o.size => {
+                Some(format!("{} is {} bytes, its manifest says {}", o.path, m.len(), o.size))
+            }
             Ok(_) => None,
         })
     }
@@ -343,7 +345,12 @@ impl Store {
     pub fn verify_instance(&self, key: &Digest) -> Vec<Corruption> {
         match self.manifest(key) {
             Ok(manifest) => self.check_outputs(key, &manifest),
-            Err(e) => vec![Corruption { key: key.to_hex(), identity: "?".into(), path: MANIFEST.into(), problem: e.to_string() }],
+            Err(e) => vec![Corruption {
+                key: key.to_hex(),
+                identity: "?".into(),
+                path: MANIFEST.into(),
+                problem: e.to_string(),
+            }],
         }
     }
 
@@ -351,7 +358,12 @@ impl Store {
     /// input's manifest for its own record, and checks with that one).
     pub fn check_outputs(&self, key: &Digest, manifest: &Manifest) -> Vec<Corruption> {
         let id = manifest.identity.as_str();
-        let problem = |path: &str, text: String| Corruption { key: key.to_hex(), identity: id.to_string(), path: path.to_string(), problem: text };
+        let problem = |path: &str, text: String| Corruption {
+            key: key.to_hex(),
+            identity: id.to_string(),
+            path: path.to_string(),
+            problem: text,
+        };
         let mut problems = Vec::new();
         if manifest.key != *key {
             problems.push(problem(MANIFEST, format!("records key {} but lives under {}", manifest.key, key)));
@@ -363,7 +375,13 @@ impl Store {
                 Err(e) => problems.push(problem(&output.path, format!("unreadable: {e}"))),
                 Ok((digest, size)) if digest != output.blake3 || size != output.size => problems.push(problem(
                     &output.path,
-                    format!("content changed: blake3 {} ({} bytes), manifest says {} ({} bytes)", digest.short(), size, output.blake3.short(), output.size),
+                    format!(
+                        "content changed: blake3 {} ({} bytes), manifest says {} ({} bytes)",
+                        digest.short(),
+                        size,
+                        output.blake3.short(),
+                        output.size
+                    ),
                 )),
                 Ok(_) => {}
             }
@@ -418,7 +436,11 @@ impl Store {
             if Digest::from_hex(&name).is_some_and(|key| keep.contains(&key)) {
                 continue;
             }
-            removed.push(GcEntry { key: name, identity: "(checkpoint of an unfinished run)".to_string(), bytes: dir_size(&entry.path()) });
+            removed.push(GcEntry {
+                key: name,
+                identity: "(checkpoint of an unfinished run)".to_string(),
+                bytes: dir_size(&entry.path()),
+            });
             if !dry_run {
                 fs::remove_dir_all(entry.path()).at(entry.path())?;
             }
@@ -450,10 +472,8 @@ impl Store {
         let meta = fs::metadata(&path).at(&path)?;
         let (size, mtime_ns, inode) = stat_of(&meta);
         let cache_path = self.root.join("statcache.json");
-        let mut cache: BTreeMap<String, StatEntry> = fs::read_to_string(&cache_path)
-            .ok()
-            .and_then(|t| serde_json::from_str(&t).ok())
-            .unwrap_or_default();
+        let mut cache: BTreeMap<String, StatEntry> =
+            fs::read_to_string(&cache_path).ok().and_then(|t| serde_json::from_str(&t).ok()).unwrap_or_default();
         let name = path.to_string_lossy().to_string();
         if let Some(entry) = cache.get(&name) {
             if (entry.size, entry.mtime_ns, entry.inode) == (size, mtime_ns, inode) {

@@ -90,7 +90,12 @@ fn rerun_of_a_finished_plan_executes_nothing() {
     let store = Store::open(dir.path().join("store")).unwrap();
     let journal = dir.path().join("journal");
     let stage = |name: &str| -> Arc<dyn Stage> {
-        Arc::new(Echo { name: name.into(), version: "v1".into(), behaviour: Behaviour::Normal, journal: Some(journal.clone()) })
+        Arc::new(Echo {
+            name: name.into(),
+            version: "v1".into(),
+            behaviour: Behaviour::Normal,
+            journal: Some(journal.clone()),
+        })
     };
     let g = diamond(stage("src"), stage("a"), stage("b"), 1);
     let first = run(&g, &store, 2);
@@ -128,7 +133,8 @@ fn a_failure_stops_only_its_dependents() {
     for behaviour in [Behaviour::Fail, Behaviour::Panic] {
         let src = echo("src");
         let ok = echo("ok");
-        let bad: Arc<dyn Stage> = Arc::new(Echo { name: "bad".into(), version: "v1".into(), behaviour: behaviour.clone(), journal: None });
+        let bad: Arc<dyn Stage> =
+            Arc::new(Echo { name: "bad".into(), version: "v1".into(), behaviour: behaviour.clone(), journal: None });
         let after = echo("after");
         let mut g = Graph::new();
         let s = g.add(spec(&src, "", json!({}), vec![])).unwrap();
@@ -194,7 +200,9 @@ fn a_corrupt_input_fails_its_reader_by_name_and_quarantine_lets_it_be_recomputed
     let report = run(&g, &store, 1);
     let failed = report.outcomes.iter().find(|(id, _)| id == "a[x]").unwrap();
     match &failed.1 {
-        Outcome::Failed { error, .. } => assert!(error.starts_with("input src out.txt is corrupt (content changed: blake3 "), "{error}"),
+        Outcome::Failed { error, .. } => {
+            assert!(error.starts_with("input src out.txt is corrupt (content changed: blake3 "), "{error}")
+        }
         other => panic!("{other:?}"),
     }
     assert!(store.is_committed(&b), "what is cached downstream stays");
@@ -229,7 +237,8 @@ fn the_stage_graph_folds_instances_into_stages_and_roles() {
     let dag = engine::StageGraph::of(&g);
     let stages: Vec<(&str, usize)> = dag.stages.iter().map(|s| (s.name.as_str(), s.instances)).collect();
     assert_eq!(stages, [("src", 1), ("a", 2), ("b", 1)]);
-    let edges: Vec<(&str, &str, &str, usize)> = dag.edges.iter().map(|e| (e.from.as_str(), e.to.as_str(), e.role.as_str(), e.count)).collect();
+    let edges: Vec<(&str, &str, &str, usize)> =
+        dag.edges.iter().map(|e| (e.from.as_str(), e.to.as_str(), e.role.as_str(), e.count)).collect();
     assert_eq!(edges, [("src", "a", "src", 2), ("a", "b", "left", 1), ("a", "b", "right", 1)]);
     assert!(dag.to_mermaid().contains("  src -->|\"src (2)\"| a\n"));
     assert!(dag.to_dot().contains("\"a\" -> \"b\" [label=\"left (1)\"];"));
@@ -247,7 +256,11 @@ fn plan_flags_a_cached_instance_whose_outputs_are_missing_or_resized() {
     let bytes = std::fs::read(&file).unwrap();
     std::fs::write(&file, [&bytes[..], b"!"].concat()).unwrap();
     let r = reason("a[y]");
-    assert!(r.contains("DAMAGED") && r.contains(&format!("out.txt is {} bytes, its manifest says {}", bytes.len() + 1, bytes.len())), "{r}");
+    assert!(
+        r.contains("DAMAGED")
+            && r.contains(&format!("out.txt is {} bytes, its manifest says {}", bytes.len() + 1, bytes.len())),
+        "{r}"
+    );
     std::fs::remove_file(&file).unwrap();
     assert!(reason("a[y]").contains("out.txt is missing"));
     assert_eq!(reason("a[x]"), "cached");
@@ -467,7 +480,8 @@ fn replay_finds_deterministic_stages_identical_and_catches_a_nondeterministic_on
     // A replay with edited code says so.
     let edited = versioned("a", "v2");
     let a = g.by_identity("a[x]").unwrap();
-    let result = engine::replay(edited.as_ref(), &store.manifest(&a.key).unwrap(), &store, &dir.path().join("s2")).unwrap();
+    let result =
+        engine::replay(edited.as_ref(), &store.manifest(&a.key).unwrap(), &store, &dir.path().join("s2")).unwrap();
     assert!(result.code_changed && result.identical());
 }
 
@@ -488,7 +502,8 @@ fn diff_of_two_stores_names_exactly_the_instances_downstream_of_a_changed_parame
     };
     run(&build("y"), &store_a, 2);
     run(&build("y2"), &store_b, 2);
-    let entries = engine::diff(&engine::instances_of_store(&store_a).unwrap(), &engine::instances_of_store(&store_b).unwrap());
+    let entries =
+        engine::diff(&engine::instances_of_store(&store_a).unwrap(), &engine::instances_of_store(&store_b).unwrap());
     let named: Vec<&str> = entries.iter().map(|e| e.identity()).collect();
     assert_eq!(named, vec!["a[y]", "b"]);
     match &entries[0] {
@@ -539,7 +554,10 @@ fn a_stage_resume_dir_outlives_a_failed_attempt_and_goes_on_commit_or_gc() {
     assert!(!run(&g, &store, 1).succeeded());
     assert!(store.resume_dir(&key).join("attempts").is_file(), "the failed attempt's checkpoint is gone");
     let reason = &plan(&g, &store).unwrap()[0].reason;
-    assert!(reason.starts_with("interrupted, continues from its checkpoint (failed last time: first attempt dies"), "{reason}");
+    assert!(
+        reason.starts_with("interrupted, continues from its checkpoint (failed last time: first attempt dies"),
+        "{reason}"
+    );
     assert!(run(&g, &store, 1).succeeded());
     assert_eq!(std::fs::read_to_string(store.out_dir(&key).join("out.txt")).unwrap(), "attempt 2");
     assert!(!store.resume_dir(&key).exists(), "a committed instance keeps its checkpoint");
@@ -558,7 +576,12 @@ fn a_stage_resume_dir_outlives_a_failed_attempt_and_goes_on_commit_or_gc() {
 /// Two diamonds side by side (p -> q[x], q[y] -> r, and u -> v), to tell a closure from the whole.
 fn two_components(journal: &std::path::Path) -> Graph {
     let stage = |name: &str| -> Arc<dyn Stage> {
-        Arc::new(Echo { name: name.into(), version: "v1".into(), behaviour: Behaviour::Normal, journal: Some(journal.to_path_buf()) })
+        Arc::new(Echo {
+            name: name.into(),
+            version: "v1".into(),
+            behaviour: Behaviour::Normal,
+            journal: Some(journal.to_path_buf()),
+        })
     };
     let (p, q, r, u, v) = (stage("p"), stage("q"), stage("r"), stage("u"), stage("v"));
     let mut g = Graph::new();
@@ -634,11 +657,20 @@ fn select_takes_stage_names_globs_and_key_prefixes_and_names_near_misses() {
 #[test]
 fn why_names_the_code_parts_that_changed_and_the_platform_is_keyed() {
     use engine::{Change, CodeVersion, KeyParts, compare_parts};
-    let parts = |code: CodeVersion| KeyParts { stage: "s".into(), code_version: code, params: json!({}), inputs: Default::default() };
-    let before = CodeVersion::new("d1", 1).with_parts([("src/a.rs", "1"), ("src/b.rs", "2"), ("dependency rand", "0.8.5")]);
-    let after = CodeVersion::new("d2", 1).with_parts([("src/a.rs", "1"), ("src/b.rs", "3"), ("dependency rand", "0.9.0")]);
+    let parts = |code: CodeVersion| KeyParts {
+        stage: "s".into(),
+        code_version: code,
+        params: json!({}),
+        inputs: Default::default(),
+    };
+    let before =
+        CodeVersion::new("d1", 1).with_parts([("src/a.rs", "1"), ("src/b.rs", "2"), ("dependency rand", "0.8.5")]);
+    let after =
+        CodeVersion::new("d2", 1).with_parts([("src/a.rs", "1"), ("src/b.rs", "3"), ("dependency rand", "0.9.0")]);
     let changes = compare_parts(&parts(before.clone()), &parts(after.clone()));
-    let [Change::Code { parts: named, .. }] = changes.as_slice() else { panic!("expected one code change, got {changes:?}") };
+    let [Change::Code { parts: named, .. }] = changes.as_slice() else {
+        panic!("expected one code change, got {changes:?}")
+    };
     assert_eq!(named, &["dependency rand 0.8.5 -> 0.9.0".to_string(), "src/b.rs".to_string()]);
 
     // Parts are what the digest is made of: the same digest with other parts is the same key.

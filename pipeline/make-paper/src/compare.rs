@@ -13,12 +13,10 @@ pub fn describe(d: &DifferingFile) -> String {
     match d.difference {
         FileDifference::Missing => "the replay did not write it".to_string(),
         FileDifference::Extra => "the replay wrote it, the stored run did not".to_string(),
-        FileDifference::Changed if d.path.ends_with(".parquet") => {
-            parquet_difference(&d.stored, &d.replayed).unwrap_or_else(|e| format!("bytes differ (could not read as Parquet: {e})"))
-        }
-        FileDifference::Changed if d.path.ends_with(".mcap") => {
-            mcap_difference(&d.stored, &d.replayed).unwrap_or_else(|e| format!("bytes differ (could not read as MCAP: {e})"))
-        }
+        FileDifference::Changed if d.path.ends_with(".parquet") => parquet_difference(&d.stored, &d.replayed)
+            .unwrap_or_else(|e| format!("bytes differ (could not read as Parquet: {e})")),
+        FileDifference::Changed if d.path.ends_with(".mcap") => mcap_difference(&d.stored, &d.replayed)
+            .unwrap_or_else(|e| format!("bytes differ (could not read as MCAP: {e})")),
         FileDifference::Changed => {
             let size = |p: &Path| std::fs::metadata(p).map(|m| m.len()).unwrap_or(0);
             format!("bytes differ ({} bytes stored, {} replayed)", size(&d.stored), size(&d.replayed))
@@ -58,7 +56,9 @@ pub fn parquet_difference(stored: &Path, replayed: &Path) -> Result<String, Box<
 }
 
 /// topic -> the blake3 of each message (log time and payload), in file order.
-fn mcap_messages(path: &Path) -> Result<std::collections::BTreeMap<String, Vec<blake3::Hash>>, Box<dyn std::error::Error>> {
+fn mcap_messages(
+    path: &Path,
+) -> Result<std::collections::BTreeMap<String, Vec<blake3::Hash>>, Box<dyn std::error::Error>> {
     let bytes = std::fs::read(path)?;
     let mut channels: std::collections::BTreeMap<String, Vec<blake3::Hash>> = std::collections::BTreeMap::new();
     for message in mcap::MessageStream::new(&bytes)? {
@@ -83,7 +83,12 @@ pub fn mcap_difference(stored: &Path, replayed: &Path) -> Result<String, Box<dyn
         let (ma, mb) = (a.get(topic).unwrap_or(&empty), b.get(topic).unwrap_or(&empty));
         let differing = ma.iter().zip(mb).filter(|(x, y)| x != y).count() + ma.len().abs_diff(mb.len());
         if differing > 0 {
-            parts.push(format!("channel {topic}: {differing} of {} messages differ ({} stored, {} replayed)", ma.len().max(mb.len()), ma.len(), mb.len()));
+            parts.push(format!(
+                "channel {topic}: {differing} of {} messages differ ({} stored, {} replayed)",
+                ma.len().max(mb.len()),
+                ma.len(),
+                mb.len()
+            ));
         }
     }
     if parts.is_empty() {
@@ -97,7 +102,13 @@ mod tests {
     use super::*;
 
     fn record(episodes: usize, seed: u64, out: &Path) {
-        let opts = robot::record::RecordOptions::new(robot::Task::Reach, episodes, robot::policy::PolicyKind::Random, seed, out);
+        let opts = robot::record::RecordOptions::new(
+            robot::Task::Reach,
+            episodes,
+            robot::policy::PolicyKind::Random,
+            seed,
+            out,
+        );
         let mut opts = opts;
         opts.horizon = 20;
         robot::record::record(&opts, &mut |_| {}).unwrap();
@@ -110,7 +121,10 @@ mod tests {
         record(2, 1, &a);
         record(2, 1, &b);
         record(3, 1, &c);
-        assert_eq!(mcap_difference(&a, &b).unwrap(), "same messages on every channel; the chunking or metadata differs");
+        assert_eq!(
+            mcap_difference(&a, &b).unwrap(),
+            "same messages on every channel; the chunking or metadata differs"
+        );
         let text = mcap_difference(&a, &c).unwrap();
         // The third episode adds its steps and its summary; the first two are identical.
         assert!(text.contains("channel /episode: 1 of 3 messages differ (2 stored, 3 replayed)"), "{text}");

@@ -11,45 +11,80 @@ pub fn rows(p: &Profile, source: &DatasetSource, n_subjects: usize) -> Vec<repor
     let env = &r.env;
     let o = &env.oracle;
     let g = &p.grid;
-    let row = |aspect: &str, paper: &str, ours: String| report::Deviation { aspect: aspect.into(), paper: paper.into(), ours };
+    let row = |aspect: &str, paper: &str, ours: String| report::Deviation {
+        aspect: aspect.into(),
+        paper: paper.into(),
+        ours,
+    };
     let per_alpha: Vec<String> =
         g.alphas.iter().map(|&a| format!("{a}: {}", g.subjects_at(a).map_or(n_subjects, <[String]>::len))).collect();
     vec![
-        row("EEG", "HRI-ErrP recordings of 12 people", match source {
-            DatasetSource::Synthetic => "synthetic HRI-ErrP (same layout and format; ErrP model in eeg::synthetic)".into(),
-            DatasetSource::Directory(_) => "HRI-ErrP recordings".into(),
-        }),
-        row("Decoder", "EEGNet, leave-one-subject-out", format!(
-            "EEGNet, leave-one-subject-out; up to {} epochs, patience {}",
-            p.decoder.max_epochs, p.decoder.patience
-        )),
-        row("Task", "robosuite Lift with obstacles and a fixed goal area (lift-and-place)", format!("{} in the scene {}", env.task, p.layout_source)),
+        row(
+            "EEG",
+            "HRI-ErrP recordings of 12 people",
+            match source {
+                DatasetSource::Synthetic => {
+                    "synthetic HRI-ErrP (same layout and format; ErrP model in eeg::synthetic)".into()
+                }
+                DatasetSource::Directory(_) => "HRI-ErrP recordings".into(),
+            },
+        ),
+        row(
+            "Decoder",
+            "EEGNet, leave-one-subject-out",
+            format!(
+                "EEGNet, leave-one-subject-out; up to {} epochs, patience {}",
+                p.decoder.max_epochs, p.decoder.patience
+            ),
+        ),
+        row(
+            "Task",
+            "robosuite Lift with obstacles and a fixed goal area (lift-and-place)",
+            format!("{} in the scene {}", env.task, p.layout_source),
+        ),
         row("Simulator and arm", "MuJoCo (robosuite), Panda", format!("rapier3d, Panda kinematics, {} arm", env.arm)),
-        row("Controller", "silent (robosuite default: OSC_POSE)", serde_json::to_value(r.controller).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default()),
+        row(
+            "Controller",
+            "silent (robosuite default: OSC_POSE)",
+            serde_json::to_value(r.controller).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default(),
+        ),
         row("Steps per run", "250,000", r.total_steps.to_string()),
         row("Seeds", "5", g.seeds.len().to_string()),
         row("Subjects per weight", "12 (Fig. 3 at alpha 0.3); silent for the sweep", per_alpha.join(", ")),
-        row("Networks", "silent (SAC; stable-baselines3 default [256, 256], batch 256)", format!(
-            "{:?}, batch {}, warm-up {} steps",
-            r.sac.hidden, r.sac.batch_size, r.sac.warmup_steps
-        )),
+        row(
+            "Networks",
+            "silent (SAC; stable-baselines3 default [256, 256], batch 256)",
+            format!("{:?}, batch {}, warm-up {} steps", r.sac.hidden, r.sac.batch_size, r.sac.warmup_steps),
+        ),
         row("Horizon", "silent (robosuite default 500)", env.horizon.to_string()),
-        row("Success", "cube in the goal region", match env.task {
-            robot::Task::Reach => format!("the grip site within {} m of the cube centre", env.reach_tolerance),
-            robot::Task::LiftPlace => "the cube centre in the goal region".into(),
-        }),
+        row(
+            "Success",
+            "cube in the goal region",
+            match env.task {
+                robot::Task::Reach => format!("the grip site within {} m of the cube centre", env.reach_tolerance),
+                robot::Task::LiftPlace => "the cube centre in the goal region".into(),
+            },
+        ),
         row("Success ends the episode", "silent (robosuite Lift: no)", yes_no(env.end_on_success)),
         row("Sparse reward", "success events and collision penalties; values silent", sparse_reward(env)),
-        row("Feedback", "a decoded EEG epoch at each timestep", format!(
-            "every {} step(s), delay {} step(s); epoch drawn from the subject's bank by the oracle's class",
-            r.feedback_interval, r.feedback_delay
-        )),
-        row("Error oracle", "the observers' perception (real EEG)", format!(
-            "collision onset; remaining obstacle-aware path +{} m; progress under {} of the motion; idling {}",
-            o.tolerance,
-            o.min_alignment,
-            if o.idle_is_error { "is an error" } else { "is correct" }
-        )),
+        row(
+            "Feedback",
+            "a decoded EEG epoch at each timestep",
+            format!(
+                "every {} step(s), delay {} step(s); epoch drawn from the subject's bank by the oracle's class",
+                r.feedback_interval, r.feedback_delay
+            ),
+        ),
+        row(
+            "Error oracle",
+            "the observers' perception (real EEG)",
+            format!(
+                "collision onset; remaining obstacle-aware path +{} m; progress under {} of the motion; idling {}",
+                o.tolerance,
+                o.min_alignment,
+                if o.idle_is_error { "is an error" } else { "is correct" }
+            ),
+        ),
         row("Final evaluation", "silent", format!("{} episodes per run from fixed starts", r.final_episodes)),
     ]
 }
@@ -63,7 +98,10 @@ fn sparse_reward(env: &robot::EnvConfig) -> String {
     } else {
         String::new()
     };
-    format!("+{} per step in the success state{stages}, {} per collision onset", env.success_reward, env.collision_penalty)
+    format!(
+        "+{} per step in the success state{stages}, {} per collision onset",
+        env.success_reward, env.collision_penalty
+    )
 }
 
 fn yes_no(b: bool) -> String {

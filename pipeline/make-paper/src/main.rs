@@ -271,7 +271,9 @@ fn main() -> ExitCode {
         Command::Plan { selection, json, only } => commands::run::plan(&cli.global, &selection, json, &only),
         Command::Status { selection, json } => commands::run::status(&cli.global, &selection, json),
         Command::Why { instance, selection, json } => commands::audit::why(&cli.global, &selection, &instance, json),
-        Command::Inspect { target, selection, json, depth } => commands::audit::inspect(&cli.global, &selection, &target, json, depth),
+        Command::Inspect { target, selection, json, depth } => {
+            commands::audit::inspect(&cli.global, &selection, &target, json, depth)
+        }
         Command::Replay { target, downstream, selection, json } => {
             commands::replay::replay(&cli.global, &selection, &target, downstream, json)
         }
@@ -286,7 +288,12 @@ fn main() -> ExitCode {
         Command::Profile(ProfileCommand::Show { selection, json }) => commands::profiles::show(&selection, json),
         Command::Dag { selection, format } => commands::run::dag(&cli.global, &selection, format),
         Command::Completions { shell } => {
-            clap_complete::generate(shell, &mut <Cli as clap::CommandFactory>::command(), "make-paper", &mut std::io::stdout());
+            clap_complete::generate(
+                shell,
+                &mut <Cli as clap::CommandFactory>::command(),
+                "make-paper",
+                &mut std::io::stdout(),
+            );
             Ok(exit::OK)
         }
         Command::Push(args) => commands::remote::push(&cli.global, &args),

@@ -94,13 +94,23 @@ pub fn build(profile: &Profile, source: &DatasetSource, store: &Store) -> Result
 
 /// rollout[sparse/seedN] once per seed (no subject, no decoder in its key), and
 /// rollout[aA/sXX/seedN] for each weight, subject and seed, each followed by its metrics.
-fn add_rollouts(graph: &mut Graph, stages: &Stages, profile: &Profile, decoders: &[(String, NodeId)]) -> Result<Vec<(String, NodeId)>> {
+fn add_rollouts(
+    graph: &mut Graph,
+    stages: &Stages,
+    profile: &Profile,
+    decoders: &[(String, NodeId)],
+) -> Result<Vec<(String, NodeId)>> {
     let grid = &profile.grid;
     let chosen: Vec<&(String, NodeId)> = match &grid.subjects {
         None => decoders.iter().collect(),
         Some(list) => list
             .iter()
-            .map(|s| decoders.iter().find(|(d, _)| d == s).with_context(|| format!("[grid] subject {s} is not in the dataset")))
+            .map(|s| {
+                decoders
+                    .iter()
+                    .find(|(d, _)| d == s)
+                    .with_context(|| format!("[grid] subject {s} is not in the dataset"))
+            })
             .collect::<Result<_>>()?,
     };
     let mut runs = Vec::new();
@@ -113,7 +123,12 @@ fn add_rollouts(graph: &mut Graph, stages: &Stages, profile: &Profile, decoders:
             if grid.subjects_at(alpha).is_none() { decoders.iter().collect() } else { chosen.clone() };
         for (subject, decoder) in subjects {
             for &seed in &grid.seeds {
-                let run = RolloutInstance { alpha: Some(alpha), subject: Some(subject.clone()), seed, rollout: profile.rollout.clone() };
+                let run = RolloutInstance {
+                    alpha: Some(alpha),
+                    subject: Some(subject.clone()),
+                    seed,
+                    rollout: profile.rollout.clone(),
+                };
                 runs.push(add_run(graph, stages, &run, Some(*decoder))?);
             }
         }
@@ -121,7 +136,12 @@ fn add_rollouts(graph: &mut Graph, stages: &Stages, profile: &Profile, decoders:
     Ok(runs)
 }
 
-fn add_run(graph: &mut Graph, stages: &Stages, run: &RolloutInstance, decoder: Option<NodeId>) -> Result<(String, NodeId)> {
+fn add_run(
+    graph: &mut Graph,
+    stages: &Stages,
+    run: &RolloutInstance,
+    decoder: Option<NodeId>,
+) -> Result<(String, NodeId)> {
     let label = run.label();
     let inputs = decoder.map(|d| vec![(DECODER_ROLE, d)]).unwrap_or_default();
     let seeds = BTreeMap::from([("rollout".to_string(), run.seed)]);
@@ -146,7 +166,9 @@ fn add_report(
         // contents are in the inputs' keys).
         dataset: match source {
             DatasetSource::Synthetic => source.to_string(),
-            DatasetSource::Directory(_) => format!("real HRI-ErrP recordings ({} subjects, hashed by content)", decoders.len()),
+            DatasetSource::Directory(_) => {
+                format!("real HRI-ErrP recordings ({} subjects, hashed by content)", decoders.len())
+            }
         },
         task: profile.rollout.env.task.to_string(),
         report: profile.report.clone(),
@@ -162,7 +184,12 @@ fn add_report(
 }
 
 /// decoder[s] for each subject s: held out s, trained on all the others.
-fn add_decoders(graph: &mut Graph, stages: &Stages, profile: &Profile, epochs: &[(String, NodeId)]) -> Result<Vec<NodeId>> {
+fn add_decoders(
+    graph: &mut Graph,
+    stages: &Stages,
+    profile: &Profile,
+    epochs: &[(String, NodeId)],
+) -> Result<Vec<NodeId>> {
     if epochs.len() < 2 {
         bail!("leave-one-subject-out needs at least 2 subjects, the dataset has {}", epochs.len());
     }
@@ -210,20 +237,32 @@ fn dataset_params(profile: &Profile, source: &DatasetSource, store: &Store) -> R
 }
 
 /// The recordings of the HRI-ErrP dataset, one per subject.
-const HRI_ERRP_SUBJECTS: [&str; 12] = ["s02", "s03", "s04", "s05", "s06", "s07", "s08", "s09", "s10", "s11", "s12", "s13"];
+const HRI_ERRP_SUBJECTS: [&str; 12] =
+    ["s02", "s03", "s04", "s05", "s06", "s07", "s08", "s09", "s10", "s11", "s12", "s13"];
 
 /// Finds `sXX_robot.set` (and its `.fdt`) for each subject in `dir`, names the subjects whose
 /// files are missing and refuses files that are not MAT v5 (the format EEGLAB's `.set` is),
 /// then hashes by content (with the store's stat cache, so unchanged files are not reread).
 fn import_params(dir: &Path, store: &Store) -> Result<Vec<DatasetParams>> {
     std::fs::read_dir(dir).with_context(|| format!("reading dataset directory {}", dir.display()))?;
-    let present: Vec<&str> = HRI_ERRP_SUBJECTS.iter().copied().filter(|s| dir.join(format!("{s}_robot.set")).is_file()).collect();
+    let present: Vec<&str> =
+        HRI_ERRP_SUBJECTS.iter().copied().filter(|s| dir.join(format!("{s}_robot.set")).is_file()).collect();
     if present.is_empty() {
-        bail!("{}: no sXX_robot.set files (the HRI-ErrP layout: s02_robot.set .. s13_robot.set, each with its .fdt)", dir.display());
+        bail!(
+            "{}: no sXX_robot.set files (the HRI-ErrP layout: s02_robot.set .. s13_robot.set, each with its .fdt)",
+            dir.display()
+        );
     }
-    let missing: Vec<String> = HRI_ERRP_SUBJECTS.iter().filter(|s| !present.contains(s)).map(|s| format!("{s}_robot.set")).collect();
+    let missing: Vec<String> =
+        HRI_ERRP_SUBJECTS.iter().filter(|s| !present.contains(s)).map(|s| format!("{s}_robot.set")).collect();
     if !missing.is_empty() {
-        eprintln!("note: {}: {} of 12 recordings missing ({}); using the {} present", dir.display(), missing.len(), missing.join(", "), present.len());
+        eprintln!(
+            "note: {}: {} of 12 recordings missing ({}); using the {} present",
+            dir.display(),
+            missing.len(),
+            missing.join(", "),
+            present.len()
+        );
     }
     let mut params = Vec::new();
     for subject in present {
@@ -253,7 +292,10 @@ fn check_mat_header(path: &Path) -> Result<()> {
     let mut head = [0u8; 6];
     let mut file = std::fs::File::open(path).with_context(|| format!("{}", path.display()))?;
     if file.read_exact(&mut head).is_err() || &head != b"MATLAB" {
-        bail!("{}: not an EEGLAB .set (a MAT file starts with `MATLAB`); is the dataset directory right?", path.display());
+        bail!(
+            "{}: not an EEGLAB .set (a MAT file starts with `MATLAB`); is the dataset directory right?",
+            path.display()
+        );
     }
     Ok(())
 }

@@ -72,7 +72,12 @@ pub struct Grid {
 
 impl Default for Grid {
     fn default() -> Self {
-        Grid { alphas: vec![0.1, 0.2, 0.3, 0.4, 0.5], seeds: vec![1, 2, 3, 4, 5], subjects: None, all_subjects_at: Vec::new() }
+        Grid {
+            alphas: vec![0.1, 0.2, 0.3, 0.4, 0.5],
+            seeds: vec![1, 2, 3, 4, 5],
+            subjects: None,
+            all_subjects_at: Vec::new(),
+        }
     }
 }
 
@@ -149,7 +154,8 @@ fn parse(text: &str, path: &Path, overrides: &[String]) -> Result<Profile> {
     let stem = path.file_stem().map_or("profile".into(), |s| s.to_string_lossy().into_owned());
     table.entry("name").or_insert(toml::Value::String(stem));
     table.entry("description").or_insert(toml::Value::String(String::new()));
-    let layout_written = table.get("rollout").and_then(|r| r.get("env")).and_then(|e| e.get("layout")).filter(|l| l.is_str()).cloned();
+    let layout_written =
+        table.get("rollout").and_then(|r| r.get("env")).and_then(|e| e.get("layout")).filter(|l| l.is_str()).cloned();
     let layout_source = resolve_layout(&mut table, path)?;
     let mut profile: Profile = toml::Value::Table(table).try_into().map_err(|e| at(&e))?;
     profile.layout_source = layout_source;
@@ -223,10 +229,15 @@ fn cross_field_rules(p: &Profile) -> Result<(), String> {
         return Err(format!("[preprocess] tmin ({}) must be below tmax ({})", pre.tmin, pre.tmax));
     }
     if p.grid.alphas.is_empty() {
-        return Err("[grid] alphas must list at least one RLIHF weight (the report compares them with sparse RL)".into());
+        return Err(
+            "[grid] alphas must list at least one RLIHF weight (the report compares them with sparse RL)".into()
+        );
     }
     if !p.grid.alphas.contains(&p.report.fig3_alpha) {
-        return Err(format!("[report] fig3_alpha = {} is not in [grid] alphas {:?}", p.report.fig3_alpha, p.grid.alphas));
+        return Err(format!(
+            "[report] fig3_alpha = {} is not in [grid] alphas {:?}",
+            p.report.fig3_alpha, p.grid.alphas
+        ));
     }
     if !p.report.return_threshold.is_finite() {
         return Err(format!("[report] return_threshold must be finite, got {}", p.report.return_threshold));
@@ -267,7 +278,9 @@ fn resolve_layout(table: &mut toml::Table, profile_path: &Path) -> Result<String
     let (layout, source) = match env.get("layout") {
         None => {
             let task = match env.get("task").and_then(|t| t.as_str()) {
-                Some(name) => name.parse::<robot::Task>().map_err(|e| anyhow::anyhow!("{}: [rollout.env] task: {e}", profile_path.display()))?,
+                Some(name) => name
+                    .parse::<robot::Task>()
+                    .map_err(|e| anyhow::anyhow!("{}: [rollout.env] task: {e}", profile_path.display()))?,
                 None => robot::EnvConfig::default().task,
             };
             (robot::Layout::for_task(task), format!("the shipped scene of {task}"))
@@ -294,7 +307,8 @@ fn load_layout(name: &str, profile_path: &Path) -> Result<(robot::Layout, String
             file.display()
         );
     }
-    let layout = robot::Layout::from_toml_path(&file).map_err(|e| anyhow::anyhow!("{}: [rollout.env] layout: {e}", profile_path.display()))?;
+    let layout = robot::Layout::from_toml_path(&file)
+        .map_err(|e| anyhow::anyhow!("{}: [rollout.env] layout: {e}", profile_path.display()))?;
     Ok((layout, file.display().to_string()))
 }
 

@@ -25,11 +25,8 @@ pub fn table(header: &[&str], rows: &[Vec<String>]) -> String {
 
 pub fn plan(profile: &str, items: &[PlanItem]) -> String {
     let to_run = items.iter().filter(|i| i.status == Decision::Run).count();
-    let mut out = format!(
-        "profile {profile}: {} instances, {} cached, {to_run} to run\n\n",
-        items.len(),
-        items.len() - to_run
-    );
+    let mut out =
+        format!("profile {profile}: {} instances, {} cached, {to_run} to run\n\n", items.len(), items.len() - to_run);
     let rows: Vec<Vec<String>> = items
         .iter()
         .map(|i| {
@@ -50,7 +47,9 @@ pub fn status(profile: &str, dataset: &str, stages: &[StageStatus]) -> String {
     let mut out = format!("profile {profile} on {dataset}: {done}/{total} instances done\n\n");
     let rows: Vec<Vec<String>> = stages
         .iter()
-        .map(|s| vec![s.stage.clone(), format!("{}/{}", s.done, s.total), s.to_run.to_string(), s.failed.len().to_string()])
+        .map(|s| {
+            vec![s.stage.clone(), format!("{}/{}", s.done, s.total), s.to_run.to_string(), s.failed.len().to_string()]
+        })
         .collect();
     out.push_str(&table(&["STAGE", "DONE", "TO RUN", "FAILED"], &rows));
     let failed: Vec<_> = stages.iter().flat_map(|s| &s.failed).collect();

@@ -97,15 +97,25 @@ fn set_overrides_a_field_like_the_file_and_profile_show_prints_what_the_pipeline
     let set = ["--profile", "smoke", "--set", "rollout.total_steps=500"];
     let changed = planned_keys(&sb, &[&["plan", "--json"][..], &set].concat());
     let moved: Vec<&String> = changed.iter().filter(|k| !base.contains(k)).collect();
-    assert!(!moved.is_empty() && moved.iter().all(|k| k.contains("rollout[") || k.contains("metrics[") || k.contains("report[")), "{moved:?}");
+    assert!(
+        !moved.is_empty()
+            && moved.iter().all(|k| k.contains("rollout[") || k.contains("metrics[") || k.contains("report[")),
+        "{moved:?}"
+    );
     assert!(sb.ok(&[&["plan"][..], &set].concat()).starts_with("profile smoke with --set rollout.total_steps=500:"));
 
     // a wrong field or value is refused like the file's, naming it, and a changed shipped
     // profile does not write over its reports
-    for (assignment, named) in [("rollout.total_stepz=5", "total_stepz"), ("grid.seeds=[1, x", "grid.seeds"), ("rollout", "section.key=value")] {
+    for (assignment, named) in
+        [("rollout.total_stepz=5", "total_stepz"), ("grid.seeds=[1, x", "grid.seeds"), ("rollout", "section.key=value")]
+    {
         let out = sb.run(&["plan", "--profile", "smoke", "--set", assignment]);
         assert_eq!(out.status.code(), Some(2), "{assignment}");
-        assert!(String::from_utf8_lossy(&out.stderr).contains(named), "{assignment}: {}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            String::from_utf8_lossy(&out.stderr).contains(named),
+            "{assignment}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
     }
     let out = sb.run(&[&["reproduce"][..], &set].concat());
     assert_eq!(out.status.code(), Some(2));
@@ -117,7 +127,8 @@ fn set_overrides_a_field_like_the_file_and_profile_show_prints_what_the_pipeline
     let file = sb.dir.path().join("shown.toml");
     std::fs::write(&file, shown).unwrap();
     assert_eq!(planned_keys(&sb, &["plan", "--profile", file.to_str().unwrap(), "--json"]), base);
-    let json: serde_json::Value = serde_json::from_str(&sb.ok(&["profile", "show", "--profile", "smoke", "--json"])).unwrap();
+    let json: serde_json::Value =
+        serde_json::from_str(&sb.ok(&["profile", "show", "--profile", "smoke", "--json"])).unwrap();
     assert_eq!(json["rollout"]["total_steps"], 400);
 }
 
@@ -134,8 +145,14 @@ fn completions_for_each_shell_offer_the_commands_and_their_options() {
 #[test]
 fn dag_draws_the_stages_of_a_profile_with_their_counts() {
     let sb = Sandbox::new();
-    let json: serde_json::Value = serde_json::from_str(&sb.ok(&["dag", "--profile", "smoke", "--format", "json"])).unwrap();
-    let stages: Vec<(String, u64)> = json["stages"].as_array().unwrap().iter().map(|s| (s["name"].as_str().unwrap().to_string(), s["instances"].as_u64().unwrap())).collect();
+    let json: serde_json::Value =
+        serde_json::from_str(&sb.ok(&["dag", "--profile", "smoke", "--format", "json"])).unwrap();
+    let stages: Vec<(String, u64)> = json["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| (s["name"].as_str().unwrap().to_string(), s["instances"].as_u64().unwrap()))
+        .collect();
     let expected = [("dataset", 3), ("preprocess", 3), ("decoder", 3), ("rollout", 7), ("metrics", 7), ("report", 1)];
     assert_eq!(stages, expected.map(|(n, c)| (n.to_string(), c)));
     let total: u64 = stages.iter().map(|s| s.1).sum();
@@ -150,13 +167,17 @@ fn push_and_pull_through_a_directory_remote_move_each_instance_once_and_refuse_a
     let remote = sb.dir.path().join("remote");
     let remote_arg = remote.to_str().unwrap();
     assert!(sb.ok(&["push", "--remote", remote_arg]).starts_with("pushed 24 instances"));
-    assert!(sb.ok(&["push", "--remote", remote_arg]).starts_with("pushed 0 instances (0 files, 0 B)"), "a second push sends nothing");
+    assert!(
+        sb.ok(&["push", "--remote", remote_arg]).starts_with("pushed 0 instances (0 files, 0 B)"),
+        "a second push sends nothing"
+    );
 
     // pull into an empty store: the same instances, byte for byte; a stale staging
     // directory of a killed pull is no obstacle
     let other = Sandbox::new();
     std::fs::create_dir_all(other.store().join("staging").join("0".repeat(64) + ".1.0")).unwrap();
-    let pulled: serde_json::Value = serde_json::from_str(&other.ok(&["pull", "--remote", remote_arg, "--profile", "smoke", "--json"])).unwrap();
+    let pulled: serde_json::Value =
+        serde_json::from_str(&other.ok(&["pull", "--remote", remote_arg, "--profile", "smoke", "--json"])).unwrap();
     assert_eq!(pulled["instances"], 24);
     assert_eq!(output_digests(&other.store()), output_digests(&sb.store()));
     assert!(other.ok(&["verify"]).contains("verified 24 instances"));
@@ -167,7 +188,12 @@ fn push_and_pull_through_a_directory_remote_move_each_instance_once_and_refuse_a
     let third = Sandbox::new();
     let out = third.run(&["reproduce", "--profile", "smoke", "--remote", remote_arg, "--reports", "r"]);
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success() && err.contains("pulled 24 of 24 instances to run") && err.contains("done: 0 ran, 24 cached"), "{err}");
+    assert!(
+        out.status.success()
+            && err.contains("pulled 24 of 24 instances to run")
+            && err.contains("done: 0 ran, 24 cached"),
+        "{err}"
+    );
 
     // a corrupt object on the remote is refused by name, and nothing of it is committed
     let decoder = manifest_of(&sb, "decoder[s02]");
@@ -183,17 +209,29 @@ fn push_and_pull_through_a_directory_remote_move_each_instance_once_and_refuse_a
     // a crafted manifest (an output path leading out of the store) is refused before anything is written
     let crafted = Sandbox::new();
     let manifest_path = remote.join("objects").join(key).join("manifest.json");
-    let text = std::fs::read_to_string(&manifest_path).unwrap().replace("\"weights.safetensors\"", "\"../../../escaped.txt\"");
+    let text =
+        std::fs::read_to_string(&manifest_path).unwrap().replace("\"weights.safetensors\"", "\"../../../escaped.txt\"");
     std::fs::write(&manifest_path, text).unwrap();
     let out = crafted.run(&["pull", "--remote", remote_arg]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("is not a plain relative path"), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("is not a plain relative path"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(!crafted.dir.path().join("escaped.txt").exists() && !crafted.store().join("escaped.txt").exists());
     // and one whose parameters were changed under the same key
-    let text = std::fs::read_to_string(&manifest_path).unwrap().replace("../../../escaped.txt", "weights.safetensors").replacen("\"max_epochs\": 2", "\"max_epochs\": 3", 1);
+    let text = std::fs::read_to_string(&manifest_path)
+        .unwrap()
+        .replace("../../../escaped.txt", "weights.safetensors")
+        .replacen("\"max_epochs\": 2", "\"max_epochs\": 3", 1);
     std::fs::write(&manifest_path, text).unwrap();
     let out = crafted.run(&["pull", "--remote", remote_arg]);
-    assert!(String::from_utf8_lossy(&out.stderr).contains("do not hash to its key"), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("do not hash to its key"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 /// The web server `.ci/run` starts (nginx, `.ci/http-up.sh`): the directory it publishes and
@@ -203,7 +241,9 @@ fn http_server() -> Option<(PathBuf, String)> {
         (Some(root), Ok(url)) => Some((root.into(), url)),
         _ => {
             assert!(std::env::var_os("CI").is_none(), "no web server in CI: .ci/run must start one (.ci/http-up.sh)");
-            eprintln!("skipped: no web server. Start one with `url=$(.ci/http-up.sh DIR)` and set MAKE_PAPER_TEST_HTTP_ROOT=DIR/www MAKE_PAPER_TEST_HTTP_URL=$url");
+            eprintln!(
+                "skipped: no web server. Start one with `url=$(.ci/http-up.sh DIR)` and set MAKE_PAPER_TEST_HTTP_ROOT=DIR/www MAKE_PAPER_TEST_HTTP_URL=$url"
+            );
             None
         }
     }
@@ -220,7 +260,8 @@ fn a_store_published_on_a_web_server_is_pulled_checked_and_reproduced_from() {
     let remote = format!("{url}/{name}");
 
     let other = Sandbox::new();
-    let pulled: serde_json::Value = serde_json::from_str(&other.ok(&["pull", "--remote", &remote, "--profile", "smoke", "--json"])).unwrap();
+    let pulled: serde_json::Value =
+        serde_json::from_str(&other.ok(&["pull", "--remote", &remote, "--profile", "smoke", "--json"])).unwrap();
     assert_eq!(pulled["instances"], 24);
     assert_eq!(output_digests(&other.store()), output_digests(&sb.store()));
     let out = other.run(&["pull", "--remote", &remote]);
@@ -231,14 +272,23 @@ fn a_store_published_on_a_web_server_is_pulled_checked_and_reproduced_from() {
     let third = Sandbox::new();
     let out = third.run(&["reproduce", "--profile", "smoke", "--remote", &remote, "--reports", "r"]);
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success() && err.contains("pulled 24 of 24 instances to run") && err.contains("done: 0 ran, 24 cached"), "{err}");
+    assert!(
+        out.status.success()
+            && err.contains("pulled 24 of 24 instances to run")
+            && err.contains("done: 0 ran, 24 cached"),
+        "{err}"
+    );
 
     let key = manifest_of(&sb, "decoder[s02]")["key"].as_str().unwrap().to_string();
     flip_one_byte(&published.join("objects").join(&key).join("out/weights.safetensors"));
     let fresh = Sandbox::new();
     let out = fresh.run(&["pull", "--remote", &remote, "--profile", "smoke"]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("remote decoder[s02] weights.safetensors is corrupt"), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("remote decoder[s02] weights.safetensors is corrupt"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(!fresh.store().join("objects").join(&key).exists());
     std::fs::remove_dir_all(&published).unwrap();
 }
@@ -258,28 +308,40 @@ fn a_pull_killed_in_the_middle_of_a_file_leaves_nothing_torn_and_the_next_pull_c
     let path = instance.join("manifest.json");
     let mut manifest: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
     let digest = blake3::hash(&big).to_hex().to_string();
-    manifest["outputs"].as_array_mut().unwrap().push(serde_json::json!({ "path": "big.bin", "blake3": digest, "size": big.len() }));
+    manifest["outputs"]
+        .as_array_mut()
+        .unwrap()
+        .push(serde_json::json!({ "path": "big.bin", "blake3": digest, "size": big.len() }));
     std::fs::write(&path, serde_json::to_string_pretty(&manifest).unwrap()).unwrap();
 
     let other = Sandbox::new();
-    let mut pull = Command::new(BIN).args(["pull", "--remote", remote.to_str().unwrap(), "--store"]).arg(other.store()).spawn().unwrap();
+    let mut pull = Command::new(BIN)
+        .args(["pull", "--remote", remote.to_str().unwrap(), "--store"])
+        .arg(other.store())
+        .spawn()
+        .unwrap();
     let staging = other.store().join("staging");
     let started = std::time::Instant::now();
-    while !std::fs::read_dir(&staging).map(|d| d.flatten().any(|e| e.file_name().to_string_lossy().starts_with(&key))).unwrap_or(false) {
+    while !std::fs::read_dir(&staging)
+        .map(|d| d.flatten().any(|e| e.file_name().to_string_lossy().starts_with(&key)))
+        .unwrap_or(false)
+    {
         assert!(started.elapsed().as_secs() < 60, "the pull never started the big instance");
         std::thread::sleep(std::time::Duration::from_millis(5));
     }
     pull.kill().unwrap();
     pull.wait().unwrap();
     assert!(!other.store().join("objects").join(&key).exists(), "a killed pull committed a partial instance");
-    let pulled: serde_json::Value = serde_json::from_str(&other.ok(&["pull", "--remote", remote.to_str().unwrap(), "--json"])).unwrap();
+    let pulled: serde_json::Value =
+        serde_json::from_str(&other.ok(&["pull", "--remote", remote.to_str().unwrap(), "--json"])).unwrap();
     assert!(pulled["instances"].as_u64().unwrap() >= 1);
     assert!(other.ok(&["verify"]).contains("verified 24 instances"));
     assert_eq!(std::fs::read_dir(&staging).unwrap().count(), 0, "the dead attempt's staging is left");
 }
 
 fn manifest_of(sb: &Sandbox, identity: &str) -> serde_json::Value {
-    let json: serde_json::Value = serde_json::from_str(&sb.ok(&["inspect", identity, "--profile", "smoke", "--json"])).unwrap();
+    let json: serde_json::Value =
+        serde_json::from_str(&sb.ok(&["inspect", identity, "--profile", "smoke", "--json"])).unwrap();
     json["manifest"].clone()
 }
 
@@ -302,16 +364,25 @@ fn read_only_commands_create_no_store_and_suggest_what_was_meant() {
     let out = sb.run(&["sim", "record", "--episodes", "0", "--out", "x.mcap"]);
     assert_eq!(out.status.code(), Some(2));
     let out = sb.run(&["sim", "record", "--policy", "clever", "--out", "x.mcap"]);
-    assert!(out.status.code() == Some(2) && String::from_utf8_lossy(&out.stderr).contains("[possible values: scripted, straight, random]"));
+    assert!(
+        out.status.code() == Some(2)
+            && String::from_utf8_lossy(&out.stderr).contains("[possible values: scripted, straight, random]")
+    );
 
     // a store of another profile: why says so instead of answering for the default profile
     sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
     let out = sb.run(&["why", "decoder[s02]"]);
-    assert!(String::from_utf8_lossy(&out.stderr).contains("none of them of profile quick (reports of: smoke"), "{}", String::from_utf8_lossy(&out.stderr));
-    let run: serde_json::Value = serde_json::from_str(&sb.ok(&["reproduce", "--profile", "smoke", "--quiet", "--json"])).unwrap();
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("none of them of profile quick (reports of: smoke"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let run: serde_json::Value =
+        serde_json::from_str(&sb.ok(&["reproduce", "--profile", "smoke", "--quiet", "--json"])).unwrap();
     assert_eq!((run["ran"].as_u64(), run["cached"].as_u64()), (Some(0), Some(24)));
     assert_eq!(run["instances"][0]["outcome"], "cached");
-    let gc: serde_json::Value = serde_json::from_str(&sb.ok(&["gc", "--profile", "smoke", "--dry-run", "--json"])).unwrap();
+    let gc: serde_json::Value =
+        serde_json::from_str(&sb.ok(&["gc", "--profile", "smoke", "--dry-run", "--json"])).unwrap();
     assert_eq!(gc["removed"].as_array().unwrap().len(), 0);
     let tree = sb.ok(&["inspect", "report[smoke]", "--profile", "smoke", "--depth", "1"]);
     assert!(tree.contains("more instances upstream (--depth shows more levels)"), "{tree}");
@@ -326,7 +397,10 @@ fn plan_json_lists_stage_key_status_and_reason() {
     for item in items {
         assert_eq!(item["status"], "run");
         assert_eq!(item["key"].as_str().unwrap().len(), 64);
-        assert!(["dataset", "preprocess", "decoder", "rollout", "metrics", "report"].contains(&item["stage"].as_str().unwrap()));
+        assert!(
+            ["dataset", "preprocess", "decoder", "rollout", "metrics", "report"]
+                .contains(&item["stage"].as_str().unwrap())
+        );
         assert_eq!(item["reason"], "new: never run in this store");
     }
 }
@@ -338,14 +412,16 @@ fn inspect_shows_lineage_and_json_manifest() {
     let text = sb.ok(&["inspect", "preprocess[s02]", "--profile", "smoke"]);
     assert!(text.contains("└── raw: dataset[s02]"), "{text}");
     assert!(text.contains("epochs.parquet"));
-    let json: serde_json::Value = serde_json::from_str(&sb.ok(&["inspect", "preprocess[s02]", "--profile", "smoke", "--json"])).unwrap();
+    let json: serde_json::Value =
+        serde_json::from_str(&sb.ok(&["inspect", "preprocess[s02]", "--profile", "smoke", "--json"])).unwrap();
     let key = json["manifest"]["key"].as_str().unwrap().to_string();
     assert_eq!(json["lineage"]["inputs"][0]["identity"], "dataset[s02]");
     // By key prefix and by path, the same manifest.
     let by_key: serde_json::Value = serde_json::from_str(&sb.ok(&["inspect", &key[..10], "--json"])).unwrap();
     assert_eq!(by_key["manifest"]["key"], key.as_str());
     let path = sb.store().join("objects").join(&key).join("out/epochs.parquet");
-    let by_path: serde_json::Value = serde_json::from_str(&sb.ok(&["inspect", path.to_str().unwrap(), "--json"])).unwrap();
+    let by_path: serde_json::Value =
+        serde_json::from_str(&sb.ok(&["inspect", path.to_str().unwrap(), "--json"])).unwrap();
     assert_eq!(by_path["manifest"]["key"], key.as_str());
 }
 
@@ -362,7 +438,8 @@ fn a_corrupt_artifact_is_named_refused_as_an_input_and_repaired() {
     sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
     assert!(sb.ok(&["verify"]).contains("verified 24 instances"));
     let manifest = |identity: &str| -> serde_json::Value {
-        let json: serde_json::Value = serde_json::from_str(&sb.ok(&["inspect", identity, "--profile", "smoke", "--json"])).unwrap();
+        let json: serde_json::Value =
+            serde_json::from_str(&sb.ok(&["inspect", identity, "--profile", "smoke", "--json"])).unwrap();
         json["manifest"].clone()
     };
     let (epochs, decoder) = (manifest("preprocess[s04]"), manifest("decoder[s02]"));
@@ -373,19 +450,29 @@ fn a_corrupt_artifact_is_named_refused_as_an_input_and_repaired() {
     let out = sb.run(&["verify"]);
     assert_eq!(out.status.code(), Some(1));
     let text = String::from_utf8_lossy(&out.stdout);
-    assert!(text.contains("1 problems") && text.contains("preprocess[s04]") && text.contains("epochs.parquet"), "{text}");
+    assert!(
+        text.contains("1 problems") && text.contains("preprocess[s04]") && text.contains("epochs.parquet"),
+        "{text}"
+    );
     assert!(text.contains("verify --repair"), "{text}");
 
     // replay tells damage in the store from a recomputation that differs
     let out = sb.run(&["replay", "preprocess[s04]", "--profile", "smoke", "--quiet"]);
     assert_eq!(out.status.code(), Some(1));
     let text = String::from_utf8_lossy(&out.stdout);
-    assert!(text.contains("CORRUPT    preprocess[s04]: stored preprocess[s04] epochs.parquet: content changed"), "{text}");
+    assert!(
+        text.contains("CORRUPT    preprocess[s04]: stored preprocess[s04] epochs.parquet: content changed"),
+        "{text}"
+    );
     assert!(text.contains("identical  preprocess[s04]"), "the recomputation matches the manifest: {text}");
     let out = sb.run(&["replay", "decoder[s02]", "--profile", "smoke", "--quiet"]);
     assert_eq!(out.status.code(), Some(1));
     let text = String::from_utf8_lossy(&out.stdout);
-    assert!(text.contains("CORRUPT    decoder[s02]: stored preprocess[s04] epochs.parquet") && text.contains("not replayed"), "{text}");
+    assert!(
+        text.contains("CORRUPT    decoder[s02]: stored preprocess[s04] epochs.parquet")
+            && text.contains("not replayed"),
+        "{text}"
+    );
 
     // an instance that reads it refuses to run, naming the corrupt input
     let decoder_key = decoder["key"].as_str().unwrap();
@@ -419,7 +506,11 @@ impl SmallDisk {
             return None;
         }
         std::fs::create_dir_all(&dir).unwrap();
-        let mounted = Command::new("mount").args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"]).arg(&dir).status().unwrap();
+        let mounted = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
+            .arg(&dir)
+            .status()
+            .unwrap();
         assert!(mounted.success(), "root could not mount a tmpfs at {}", dir.display());
         Some(SmallDisk { dir })
     }
@@ -445,7 +536,13 @@ fn a_full_disk_and_a_read_only_store_are_named_and_a_rerun_after_freeing_space_c
     };
     let store = disk.dir.join("store");
     let reproduce = |extra: &[&str]| {
-        Command::new(BIN).args(["reproduce", "--profile", "smoke", "--quiet", "--store"]).arg(&store).args(extra).current_dir(sb.dir.path()).output().unwrap()
+        Command::new(BIN)
+            .args(["reproduce", "--profile", "smoke", "--quiet", "--store"])
+            .arg(&store)
+            .args(extra)
+            .current_dir(sb.dir.path())
+            .output()
+            .unwrap()
     };
     let out = reproduce(&[]);
     assert_eq!(out.status.code(), Some(1), "{}", String::from_utf8_lossy(&out.stderr));
@@ -462,11 +559,22 @@ fn a_full_disk_and_a_read_only_store_are_named_and_a_rerun_after_freeing_space_c
     let out = reproduce(&[]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let verify = Command::new(BIN).args(["verify", "--store"]).arg(&store).output().unwrap();
-    assert!(String::from_utf8_lossy(&verify.stdout).contains("verified 24 instances"), "{}", String::from_utf8_lossy(&verify.stdout));
+    assert!(
+        String::from_utf8_lossy(&verify.stdout).contains("verified 24 instances"),
+        "{}",
+        String::from_utf8_lossy(&verify.stdout)
+    );
 
     disk.remount("ro");
     let edited = sb.edited_profile();
-    let out = Command::new(BIN).args(["reproduce", "--quiet", "--force", "--profile"]).arg(&edited).arg("--store").arg(&store).current_dir(sb.dir.path()).output().unwrap();
+    let out = Command::new(BIN)
+        .args(["reproduce", "--quiet", "--force", "--profile"])
+        .arg(&edited)
+        .arg("--store")
+        .arg(&store)
+        .current_dir(sb.dir.path())
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("Read-only file system") && err.contains(&store.display().to_string()), "{err}");
@@ -514,10 +622,12 @@ fn gc_removes_only_what_no_profile_reaches() {
 fn eeg_info_reads_a_generated_recording() {
     let sb = Sandbox::new();
     sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
-    let json: serde_json::Value = serde_json::from_str(&sb.ok(&["inspect", "dataset[s02]", "--profile", "smoke", "--json"])).unwrap();
+    let json: serde_json::Value =
+        serde_json::from_str(&sb.ok(&["inspect", "dataset[s02]", "--profile", "smoke", "--json"])).unwrap();
     let key = json["manifest"]["key"].as_str().unwrap();
     let set = sb.store().join("objects").join(key).join("out/s02_robot.set");
-    let info: serde_json::Value = serde_json::from_str(&sb.ok(&["eeg", "info", set.to_str().unwrap(), "--json"])).unwrap();
+    let info: serde_json::Value =
+        serde_json::from_str(&sb.ok(&["eeg", "info", set.to_str().unwrap(), "--json"])).unwrap();
     assert_eq!(info["channels"].as_array().unwrap().len(), 30);
     assert_eq!(info["sfreq"], 256.0);
     assert!(info["n_samples"].as_u64().unwrap() > 60 * 256);
@@ -532,7 +642,8 @@ fn replay_of_every_smoke_stage_family_is_identical() {
     // The whole profile: every instance of the first stage and everything downstream of it.
     let out = sb.ok(&["replay", "dataset", "--profile", "smoke", "--downstream", "--quiet"]);
     snapshot!("replay_dataset_downstream", out);
-    let json: serde_json::Value = serde_json::from_str(&sb.ok(&["replay", "preprocess[s04]", "--profile", "smoke", "--json"])).unwrap();
+    let json: serde_json::Value =
+        serde_json::from_str(&sb.ok(&["replay", "preprocess[s04]", "--profile", "smoke", "--json"])).unwrap();
     assert_eq!(json["identical"], true);
     assert_eq!(json["instances"][0]["files_compared"], 2);
 }
@@ -541,16 +652,20 @@ fn replay_of_every_smoke_stage_family_is_identical() {
 fn replay_reports_which_parquet_columns_differ_and_exits_1() {
     let sb = Sandbox::new();
     sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
-    let json: serde_json::Value = serde_json::from_str(&sb.ok(&["inspect", "preprocess[s02]", "--profile", "smoke", "--json"])).unwrap();
+    let json: serde_json::Value =
+        serde_json::from_str(&sb.ok(&["inspect", "preprocess[s02]", "--profile", "smoke", "--json"])).unwrap();
     let key = json["manifest"]["key"].as_str().unwrap().to_string();
     // Make the store hold a different (but self-consistent) artifact, as a non-deterministic
     // stage would have: another subject's epochs, with the manifest updated to match them.
-    let other: serde_json::Value = serde_json::from_str(&sb.ok(&["inspect", "preprocess[s03]", "--profile", "smoke", "--json"])).unwrap();
+    let other: serde_json::Value =
+        serde_json::from_str(&sb.ok(&["inspect", "preprocess[s03]", "--profile", "smoke", "--json"])).unwrap();
     let other_key = other["manifest"]["key"].as_str().unwrap();
     let objects = sb.store().join("objects");
-    std::fs::copy(objects.join(other_key).join("out/epochs.parquet"), objects.join(&key).join("out/epochs.parquet")).unwrap();
+    std::fs::copy(objects.join(other_key).join("out/epochs.parquet"), objects.join(&key).join("out/epochs.parquet"))
+        .unwrap();
     let manifest_path = objects.join(&key).join("manifest.json");
-    let mut manifest: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&manifest_path).unwrap()).unwrap();
+    let mut manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&manifest_path).unwrap()).unwrap();
     let other_outputs = other["manifest"]["outputs"].as_array().unwrap();
     let epochs = other_outputs.iter().find(|o| o["path"] == "epochs.parquet").unwrap().clone();
     for output in manifest["outputs"].as_array_mut().unwrap() {
@@ -582,8 +697,10 @@ fn diff_of_two_stores_and_of_two_profiles() {
     assert!(out.status.success());
     let text = sb.ok(&["diff", sb.store().to_str().unwrap(), other_store.to_str().unwrap()]);
     snapshot!("diff_stores_one_parameter", redacted(&text, &sb));
-    let json: serde_json::Value = serde_json::from_str(&sb.ok(&["diff", "smoke", edited.to_str().unwrap(), "--json"])).unwrap();
-    let changed: Vec<&str> = json["differences"].as_array().unwrap().iter().map(|d| d["identity"].as_str().unwrap()).collect();
+    let json: serde_json::Value =
+        serde_json::from_str(&sb.ok(&["diff", "smoke", edited.to_str().unwrap(), "--json"])).unwrap();
+    let changed: Vec<&str> =
+        json["differences"].as_array().unwrap().iter().map(|d| d["identity"].as_str().unwrap()).collect();
     // Everything downstream of preprocessing, except the sparse runs: they read no decoder.
     let mut expected = vec!["report[smoke]".to_string()];
     for s in ["s02", "s03", "s04"] {
@@ -620,11 +737,23 @@ fn reproduce_smoke_writes_table_i_the_figures_and_the_report() {
     sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
     let reports = sb.dir.path().join("reports/smoke");
     let read = |name: &str| std::fs::read_to_string(reports.join(name)).unwrap();
-    for name in ["fig2_learning_curves.png", "fig3_subjects.png", "fig_decoders.png", "table1.csv", "learning_speed.csv", "decoders.csv"] {
+    for name in [
+        "fig2_learning_curves.png",
+        "fig3_subjects.png",
+        "fig_decoders.png",
+        "table1.csv",
+        "learning_speed.csv",
+        "decoders.csv",
+    ] {
         assert!(reports.join(name).is_file(), "{name} missing");
     }
     let table = read("table1.md");
-    assert!(table.contains("| RL sparse |") && table.contains("| RLIHF alpha = 0.1 |") && table.contains("| RLIHF alpha = 0.3 |"), "{table}");
+    assert!(
+        table.contains("| RL sparse |")
+            && table.contains("| RLIHF alpha = 0.1 |")
+            && table.contains("| RLIHF alpha = 0.3 |"),
+        "{table}"
+    );
     snapshot!("smoke_table1_md", table);
     snapshot!("smoke_table1_tex", read("table1.tex"));
     snapshot!("smoke_report_md", redacted(&read("REPORT.md"), &sb));
@@ -633,7 +762,11 @@ fn reproduce_smoke_writes_table_i_the_figures_and_the_report() {
     let before = std::fs::read(reports.join("fig2_learning_curves.png")).unwrap();
     std::fs::remove_dir_all(&reports).unwrap();
     let out = sb.run(&["reproduce", "--profile", "smoke"]);
-    assert!(String::from_utf8_lossy(&out.stderr).contains("done: 0 ran, 24 cached"), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("done: 0 ran, 24 cached"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert_eq!(before, std::fs::read(reports.join("fig2_learning_curves.png")).unwrap());
 }
 
@@ -643,7 +776,8 @@ fn a_failed_run_leaves_a_partial_report_that_names_the_gap() {
     sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
     // Corrupt decoder[s03]'s feedback bank, then ask for new rollouts (a shorter run): the two
     // RLIHF runs of s03 fail reading it, everything else completes.
-    let json: serde_json::Value = serde_json::from_str(&sb.ok(&["inspect", "decoder[s03]", "--profile", "smoke", "--json"])).unwrap();
+    let json: serde_json::Value =
+        serde_json::from_str(&sb.ok(&["inspect", "decoder[s03]", "--profile", "smoke", "--json"])).unwrap();
     let key = json["manifest"]["key"].as_str().unwrap();
     std::fs::write(sb.store().join("objects").join(key).join("out/bank.parquet"), b"not parquet").unwrap();
     let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../profiles/smoke.toml")).unwrap();
@@ -657,7 +791,11 @@ fn a_failed_run_leaves_a_partial_report_that_names_the_gap() {
     assert!(stderr.contains("FAILED  rollout[a0.1/s03/seed1]") && stderr.contains("bank.parquet"), "{stderr}");
     assert!(stderr.contains("A partial report with 2 missing inputs"), "{stderr}");
     let hint = stderr.lines().skip_while(|l| !l.contains("run the same command again")).nth(1).unwrap_or_default();
-    assert!(hint.contains("make-paper reproduce --quiet --profile") && hint.contains("shorter.toml --reports partial --store"), "{stderr}");
+    assert!(
+        hint.contains("make-paper reproduce --quiet --profile")
+            && hint.contains("shorter.toml --reports partial --store"),
+        "{stderr}"
+    );
     let report = std::fs::read_to_string(sb.dir.path().join("partial/REPORT.md")).unwrap();
     assert!(report.contains("metrics[a0.1/s03/seed1]") && report.contains("metrics[a0.3/s03/seed1]"), "{report}");
     assert!(report.contains("Missing"), "{report}");
@@ -690,7 +828,19 @@ fn sim_record_writes_mcap_and_prints_metrics() {
     let sb = Sandbox::new();
     let out = sb.dir.path().join("run.mcap");
     let json: serde_json::Value = serde_json::from_str(&sb.ok(&[
-        "sim", "record", "--task", "reach", "--episodes", "3", "--policy", "scripted", "--horizon", "120", "--out", out.to_str().unwrap(), "--json",
+        "sim",
+        "record",
+        "--task",
+        "reach",
+        "--episodes",
+        "3",
+        "--policy",
+        "scripted",
+        "--horizon",
+        "120",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
     ]))
     .unwrap();
     let rate = json["success_rate"].as_f64().unwrap();
@@ -701,7 +851,10 @@ fn sim_record_writes_mcap_and_prints_metrics() {
     let bad = sb.run(&["sim", "record", "--task", "fly", "--out", out.to_str().unwrap()]);
     assert_eq!(bad.status.code(), Some(2));
     let err = String::from_utf8_lossy(&bad.stderr);
-    assert!(err.contains("'fly'") && err.contains("--task") && err.contains("[possible values: lift-place, reach]"), "{err}");
+    assert!(
+        err.contains("'fly'") && err.contains("--task") && err.contains("[possible values: lift-place, reach]"),
+        "{err}"
+    );
 }
 
 /// "done: N ran, M cached" -> N
@@ -728,7 +881,11 @@ fn two_concurrent_reproduce_runs_compute_each_instance_once() {
     let (a, b) = (spawn(), spawn());
     let (a, b) = (a.wait_with_output().unwrap(), b.wait_with_output().unwrap());
     assert!(a.status.success() && b.status.success());
-    assert_eq!(ran_count(&a.stderr) + ran_count(&b.stderr), 24, "each of the 24 instances is computed by exactly one run");
+    assert_eq!(
+        ran_count(&a.stderr) + ran_count(&b.stderr),
+        24,
+        "each of the 24 instances is computed by exactly one run"
+    );
     assert_eq!(std::fs::read_dir(sb.store().join("objects")).unwrap().count(), 24);
     assert_eq!(std::fs::read_dir(sb.store().join("staging")).unwrap().count(), 0);
     assert!(sb.ok(&["verify"]).contains("every output matches"));
@@ -739,7 +896,8 @@ fn eeg_preprocess_of_one_file_equals_the_pipeline_stage_byte_for_byte() {
     let sb = Sandbox::new();
     sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
     let key_of = |identity: &str| -> String {
-        let json: serde_json::Value = serde_json::from_str(&sb.ok(&["inspect", identity, "--profile", "smoke", "--json"])).unwrap();
+        let json: serde_json::Value =
+            serde_json::from_str(&sb.ok(&["inspect", identity, "--profile", "smoke", "--json"])).unwrap();
         json["manifest"]["key"].as_str().unwrap().to_string()
     };
     let objects = sb.store().join("objects");
@@ -773,10 +931,12 @@ fn real_dataset_directory_is_checked_named_and_hashed_by_content() {
     std::fs::create_dir_all(&data).unwrap();
     for subject in ["s02", "s03"] {
         let json: serde_json::Value =
-            serde_json::from_str(&sb.ok(&["inspect", &format!("dataset[{subject}]"), "--profile", "smoke", "--json"])).unwrap();
+            serde_json::from_str(&sb.ok(&["inspect", &format!("dataset[{subject}]"), "--profile", "smoke", "--json"]))
+                .unwrap();
         let out = objects.join(json["manifest"]["key"].as_str().unwrap()).join("out");
         for ext in ["set", "fdt"] {
-            std::fs::copy(out.join(format!("{subject}_robot.{ext}")), data.join(format!("{subject}_robot.{ext}"))).unwrap();
+            std::fs::copy(out.join(format!("{subject}_robot.{ext}")), data.join(format!("{subject}_robot.{ext}")))
+                .unwrap();
         }
     }
     let plan = sb.run(&["plan", "--profile", "smoke", "--json", "--dataset", data.to_str().unwrap()]);
@@ -785,17 +945,27 @@ fn real_dataset_directory_is_checked_named_and_hashed_by_content() {
     assert!(stderr.contains("10 of 12 recordings missing (s04_robot.set, s05_robot.set"), "{stderr}");
     let items: serde_json::Value = serde_json::from_slice(&plan.stdout).unwrap();
     let identities: Vec<&str> = items.as_array().unwrap().iter().map(|i| i["identity"].as_str().unwrap()).collect();
-    assert_eq!(identities[..6], ["dataset[s02]", "preprocess[s02]", "dataset[s03]", "preprocess[s03]", "decoder[s02]", "decoder[s03]"]);
+    assert_eq!(
+        identities[..6],
+        ["dataset[s02]", "preprocess[s02]", "dataset[s03]", "preprocess[s03]", "decoder[s02]", "decoder[s03]"]
+    );
     assert_eq!(identities.last(), Some(&"report[smoke]"));
     // The sparse run reads no EEG: its key is the same whichever dataset the profile runs on.
     let synthetic: serde_json::Value = serde_json::from_str(&sb.ok(&["plan", "--profile", "smoke", "--json"])).unwrap();
-    let key_of = |plan: &serde_json::Value| plan.as_array().unwrap().iter().find(|i| i["identity"] == "rollout[sparse/seed1]").unwrap()["key"].clone();
+    let key_of = |plan: &serde_json::Value| {
+        plan.as_array().unwrap().iter().find(|i| i["identity"] == "rollout[sparse/seed1]").unwrap()["key"].clone()
+    };
     assert_eq!(key_of(&items), key_of(&synthetic));
     // Moving the directory does not change any key: the files' digests are hashed, not their path.
     let moved = sb.dir.path().join("moved");
     std::fs::rename(&data, &moved).unwrap();
-    let again: serde_json::Value = serde_json::from_str(&sb.ok(&["plan", "--profile", "smoke", "--json", "--dataset", moved.to_str().unwrap()])).unwrap();
-    assert_eq!(items.as_array().unwrap().iter().map(|i| &i["key"]).collect::<Vec<_>>(), again.as_array().unwrap().iter().map(|i| &i["key"]).collect::<Vec<_>>());
+    let again: serde_json::Value =
+        serde_json::from_str(&sb.ok(&["plan", "--profile", "smoke", "--json", "--dataset", moved.to_str().unwrap()]))
+            .unwrap();
+    assert_eq!(
+        items.as_array().unwrap().iter().map(|i| &i["key"]).collect::<Vec<_>>(),
+        again.as_array().unwrap().iter().map(|i| &i["key"]).collect::<Vec<_>>()
+    );
     // A file that is not a MAT file is named before anything runs.
     std::fs::write(moved.join("s04_robot.set"), "not a recording").unwrap();
     let bad = sb.run(&["plan", "--profile", "smoke", "--dataset", moved.to_str().unwrap()]);
@@ -813,8 +983,12 @@ fn real_dataset_directory_is_checked_named_and_hashed_by_content() {
 fn output_digests(store: &Path) -> std::collections::BTreeMap<String, String> {
     let mut out = std::collections::BTreeMap::new();
     for entry in std::fs::read_dir(store.join("objects")).unwrap().flatten() {
-        let manifest: serde_json::Value = serde_json::from_slice(&std::fs::read(entry.path().join("manifest.json")).unwrap()).unwrap();
-        out.insert(manifest["identity"].as_str().unwrap().to_string(), manifest["outputs_digest"].as_str().unwrap().to_string());
+        let manifest: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(entry.path().join("manifest.json")).unwrap()).unwrap();
+        out.insert(
+            manifest["identity"].as_str().unwrap().to_string(),
+            manifest["outputs_digest"].as_str().unwrap().to_string(),
+        );
     }
     out
 }
@@ -862,7 +1036,12 @@ fn soak_round(dir: &Path, store: &Path, rounds: usize, mut seed: u64) -> Soak {
     for round in 0..=rounds {
         if store.join("objects").is_dir() {
             let verify = run(&["verify"]);
-            assert_eq!(verify.status.code(), Some(0), "verify beside the runs: {}", String::from_utf8_lossy(&verify.stdout));
+            assert_eq!(
+                verify.status.code(),
+                Some(0),
+                "verify beside the runs: {}",
+                String::from_utf8_lossy(&verify.stdout)
+            );
             let gc = run(&["gc", "--profile", "smoke", "--dry-run"]);
             let listed = String::from_utf8_lossy(&gc.stdout).to_string();
             assert!(gc.status.success() && listed.starts_with("would remove 0 instances"), "{listed}");
@@ -911,13 +1090,17 @@ fn a_soak_of_three_reproducers_with_audits_beside_them_and_random_kills_computes
         (kills, audits, rounds) = (kills + soak.kills, audits + soak.audits, rounds + 1);
     }
     assert!(kills >= 2, "only {kills} kills landed in {rounds} rounds");
-    eprintln!("soak: {rounds} rounds, {kills} kills, {audits} verify + gc rounds, {:.0} s", started.elapsed().as_secs_f64());
+    eprintln!(
+        "soak: {rounds} rounds, {kills} kills, {audits} verify + gc rounds, {:.0} s",
+        started.elapsed().as_secs_f64()
+    );
 }
 
 fn rollout_digests(store: &Path) -> std::collections::BTreeMap<String, String> {
     let mut out = std::collections::BTreeMap::new();
     for entry in std::fs::read_dir(store.join("objects")).unwrap().flatten() {
-        let manifest: serde_json::Value = serde_json::from_slice(&std::fs::read(entry.path().join("manifest.json")).unwrap()).unwrap();
+        let manifest: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(entry.path().join("manifest.json")).unwrap()).unwrap();
         let identity = manifest["identity"].as_str().unwrap().to_string();
         if identity.starts_with("rollout[") {
             out.insert(identity, manifest["outputs_digest"].as_str().unwrap().to_string());
@@ -940,14 +1123,23 @@ fn checkpointed_step(store: &Path) -> u64 {
 fn a_reproduce_killed_during_the_rollouts_resumes_them_and_ends_with_the_same_bytes() {
     let sb = Sandbox::new();
     let smoke = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../profiles/smoke.toml")).unwrap();
-    let long = smoke.replace("total_steps = 400", "total_steps = 3000").replace("alphas = [0.1, 0.3]", "alphas = [0.3]");
+    let long =
+        smoke.replace("total_steps = 400", "total_steps = 3000").replace("alphas = [0.1, 0.3]", "alphas = [0.3]");
     assert_ne!(smoke, long);
     let profile = sb.dir.path().join("long.toml");
     std::fs::write(&profile, long).unwrap();
     let reproduce = |store: &Path| {
         let mut cmd = Command::new(BIN);
-        cmd.args(["reproduce", "--quiet", "--profile"]).arg(&profile).arg("--store").arg(store).arg("--reports").arg(sb.dir.path().join("reports"));
-        cmd.env("MAKE_PAPER_CHECKPOINT_SECS", "0").current_dir(sb.dir.path()).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null());
+        cmd.args(["reproduce", "--quiet", "--profile"])
+            .arg(&profile)
+            .arg("--store")
+            .arg(store)
+            .arg("--reports")
+            .arg(sb.dir.path().join("reports"));
+        cmd.env("MAKE_PAPER_CHECKPOINT_SECS", "0")
+            .current_dir(sb.dir.path())
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null());
         cmd
     };
     let mut child = reproduce(&sb.store()).spawn().unwrap();
@@ -963,9 +1155,20 @@ fn a_reproduce_killed_during_the_rollouts_resumes_them_and_ends_with_the_same_by
     assert!(rollout_digests(&sb.store()).len() < 4, "every rollout had finished before the kill");
 
     assert!(reproduce(&sb.store()).status().unwrap().success());
-    let logs: Vec<String> = std::fs::read_dir(sb.store().join("objects")).unwrap().flatten().filter_map(|e| std::fs::read_to_string(e.path().join("log.txt")).ok()).collect();
-    assert!(logs.iter().any(|l| l.contains(&format!("resumed from the checkpoint after step {killed_at}"))), "no rollout resumed from step {killed_at}");
-    assert_eq!(std::fs::read_dir(sb.store().join("resume")).unwrap().count(), 0, "checkpoints of committed runs are left");
+    let logs: Vec<String> = std::fs::read_dir(sb.store().join("objects"))
+        .unwrap()
+        .flatten()
+        .filter_map(|e| std::fs::read_to_string(e.path().join("log.txt")).ok())
+        .collect();
+    assert!(
+        logs.iter().any(|l| l.contains(&format!("resumed from the checkpoint after step {killed_at}"))),
+        "no rollout resumed from step {killed_at}"
+    );
+    assert_eq!(
+        std::fs::read_dir(sb.store().join("resume")).unwrap().count(),
+        0,
+        "checkpoints of committed runs are left"
+    );
 
     let uninterrupted = sb.dir.path().join("store2");
     let mut cmd = reproduce(&uninterrupted);
@@ -981,10 +1184,21 @@ fn bench_eegnet_json_reports_epoch_time_and_inference_rate() {
     let sb = Sandbox::new();
     let out = sb.ok(&["bench", "eegnet", "--epochs", "96", "--batch-size", "32", "--json"]);
     let json: serde_json::Value = serde_json::from_str(&out).unwrap();
-    assert_eq!((json["epochs"].as_u64(), json["batch_size"].as_u64(), json["threads"].as_u64()), (Some(96), Some(32), Some(1)), "{json}");
-    assert!(json["train_epoch_s"].as_f64().unwrap() > 0.0 && json["inference_epochs_per_s"].as_f64().unwrap() > 0.0, "{json}");
+    assert_eq!(
+        (json["epochs"].as_u64(), json["batch_size"].as_u64(), json["threads"].as_u64()),
+        (Some(96), Some(32), Some(1)),
+        "{json}"
+    );
+    assert!(
+        json["train_epoch_s"].as_f64().unwrap() > 0.0 && json["inference_epochs_per_s"].as_f64().unwrap() > 0.0,
+        "{json}"
+    );
     let bad = sb.run(&["bench", "eegnet", "--threads", "0"]);
-    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("--threads"), "{}", String::from_utf8_lossy(&bad.stderr));
+    assert!(
+        !bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("--threads"),
+        "{}",
+        String::from_utf8_lossy(&bad.stderr)
+    );
 }
 
 /// The identities of `plan --json` with these arguments, and their statuses.
@@ -992,7 +1206,12 @@ fn planned(sb: &Sandbox, args: &[&str]) -> Vec<(String, String)> {
     let mut full = vec!["plan", "--profile", "smoke", "--json"];
     full.extend_from_slice(args);
     let items: serde_json::Value = serde_json::from_str(&sb.ok(&full)).unwrap();
-    items.as_array().unwrap().iter().map(|i| (i["identity"].as_str().unwrap().to_string(), i["status"].as_str().unwrap().to_string())).collect()
+    items
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|i| (i["identity"].as_str().unwrap().to_string(), i["status"].as_str().unwrap().to_string()))
+        .collect()
 }
 
 fn names(items: &[(String, String)]) -> Vec<&str> {
@@ -1021,7 +1240,16 @@ fn plan_only_lists_the_matches_and_their_upstream_only() {
     let union = planned(&sb, &["--only", "dataset", "preprocess[s0?]", "--only", &prefix]);
     assert_eq!(
         names(&union),
-        ["dataset[s02]", "preprocess[s02]", "dataset[s03]", "preprocess[s03]", "dataset[s04]", "preprocess[s04]", "rollout[sparse/seed1]", "metrics[sparse/seed1]"]
+        [
+            "dataset[s02]",
+            "preprocess[s02]",
+            "dataset[s03]",
+            "preprocess[s03]",
+            "dataset[s04]",
+            "preprocess[s04]",
+            "rollout[sparse/seed1]",
+            "metrics[sparse/seed1]"
+        ]
     );
     let text = sb.ok(&["plan", "--profile", "smoke", "--only", "rollout[sparse/*]"]);
     assert!(text.starts_with("profile smoke (--only rollout[sparse/*]): 1 instances, 0 cached, 1 to run"), "{text}");
@@ -1045,12 +1273,30 @@ fn reproduce_only_computes_what_the_match_needs_and_nothing_else() {
         .iter()
         .map(|l| (l["stage"].as_str().unwrap().to_string(), l["done"].as_u64().unwrap(), l["to_run"].as_u64().unwrap()))
         .collect();
-    let expected = [("dataset", 3, 0), ("preprocess", 3, 0), ("decoder", 1, 2), ("rollout", 0, 7), ("metrics", 0, 7), ("report", 0, 1)];
+    let expected = [
+        ("dataset", 3, 0),
+        ("preprocess", 3, 0),
+        ("decoder", 1, 2),
+        ("rollout", 0, 7),
+        ("metrics", 0, 7),
+        ("report", 0, 1),
+    ];
     assert_eq!(done, expected.map(|(s, d, t)| (s.to_string(), d, t)));
     // The rest is still to run, and the same pattern again finds it all cached.
     let plan = planned(&sb, &[]);
     let cached: Vec<&str> = plan.iter().filter(|(_, s)| s == "cached").map(|(i, _)| i.as_str()).collect();
-    assert_eq!(cached, ["dataset[s02]", "preprocess[s02]", "dataset[s03]", "preprocess[s03]", "dataset[s04]", "preprocess[s04]", "decoder[s02]"]);
+    assert_eq!(
+        cached,
+        [
+            "dataset[s02]",
+            "preprocess[s02]",
+            "dataset[s03]",
+            "preprocess[s03]",
+            "dataset[s04]",
+            "preprocess[s04]",
+            "decoder[s02]"
+        ]
+    );
     let again = sb.run(&["reproduce", "--profile", "smoke", "--only", "decoder[s02]"]);
     assert_eq!(ran_count(&again.stderr), 0);
 }
@@ -1062,13 +1308,17 @@ fn reproduce_only_report_builds_a_partial_report_naming_the_missing_runs() {
     assert_eq!(names(&plan), ["rollout[sparse/seed1]", "metrics[sparse/seed1]", "report[smoke]"]);
     let text = sb.ok(&["plan", "--profile", "smoke", "--only", "metrics[sparse/*]", "report"]);
     assert!(text.contains("partial: 9 of its 10 inputs neither cached nor selected"), "{text}");
-    let out = sb.run(&["reproduce", "--profile", "smoke", "--only", "metrics[sparse/*]", "report", "--reports", "partial"]);
+    let out =
+        sb.run(&["reproduce", "--profile", "smoke", "--only", "metrics[sparse/*]", "report", "--reports", "partial"]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
     assert_eq!(ran_count(&out.stderr), 2);
     assert!(stderr.contains("a partial report, 9 inputs missing"), "{stderr}");
     let report = std::fs::read_to_string(sb.dir.path().join("partial/REPORT.md")).unwrap();
-    assert!(report.contains("Missing") && report.contains("metrics[a0.3/s04/seed1]") && report.contains("decoder[s03]"), "{report}");
+    assert!(
+        report.contains("Missing") && report.contains("metrics[a0.3/s04/seed1]") && report.contains("decoder[s03]"),
+        "{report}"
+    );
     // Not cached: a report with gaps is never a result.
     let status = sb.ok(&["status", "--profile", "smoke"]);
     assert!(status.contains("2/24 instances done"), "{status}");
@@ -1077,18 +1327,33 @@ fn reproduce_only_report_builds_a_partial_report_naming_the_missing_runs() {
 #[test]
 fn a_pattern_that_matches_nothing_exits_2_naming_it_and_the_closest() {
     let sb = Sandbox::new();
-    for args in [&["plan", "--only", "decoder[s99]"][..], &["reproduce", "--only", "rollout[sparse/*]", "decoder[s99]"]] {
+    for args in [&["plan", "--only", "decoder[s99]"][..], &["reproduce", "--only", "rollout[sparse/*]", "decoder[s99]"]]
+    {
         let mut args = args.to_vec();
         args.extend(["--profile", "smoke"]);
         let out = sb.run(&args);
         assert_eq!(out.status.code(), Some(2), "{args:?}");
         let err = String::from_utf8_lossy(&out.stderr);
-        assert!(err.contains("--only: `decoder[s99]` matches no instance; the closest: decoder[s02], decoder[s03], decoder[s04]"), "{err}");
+        assert!(
+            err.contains(
+                "--only: `decoder[s99]` matches no instance; the closest: decoder[s02], decoder[s03], decoder[s04]"
+            ),
+            "{err}"
+        );
     }
-    assert!(!sb.store().join("objects").read_dir().map(|mut d| d.next().is_some()).unwrap_or(false), "a refused run computed something");
+    assert!(
+        !sb.store().join("objects").read_dir().map(|mut d| d.next().is_some()).unwrap_or(false),
+        "a refused run computed something"
+    );
     // Help wraps at the terminal's width: compare words, not lines.
     let help = sb.ok(&["reproduce", "--help"]).split_whitespace().collect::<Vec<_>>().join(" ");
-    for words in ["--only <PATTERN>...", "rollout[a0.3/s02/*]", "brackets are literal", "a key prefix", "make-paper plan --only 'rollout[sparse/*]'"] {
+    for words in [
+        "--only <PATTERN>...",
+        "rollout[a0.3/s02/*]",
+        "brackets are literal",
+        "a key prefix",
+        "make-paper plan --only 'rollout[sparse/*]'",
+    ] {
         assert!(help.contains(words), "{words} not in {help}");
     }
 }

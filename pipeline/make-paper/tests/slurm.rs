@@ -20,8 +20,13 @@ fn have_slurm() -> bool {
     if slurm_available() {
         return true;
     }
-    assert!(std::env::var_os("CI").is_none(), "Slurm is absent in CI: .ci/run must install and start it (.ci/slurm-up.sh)");
-    eprintln!("skipped: no Slurm cluster. Start one with `sudo .ci/slurm-up.sh` (Debian: apt-get install slurmctld slurmd slurm-client munge), then rerun this test.");
+    assert!(
+        std::env::var_os("CI").is_none(),
+        "Slurm is absent in CI: .ci/run must install and start it (.ci/slurm-up.sh)"
+    );
+    eprintln!(
+        "skipped: no Slurm cluster. Start one with `sudo .ci/slurm-up.sh` (Debian: apt-get install slurmctld slurmd slurm-client munge), then rerun this test."
+    );
     false
 }
 
@@ -88,9 +93,12 @@ fn smoke_through_slurm_survives_a_killed_orchestrator() {
 #[test]
 fn dry_run_prints_arrays_with_afterok_dependencies() {
     let dir = tempfile::tempdir().unwrap();
-    let out = reproduce(&dir.path().join("store"), &["--executor", "slurm", "--dry-run", "--partition", "gpu", "--time", "1:00:00", "--max-parallel", "4"])
-        .output()
-        .unwrap();
+    let out = reproduce(
+        &dir.path().join("store"),
+        &["--executor", "slurm", "--dry-run", "--partition", "gpu", "--time", "1:00:00", "--max-parallel", "4"],
+    )
+    .output()
+    .unwrap();
     assert!(out.status.success());
     let text = String::from_utf8(out.stdout).unwrap();
     assert_eq!(text.matches("#!/bin/bash").count(), 6, "{text}");
@@ -126,22 +134,31 @@ fn a_failing_instance_is_retried_then_reported_with_its_job_and_log() {
     let good = std::fs::read(data.join("s02_robot.set")).unwrap();
     std::fs::write(data.join("s03_robot.set"), &good[..300]).unwrap();
     let store = dir.path().join("cluster");
-    let out = reproduce(&store, &["--executor", "slurm", "--poll-interval", "1", "--retries", "1", "--dataset", data.to_str().unwrap()])
-        .output()
-        .unwrap();
+    let out = reproduce(
+        &store,
+        &["--executor", "slurm", "--poll-interval", "1", "--retries", "1", "--dataset", data.to_str().unwrap()],
+    )
+    .output()
+    .unwrap();
     assert_eq!(out.status.code(), Some(1), "{}", String::from_utf8_lossy(&out.stderr));
     let stderr = String::from_utf8_lossy(&out.stderr);
-    let failed_line = stderr.lines().find(|l| l.contains("FAILED  preprocess[s03]")).unwrap_or_else(|| panic!("{stderr}"));
+    let failed_line =
+        stderr.lines().find(|l| l.contains("FAILED  preprocess[s03]")).unwrap_or_else(|| panic!("{stderr}"));
     assert!(failed_line.contains("Slurm job "), "{failed_line}");
     let log_line = stderr.lines().skip_while(|l| !l.contains("FAILED  preprocess[s03]")).nth(1).unwrap();
     let log = log_line.trim().trim_start_matches("log: ");
     assert!(Path::new(log).exists(), "the reported log {log} exists");
     assert!(stderr.contains("skipped decoder[s02]: its input preprocess[s03] failed"), "{stderr}");
     // Submitted twice (one retry), and the good subject's instances are committed.
-    let state: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(store.join("slurm/state.json")).unwrap()).unwrap();
+    let state: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(store.join("slurm/state.json")).unwrap()).unwrap();
     let preprocess_jobs = state["jobs"].as_array().unwrap().iter().filter(|j| j["stage"] == "preprocess").count();
     assert_eq!(preprocess_jobs, 2, "{state}");
-    let status = Command::new(BIN).args(["status", "--profile", "smoke", "--dataset", data.to_str().unwrap(), "--store"]).arg(&store).output().unwrap();
+    let status = Command::new(BIN)
+        .args(["status", "--profile", "smoke", "--dataset", data.to_str().unwrap(), "--store"])
+        .arg(&store)
+        .output()
+        .unwrap();
     let status = String::from_utf8_lossy(&status.stdout);
     assert!(status.contains("dataset     2/2") && status.contains("preprocess  1/2"), "{status}");
 }
@@ -196,7 +213,8 @@ fn dry_run(cwd: &Path, store: &Path, extra: &[&str]) -> std::process::Output {
         .unwrap()
 }
 
-const HOSTILE: [&str; 5] = ["$(touch pwned)", "cpu' --wrap='touch pwned", "a \"b\" c", "with space", "x # --wrap=touch pwned"];
+const HOSTILE: [&str; 5] =
+    ["$(touch pwned)", "cpu' --wrap='touch pwned", "a \"b\" c", "with space", "x # --wrap=touch pwned"];
 
 #[test]
 fn a_control_character_in_any_slurm_option_or_the_store_is_refused_by_name() {
@@ -223,7 +241,8 @@ fn quotes_spaces_and_substitutions_stay_inside_their_one_sbatch_option() {
     for hostile in HOSTILE {
         // The store path carries it too: it is in every --output line and in the command.
         let store = dir.path().join(format!("store {}", hostile.replace('/', "_")));
-        let args: Vec<&str> = ["--partition", "--time", "--mem", "--account"].iter().flat_map(|o| [*o, hostile]).collect();
+        let args: Vec<&str> =
+            ["--partition", "--time", "--mem", "--account"].iter().flat_map(|o| [*o, hostile]).collect();
         let out = dry_run(dir.path(), &store, &args);
         assert!(out.status.success(), "{hostile}: {}", String::from_utf8_lossy(&out.stderr));
         let text = String::from_utf8(out.stdout).unwrap();
@@ -240,7 +259,10 @@ fn quotes_spaces_and_substitutions_stay_inside_their_one_sbatch_option() {
             assert!(arguments.iter().all(|a| a.len() == 1), "{hostile}: {arguments:?}");
             let flat: Vec<&str> = arguments.iter().map(|a| a[0].as_str()).collect();
             for option in ["partition", "time", "mem", "account"] {
-                assert!(flat.contains(&format!("--{option}={hostile}").as_str()), "--{option} lost {hostile:?}: {flat:?}");
+                assert!(
+                    flat.contains(&format!("--{option}={hostile}").as_str()),
+                    "--{option} lost {hostile:?}: {flat:?}"
+                );
             }
             let output = format!("--output={}/{stage}-%A_%a.out", logs.display());
             assert!(flat.contains(&output.as_str()), "{output} not in {flat:?}");
@@ -248,7 +270,8 @@ fn quotes_spaces_and_substitutions_stay_inside_their_one_sbatch_option() {
         }
         // Task 0 of the dataset array, run as a Slurm node would run it: the quoted paths reach
         // make-paper intact (it commits into this store) and nothing else is executed.
-        let plan = Command::new(BIN).args(["plan", "--profile", "smoke", "--json", "--store"]).arg(&store).output().unwrap();
+        let plan =
+            Command::new(BIN).args(["plan", "--profile", "smoke", "--json", "--store"]).arg(&store).output().unwrap();
         let plan: serde_json::Value = serde_json::from_slice(&plan.stdout).unwrap();
         let key = plan[0]["key"].as_str().unwrap();
         std::fs::create_dir_all(store.join("slurm")).unwrap();
@@ -256,9 +279,14 @@ fn quotes_spaces_and_substitutions_stay_inside_their_one_sbatch_option() {
         let first = text.split("# ---- array for stage ").nth(1).unwrap();
         let script = dir.path().join("script.sh");
         std::fs::write(&script, first.split_once('\n').unwrap().1).unwrap();
-        let ran = Command::new("bash").arg(&script).env("SLURM_ARRAY_TASK_ID", "0").current_dir(dir.path()).output().unwrap();
+        let ran =
+            Command::new("bash").arg(&script).env("SLURM_ARRAY_TASK_ID", "0").current_dir(dir.path()).output().unwrap();
         assert!(ran.status.success(), "{hostile}: {}", String::from_utf8_lossy(&ran.stderr));
-        assert!(store.join("objects").join(key).join("manifest.json").is_file(), "{hostile}: not committed into {}", store.display());
+        assert!(
+            store.join("objects").join(key).join("manifest.json").is_file(),
+            "{hostile}: not committed into {}",
+            store.display()
+        );
         assert!(!dir.path().join("pwned").exists(), "{hostile}: the script ran a substitution");
     }
 }

@@ -43,8 +43,13 @@ pub enum RunMetric {
 }
 
 impl RunMetric {
-    pub const ALL: [RunMetric; 5] =
-        [RunMetric::Success, RunMetric::PathEfficiency, RunMetric::Collisions, RunMetric::Auc, RunMetric::TimeToThreshold];
+    pub const ALL: [RunMetric; 5] = [
+        RunMetric::Success,
+        RunMetric::PathEfficiency,
+        RunMetric::Collisions,
+        RunMetric::Auc,
+        RunMetric::TimeToThreshold,
+    ];
 
     /// Column name in the CSV files.
     pub fn id(self) -> &'static str {
@@ -239,7 +244,15 @@ impl ByRun {
         let rs: Vec<&RunStat> = self.runs.iter().filter(|r| r.key == key).collect();
         let metrics = RunMetric::ALL
             .iter()
-            .map(|&m| (m, mean_test(&rs.iter().filter_map(|r| r.get(m)).filter(|v| v.is_finite()).collect::<Vec<_>>(), 1.0 - ALPHA)))
+            .map(|&m| {
+                (
+                    m,
+                    mean_test(
+                        &rs.iter().filter_map(|r| r.get(m)).filter(|v| v.is_finite()).collect::<Vec<_>>(),
+                        1.0 - ALPHA,
+                    ),
+                )
+            })
             .collect();
         ConditionStats {
             key,
@@ -256,7 +269,9 @@ impl ByRun {
         let (ca, cb) = (self.cells(a, m), self.cells(b, m));
         let diffs: Vec<SeedDiff> = ca
             .iter()
-            .filter_map(|(seed, av)| cb.get(seed).and_then(|bv| seed_diff(av, bv)).map(|(d, subjects)| SeedDiff { seed: *seed, d, subjects }))
+            .filter_map(|(seed, av)| {
+                cb.get(seed).and_then(|bv| seed_diff(av, bv)).map(|(d, subjects)| SeedDiff { seed: *seed, d, subjects })
+            })
             .collect();
         let test = mean_test(&diffs.iter().map(|d| d.d).collect::<Vec<_>>(), 1.0 - ALPHA);
         Comparison { a, b, metric: m, mde: mde_of(&test), diffs, test }
@@ -268,7 +283,8 @@ impl ByRun {
     pub fn slope_on_alpha(&self, m: RunMetric) -> SlopeTest {
         let cells: BTreeMap<CondKey, Cells> = self.keys().into_iter().map(|k| (k, self.cells(k, m))).collect();
         let seeds: BTreeSet<u64> = cells.values().flat_map(|c| c.keys().copied()).collect();
-        let slopes: Vec<(u64, f64, usize, usize)> = seeds.into_iter().filter_map(|seed| seed_slope(&cells, seed)).collect();
+        let slopes: Vec<(u64, f64, usize, usize)> =
+            seeds.into_iter().filter_map(|seed| seed_slope(&cells, seed)).collect();
         let test = mean_test(&slopes.iter().map(|s| s.1).collect::<Vec<_>>(), 1.0 - ALPHA);
         SlopeTest { metric: m, mde: mde_of(&test), slopes, test }
     }
@@ -298,7 +314,8 @@ impl ByRun {
         s.push_str(&RunMetric::ALL.map(RunMetric::id).join(","));
         s.push_str(",reached_threshold\n");
         for r in &self.runs {
-            let vals: Vec<String> = RunMetric::ALL.iter().map(|&m| r.get(m).map_or(String::new(), |v| v.to_string())).collect();
+            let vals: Vec<String> =
+                RunMetric::ALL.iter().map(|&m| r.get(m).map_or(String::new(), |v| v.to_string())).collect();
             s.push_str(&format!(
                 "{},{},{},{},{},{}\n",
                 if r.key == CondKey::Sparse { "sparse" } else { "rlihf" },
@@ -314,13 +331,21 @@ impl ByRun {
 }
 
 fn seed_slope(cells: &BTreeMap<CondKey, Cells>, seed: u64) -> Option<(u64, f64, usize, usize)> {
-    let at: Vec<(CondKey, &BTreeMap<Option<String>, f64>)> = cells.iter().filter_map(|(k, c)| c.get(&seed).map(|v| (*k, v))).collect();
-    let rlihf: Vec<&BTreeMap<Option<String>, f64>> = at.iter().filter(|(k, _)| *k != CondKey::Sparse).map(|(_, v)| *v).collect();
-    let common: BTreeSet<&Option<String>> =
-        rlihf.first().map(|f| f.keys().filter(|s| rlihf.iter().all(|c| c.contains_key(*s))).collect()).unwrap_or_default();
+    let at: Vec<(CondKey, &BTreeMap<Option<String>, f64>)> =
+        cells.iter().filter_map(|(k, c)| c.get(&seed).map(|v| (*k, v))).collect();
+    let rlihf: Vec<&BTreeMap<Option<String>, f64>> =
+        at.iter().filter(|(k, _)| *k != CondKey::Sparse).map(|(_, v)| *v).collect();
+    let common: BTreeSet<&Option<String>> = rlihf
+        .first()
+        .map(|f| f.keys().filter(|s| rlihf.iter().all(|c| c.contains_key(*s))).collect())
+        .unwrap_or_default();
     let (mut x, mut y) = (Vec::new(), Vec::new());
     for (k, v) in &at {
-        let value = if *k == CondKey::Sparse { v.get(&None).copied() } else { mean(&common.iter().filter_map(|s| v.get(*s).copied()).collect::<Vec<_>>()) };
+        let value = if *k == CondKey::Sparse {
+            v.get(&None).copied()
+        } else {
+            mean(&common.iter().filter_map(|s| v.get(*s).copied()).collect::<Vec<_>>())
+        };
         if let Some(value) = value {
             x.push(k.alpha_value());
             y.push(value);

@@ -101,7 +101,14 @@ impl ClaimResult {
         Evidence::T { n, test, mde }
     }
 
-    fn new(id: &'static str, claim: String, comparison: String, metric: RunMetric, claimed: Claimed, evidence: Evidence) -> Self {
+    fn new(
+        id: &'static str,
+        claim: String,
+        comparison: String,
+        metric: RunMetric,
+        claimed: Claimed,
+        evidence: Evidence,
+    ) -> Self {
         let (estimate, p) = match &evidence {
             Evidence::T { test, .. } => (test.map(|t| t.mean), test.and_then(|t| t.p)),
             Evidence::Sign { test, .. } => (test.map(|t| t.positive as f64 - t.negative as f64), test.map(|t| t.p)),
@@ -148,7 +155,11 @@ fn sign_claim(by_run: &ByRun, alpha: f64) -> ClaimResult {
     let key = CondKey::alpha(alpha);
     let diffs = by_run.subject_diffs(key, RunMetric::Auc);
     let test = sign_test(&diffs.iter().map(|d| d.d).collect::<Vec<_>>());
-    let evidence = Evidence::Sign { subjects: diffs.len(), test, min_positive: test.and_then(|t| sign_test_min_positive(t.n, ALPHA)) };
+    let evidence = Evidence::Sign {
+        subjects: diffs.len(),
+        test,
+        min_positive: test.and_then(|t| sign_test_min_positive(t.n, ALPHA)),
+    };
     ClaimResult::new(
         "d",
         format!("RLIHF accelerates learning for most subjects at alpha = {}", fmt_alpha(alpha)),
@@ -169,17 +180,42 @@ pub fn claims(by_run: &ByRun, fig3_alpha: f64) -> Vec<ClaimResult> {
     let mut out = Vec::new();
     for k in alphas {
         let claim = format!("RLIHF alpha = {} learns sooner than sparse RL", fmt_alpha(k.alpha_value()));
-        out.push(ClaimResult::from_comparison("a", claim.clone(), &by_run.compare(k, CondKey::Sparse, RunMetric::Auc), Claimed::Positive));
-        out.push(ClaimResult::from_comparison("a", claim, &by_run.compare(k, CondKey::Sparse, RunMetric::TimeToThreshold), Claimed::Negative));
+        out.push(ClaimResult::from_comparison(
+            "a",
+            claim.clone(),
+            &by_run.compare(k, CondKey::Sparse, RunMetric::Auc),
+            Claimed::Positive,
+        ));
+        out.push(ClaimResult::from_comparison(
+            "a",
+            claim,
+            &by_run.compare(k, CondKey::Sparse, RunMetric::TimeToThreshold),
+            Claimed::Negative,
+        ));
     }
     for other in [0.1, 0.5] {
         let claim = format!("final success at alpha = 0.3 is above alpha = {other}");
-        out.push(ClaimResult::from_comparison("b", claim, &by_run.compare(a(0.3), a(other), RunMetric::Success), Claimed::Positive));
+        out.push(ClaimResult::from_comparison(
+            "b",
+            claim,
+            &by_run.compare(a(0.3), a(other), RunMetric::Success),
+            Claimed::Positive,
+        ));
     }
     let c = by_run.compare(a(0.5), CondKey::Sparse, RunMetric::Success);
-    out.push(ClaimResult::from_comparison("c", "final success at alpha = 0.5 is below sparse RL".into(), &c, Claimed::Negative));
+    out.push(ClaimResult::from_comparison(
+        "c",
+        "final success at alpha = 0.5 is below sparse RL".into(),
+        &c,
+        Claimed::Negative,
+    ));
     let slope = by_run.slope_on_alpha(RunMetric::Collisions);
-    out.push(ClaimResult::from_slope("c", "collisions fall with alpha (alpha = 0.5 has the fewest)".into(), &slope, Claimed::Negative));
+    out.push(ClaimResult::from_slope(
+        "c",
+        "collisions fall with alpha (alpha = 0.5 has the fewest)".into(),
+        &slope,
+        Claimed::Negative,
+    ));
     out.push(sign_claim(by_run, fig3_alpha));
     out
 }
@@ -189,14 +225,22 @@ pub fn claims(by_run: &ByRun, fig3_alpha: f64) -> Vec<ClaimResult> {
 /// sign test `estimate` is the share of subjects with a positive difference, `statistic` their
 /// count and `min_detectable` the fewest positive subjects that would be significant.
 pub fn csv(claims: &[ClaimResult]) -> String {
-    let mut s = String::from("id,claim,comparison,metric,claimed,test,n,unit,estimate,ci_low,ci_high,statistic,p,min_detectable,verdict\n");
+    let mut s = String::from(
+        "id,claim,comparison,metric,claimed,test,n,unit,estimate,ci_low,ci_high,statistic,p,min_detectable,verdict\n",
+    );
     let f = |v: Option<f64>| v.map_or(String::new(), |v| v.to_string());
     for c in claims {
         let (n, unit) = c.n();
         let (est, lo, hi, stat, mde) = match &c.evidence {
             Evidence::T { test, mde, .. } => {
                 let t = test.as_ref();
-                (f(t.map(|t| t.mean)), f(t.and_then(|t| t.ci).map(|x| x.0)), f(t.and_then(|t| t.ci).map(|x| x.1)), f(t.and_then(|t| t.t)), f(*mde))
+                (
+                    f(t.map(|t| t.mean)),
+                    f(t.and_then(|t| t.ci).map(|x| x.0)),
+                    f(t.and_then(|t| t.ci).map(|x| x.1)),
+                    f(t.and_then(|t| t.t)),
+                    f(*mde),
+                )
             }
             Evidence::Sign { test, min_positive, .. } => (
                 f(test.map(|t| t.positive as f64 / t.n as f64)),

@@ -105,7 +105,9 @@ fn finals_of(df: &DataFrame) -> polars::error::PolarsResult<Vec<FinalEpisode>> {
     let success: Vec<bool> = df.column("success")?.bool()?.iter().map(|v| v.unwrap_or(false)).collect();
     let path = f64s(df, "path_efficiency")?;
     let coll: Vec<f64> = df.column("collisions")?.u32()?.iter().map(|v| f64::from(v.unwrap_or(0))).collect();
-    Ok((0..success.len()).map(|i| FinalEpisode { success: success[i], path_efficiency: path[i], collisions: coll[i] }).collect())
+    Ok((0..success.len())
+        .map(|i| FinalEpisode { success: success[i], path_efficiency: path[i], collisions: coll[i] })
+        .collect())
 }
 
 impl RunView {

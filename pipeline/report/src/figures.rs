@@ -128,7 +128,9 @@ impl Figures {
         let alphas: Vec<CondKey> = groups.keys().copied().filter(|k| *k != CondKey::Sparse).collect();
         let fig2 = groups
             .iter()
-            .map(|(k, rs)| band(format!("{} (n = {}, {})", k.legend(), rs.len(), band_kind(rs.len())), color_of(*k, &alphas), rs))
+            .map(|(k, rs)| {
+                band(format!("{} (n = {}, {})", k.legend(), rs.len(), band_kind(rs.len())), color_of(*k, &alphas), rs)
+            })
             .collect();
         let key = CondKey::alpha(fig3_alpha);
         let fig3 = panels(&groups, decoders, key, &alphas);
@@ -153,7 +155,12 @@ impl Figures {
     }
 }
 
-fn panels(groups: &BTreeMap<CondKey, Vec<&RunView>>, decoders: &[DecoderSummary], key: CondKey, alphas: &[CondKey]) -> Vec<Panel> {
+fn panels(
+    groups: &BTreeMap<CondKey, Vec<&RunView>>,
+    decoders: &[DecoderSummary],
+    key: CondKey,
+    alphas: &[CondKey],
+) -> Vec<Panel> {
     let sparse: Vec<&RunView> = groups.get(&CondKey::Sparse).cloned().unwrap_or_default();
     let mut by_subject: BTreeMap<String, Vec<&RunView>> = BTreeMap::new();
     for r in groups.get(&key).into_iter().flatten() {
@@ -182,7 +189,10 @@ fn panels(groups: &BTreeMap<CondKey, Vec<&RunView>>, decoders: &[DecoderSummary]
 fn fig3_legend(groups: &BTreeMap<CondKey, Vec<&RunView>>, key: CondKey, alphas: &[CondKey]) -> Vec<LegendEntry> {
     let n_sparse = groups.get(&CondKey::Sparse).map_or(0, Vec::len);
     vec![
-        (format!("sparse RL, every sparse seed, same in each panel (n = {n_sparse}, {})", band_kind(n_sparse)), Some(SPARSE_COLOR)),
+        (
+            format!("sparse RL, every sparse seed, same in each panel (n = {n_sparse}, {})", band_kind(n_sparse)),
+            Some(SPARSE_COLOR),
+        ),
         (format!("RLIHF {}, the panel's subject's seeds (n in its title)", key.legend()), Some(color_of(key, alphas))),
         ("bands: min–max of the runs where n = 2, 95 % t-interval where n ≥ 3".to_string(), None),
     ]
@@ -296,7 +306,12 @@ const LEGEND_ROW: u32 = 22;
 
 /// A legend below a plot: entries in `per_row` columns, each a line sample (with the band's
 /// tint) and its text.
-fn draw_legend<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, entries: &[LegendEntry], per_row: usize, size: u32) -> DrawResult
+fn draw_legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    entries: &[LegendEntry],
+    per_row: usize,
+    size: u32,
+) -> DrawResult
 where
     DB::ErrorType: 'static,
 {
@@ -316,7 +331,13 @@ where
     Ok(())
 }
 
-fn draw_bands<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, title: &str, bands: &[Band], s: Scale, axes: Axes) -> DrawResult
+fn draw_bands<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    title: &str,
+    bands: &[Band],
+    s: Scale,
+    axes: Axes,
+) -> DrawResult
 where
     DB::ErrorType: 'static,
 {
@@ -341,7 +362,11 @@ where
         .draw()?;
     if bands.iter().all(|b| b.points.is_empty()) {
         let c = area.get_pixel_range();
-        area.draw(&Text::new("no runs", ((c.0.start + c.0.end) / 2 - 30, (c.1.start + c.1.end) / 2), (FAMILY, s.label)))?;
+        area.draw(&Text::new(
+            "no runs",
+            ((c.0.start + c.0.end) / 2 - 30, (c.1.start + c.1.end) / 2),
+            (FAMILY, s.label),
+        ))?;
         return Ok(());
     }
     for b in bands {
@@ -452,7 +477,10 @@ impl Draw for Decoders<'_> {
         };
         let (ba, auc) = (PALETTE[0], PALETTE[1]);
         chart
-            .draw_series(bars(|d| d.balanced_accuracy, -0.36).map(|(x, v)| Rectangle::new([(x, 0.0), (x + 0.34, v)], ba.filled())))?
+            .draw_series(
+                bars(|d| d.balanced_accuracy, -0.36)
+                    .map(|(x, v)| Rectangle::new([(x, 0.0), (x + 0.34, v)], ba.filled())),
+            )?
             .label("balanced accuracy")
             .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], ba.filled()));
         chart

@@ -11,7 +11,9 @@ use serde::Serialize;
 use serde_json::json;
 
 use crate::ReportError;
-use crate::log::{Condition, EVAL_TOPIC, EPISODE_TOPIC, EpisodeMessage, EpisodeScore, EvalMessage, RUN_TOPIC, RunMessage, STEP_TOPIC};
+use crate::log::{
+    Condition, EPISODE_TOPIC, EVAL_TOPIC, EpisodeMessage, EpisodeScore, EvalMessage, RUN_TOPIC, RunMessage, STEP_TOPIC,
+};
 
 const RUN_SCHEMA: &str = include_str!("../../../schemas/mcap/rl.Run.json");
 const STEP_SCHEMA: &str = include_str!("../../../schemas/mcap/rl.Step.json");
@@ -71,10 +73,17 @@ impl FixtureWriter {
     }
 
     /// Writes raw bytes on `topic`, registering the channel with `encoding` if it is new.
-    pub fn raw_with_encoding(&mut self, topic: &str, encoding: &str, t_ns: u64, data: &[u8]) -> Result<(), ReportError> {
+    pub fn raw_with_encoding(
+        &mut self,
+        topic: &str,
+        encoding: &str,
+        t_ns: u64,
+        data: &[u8],
+    ) -> Result<(), ReportError> {
         let channel_id = self.channel(topic, encoding)?;
         self.sequence += 1;
-        let header = mcap::records::MessageHeader { channel_id, sequence: self.sequence, log_time: t_ns, publish_time: t_ns };
+        let header =
+            mcap::records::MessageHeader { channel_id, sequence: self.sequence, log_time: t_ns, publish_time: t_ns };
         let path = self.path.clone();
         self.w.write_to_known_channel(&header, data).map_err(|source| ReportError::Mcap { path, source })
     }
@@ -103,7 +112,14 @@ pub struct FixtureRun {
 }
 
 /// A `/rl/run` message with small settings.
-pub fn run_message(condition: Condition, alpha: f64, subject: Option<&str>, seed: u64, total_steps: u64, eval_every: u64) -> RunMessage {
+pub fn run_message(
+    condition: Condition,
+    alpha: f64,
+    subject: Option<&str>,
+    seed: u64,
+    total_steps: u64,
+    eval_every: u64,
+) -> RunMessage {
     RunMessage {
         condition,
         alpha,

@@ -125,7 +125,15 @@ pub fn build(inputs: &ReportInputs, out: &Path) -> Result<ReportOutputs, ReportE
     w.text("comparisons.csv", &byrun::comparisons_csv(&comparisons))?;
     let claims = claims::claims(&by_run, inputs.options.fig3_alpha);
     w.text("claims.csv", &claims::csv(&claims))?;
-    let parts = markdown::Parts { runs: &runs, table: &table, speed: &speed, by_run: &by_run, comparisons: &comparisons, claims: &claims, decoders: &decoders };
+    let parts = markdown::Parts {
+        runs: &runs,
+        table: &table,
+        speed: &speed,
+        by_run: &by_run,
+        comparisons: &comparisons,
+        claims: &claims,
+        decoders: &decoders,
+    };
     w.text("REPORT.md", &markdown::report(inputs, &parts))?;
     Ok(ReportOutputs {
         dir: out.to_path_buf(),

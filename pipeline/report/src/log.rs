@@ -11,8 +11,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::ReportError;
 
-pub use rollout_log::{Condition, EVAL_TOPIC, EPISODE_TOPIC, EpisodeMessage, EpisodeScore, EvalMessage, RUN_TOPIC, RunMessage, STEP_TOPIC};
 use rollout_log::StepMessage;
+pub use rollout_log::{
+    Condition, EPISODE_TOPIC, EVAL_TOPIC, EpisodeMessage, EpisodeScore, EvalMessage, RUN_TOPIC, RunMessage, STEP_TOPIC,
+};
 
 /// What the `/rl/step` channel says about the feedback a run got: how often the decoder was
 /// consulted, and whether its `p_t` separated erroneous from correct actions.
@@ -117,7 +119,12 @@ fn topic_slot(topic: &str) -> Option<usize> {
 }
 
 fn decode<T: DeserializeOwned>(data: &[u8], slot: usize, index: usize, path: &Path) -> Result<T, ReportError> {
-    serde_json::from_slice(data).map_err(|source| ReportError::BadJson { path: path.into(), topic: TOPICS[slot], index, source })
+    serde_json::from_slice(data).map_err(|source| ReportError::BadJson {
+        path: path.into(),
+        topic: TOPICS[slot],
+        index,
+        source,
+    })
 }
 
 fn collect(c: &mut Collected, slot: usize, index: usize, data: &[u8], path: &Path) -> Result<(), ReportError> {
@@ -146,7 +153,10 @@ fn finish(mut c: Collected, path: &Path) -> Result<RunLog, ReportError> {
     }
     if let Some(i) = c.evaluations.iter().position(|e| e.episodes.is_empty()) {
         let t = c.evaluations[i].timestep;
-        return Err(ReportError::invalid(path, format!("evaluation at timestep {t} (message {i} of {EVAL_TOPIC}) has no episodes")));
+        return Err(ReportError::invalid(
+            path,
+            format!("evaluation at timestep {t} (message {i} of {EVAL_TOPIC}) has no episodes"),
+        ));
     }
     // Log order is time order for a sequential writer; sorting makes the tables independent of
     // how chunks were laid out.

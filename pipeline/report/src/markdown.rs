@@ -35,7 +35,9 @@ pub fn decoders_markdown(d: &[DecoderSummary]) -> String {
         s.push_str("No decoder metrics were given.\n");
         return s;
     }
-    s.push_str("| Subject | Balanced accuracy | AUC | TPR | TNR | Epochs | Error epochs |\n|---|---|---|---|---|---|---|\n");
+    s.push_str(
+        "| Subject | Balanced accuracy | AUC | TPR | TNR | Epochs | Error epochs |\n|---|---|---|---|---|---|---|\n",
+    );
     for x in d {
         s.push_str(&format!(
             "| {} | {} | {} | {} | {} | {} | {} |\n",
@@ -211,7 +213,6 @@ fn p_fmt(p: f64) -> String {
     if p < 1e-4 { format!("{p:.2e}") } else { format!("{p:.4}") }
 }
 
-
 /// What the paper's columns come from (its methods section), for the sentence above Table I.
 pub const PAPER_SETTING: &str = "a modified robosuite Lift with obstacles and a goal region (MuJoCo), 250,000 timesteps per run, \
 12 subjects × 5 seeds";
@@ -256,7 +257,11 @@ fn setting_sentence(inputs: &ReportInputs, runs: &[RunView]) -> String {
     );
     if !inputs.deviations.is_empty() {
         let aspects: Vec<&str> = inputs.deviations.iter().map(|d| d.aspect.as_str()).collect();
-        s.push_str(&format!(" Declared deviations ({}): {}; see Deviations from the paper.", aspects.len(), aspects.join(", ")));
+        s.push_str(&format!(
+            " Declared deviations ({}): {}; see Deviations from the paper.",
+            aspects.len(),
+            aspects.join(", ")
+        ));
     }
     s
 }
@@ -302,9 +307,20 @@ fn grid_section(by_run: &ByRun) -> String {
     );
     let conds = by_run.conditions();
     for c in &conds {
-        let subjects = if c.subjects.is_empty() { "—".to_string() } else { format!("{}: {}", c.subjects.len(), c.subjects.join(", ")) };
+        let subjects = if c.subjects.is_empty() {
+            "—".to_string()
+        } else {
+            format!("{}: {}", c.subjects.len(), c.subjects.join(", "))
+        };
         let seeds: Vec<String> = c.seeds.iter().map(u64::to_string).collect();
-        s.push_str(&format!("| {} | {} | {} | {} | {} |\n", c.key.method(), c.runs, subjects, seeds.join(", "), c.censored));
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | {} |\n",
+            c.key.method(),
+            c.runs,
+            subjects,
+            seeds.join(", "),
+            c.censored
+        ));
     }
     if conds.is_empty() {
         s.push_str("| (no runs) | 0 | — | — | — |\n");
@@ -445,7 +461,6 @@ fn claims_section(claims: &[ClaimResult]) -> String {
     s
 }
 
-
 fn by_run_section(by_run: &ByRun, comparisons: &[Comparison]) -> String {
     let mut s = String::from("## Statistics by run\n\n");
     s.push_str(&grid_section(by_run));
@@ -464,10 +479,16 @@ fn feedback_section(runs: &[RunView]) -> String {
     );
     for (k, rs) in by_condition(runs) {
         let frac = |f: fn(&crate::log::StepSummary) -> u64| {
-            let v: Vec<f64> = rs.iter().filter(|r| r.info.steps.steps > 0).map(|r| f(&r.info.steps) as f64 / r.info.steps.steps as f64).collect();
+            let v: Vec<f64> = rs
+                .iter()
+                .filter(|r| r.info.steps.steps > 0)
+                .map(|r| f(&r.info.steps) as f64 / r.info.steps.steps as f64)
+                .collect();
             mean(&v).map_or("—".into(), |m| format!("{:.1} %", 100.0 * m))
         };
-        let pm = |f: fn(&crate::log::StepSummary) -> Option<f64>| opt(mean(&rs.iter().filter_map(|r| f(&r.info.steps)).collect::<Vec<_>>()), 3);
+        let pm = |f: fn(&crate::log::StepSummary) -> Option<f64>| {
+            opt(mean(&rs.iter().filter_map(|r| f(&r.info.steps)).collect::<Vec<_>>()), 3)
+        };
         s.push_str(&format!(
             "| {} | {} | {} | {} | {} | {} |\n",
             k.method(),
@@ -524,7 +545,9 @@ fn missing_line(label: &str, table: &Table1, fig3: CondKey, runs: &[RunView]) ->
     };
     let mut extra = String::new();
     if key == CondKey::Sparse {
-        extra.push_str("; the sparse curve of Fig. 2 and of every Fig. 3 panel, and every seed-paired comparison, lack this seed");
+        extra.push_str(
+            "; the sparse curve of Fig. 2 and of every Fig. 3 panel, and every seed-paired comparison, lack this seed",
+        );
     } else if let (true, Some(s)) = (key == fig3, &parts.subject) {
         if runs.iter().any(|r| r.key == key && r.info.run.subject.as_ref() == Some(s)) {
             extra.push_str(&format!("; Fig. 3 panel {s} and the seed-paired comparisons lack this run"));

@@ -72,7 +72,8 @@ impl RunMetrics {
         write_table(&self.curve, Table::Curve, &dir.join(Table::Curve.file_name()))?;
         write_table(&self.final_eval, Table::Final, &dir.join(Table::Final.file_name()))?;
         let path = dir.join(RUN_FILE);
-        let mut json = serde_json::to_string_pretty(&self.run).map_err(|source| ReportError::RunJson { path: path.clone(), source })?;
+        let mut json = serde_json::to_string_pretty(&self.run)
+            .map_err(|source| ReportError::RunJson { path: path.clone(), source })?;
         json.push('\n');
         std::fs::write(&path, json).map_err(|e| ReportError::io(&path, e))
     }

@@ -19,7 +19,9 @@ use std::sync::Arc;
 use polars::prelude::{ArrowSchema, Column, CompatLevel, DataFrame, ParquetReader, SerReader};
 use polars_arrow::array::{Array, Utf8Array};
 use polars_arrow::record_batch::RecordBatchT;
-use polars_parquet::write::{CompressionOptions, FileWriter, KeyValue, RowGroupIterator, StatisticsOptions, Version, WriteOptions};
+use polars_parquet::write::{
+    CompressionOptions, FileWriter, KeyValue, RowGroupIterator, StatisticsOptions, Version, WriteOptions,
+};
 
 use crate::ReportError;
 use crate::schema::{FieldSpec, SCHEMA_VERSION, Table, TableSchema, polars_type};
@@ -36,7 +38,8 @@ pub fn write_table(df: &DataFrame, table: Table, path: &Path) -> Result<(), Repo
         .map(|f| to_arrow(df, f).map_err(|e| ReportError::polars(path, e)))
         .collect::<Result<Vec<_>, _>>()?;
     let file = File::create(path).map_err(|e| ReportError::io(path, e))?;
-    encode(BufWriter::new(file), (schema, &declared), arrays, df.height(), table).map_err(|e| ReportError::polars(path, e))
+    encode(BufWriter::new(file), (schema, &declared), arrays, df.height(), table)
+        .map_err(|e| ReportError::polars(path, e))
 }
 
 fn write_options() -> WriteOptions {
@@ -59,7 +62,9 @@ fn encode(
     let encodings = polars::io::parquet::write::get_encodings(&schema);
     let documented = [("report.schema_version", SCHEMA_VERSION), ("report.table", table.name())];
     let mut metadata = vec![embedded_arrow_schema(declared, &documented)];
-    metadata.extend(documented.iter().map(|(key, value)| KeyValue { key: key.to_string(), value: Some(value.to_string()) }));
+    metadata.extend(
+        documented.iter().map(|(key, value)| KeyValue { key: key.to_string(), value: Some(value.to_string()) }),
+    );
     let mut writer = FileWriter::try_new(out, schema.clone(), options)?;
     if height > 0 {
         let batch = RecordBatchT::try_new(height, Arc::new(schema.clone()), arrays)?;
@@ -78,7 +83,8 @@ fn encode(
 /// that function would convert first.
 fn embedded_arrow_schema(schema: &ArrowSchema, documented: &[(&str, &str)]) -> KeyValue {
     use base64::Engine;
-    let metadata: polars_arrow::datatypes::Metadata = documented.iter().map(|(k, v)| ((*k).into(), (*v).into())).collect();
+    let metadata: polars_arrow::datatypes::Metadata =
+        documented.iter().map(|(k, v)| ((*k).into(), (*v).into())).collect();
     let fields = polars_arrow::io::ipc::write::default_ipc_fields(schema.iter_values());
     let message = polars_arrow::io::ipc::write::schema_to_bytes(schema, &fields, Some(&metadata));
     let mut framed = Vec::with_capacity(message.len() + 8);

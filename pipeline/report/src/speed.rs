@@ -56,7 +56,9 @@ impl LearningSpeed {
     /// `learning_speed.csv`: one row per run; `timesteps_to_threshold` is empty for a run that
     /// never reached the threshold.
     pub fn csv(&self) -> String {
-        let mut s = String::from("condition,alpha,subject,seed,threshold,reached,timesteps_to_threshold,auc_normalised,final_eval_return\n");
+        let mut s = String::from(
+            "condition,alpha,subject,seed,threshold,reached,timesteps_to_threshold,auc_normalised,final_eval_return\n",
+        );
         for r in &self.runs {
             s.push_str(&format!(
                 "{},{},{},{},{},{},{},{},{}\n",

@@ -147,7 +147,9 @@ impl Table1 {
         s.push_str(&format!("    \\caption{{{}}}\n", self.latex_caption()));
         s.push_str("    \\label{tab:table}\n    \\renewcommand{\\arraystretch}{1.2}\n");
         s.push_str("    \\begin{tabular}{l c c c}\n        \\toprule\n");
-        s.push_str("        \\textbf{Method} & \\textbf{Success Rate} & \\textbf{Path Eff.} & \\textbf{Mean Collision} \\\\\n");
+        s.push_str(
+            "        \\textbf{Method} & \\textbf{Success Rate} & \\textbf{Path Eff.} & \\textbf{Mean Collision} \\\\\n",
+        );
         s.push_str("        \\midrule\n");
         for r in &self.rows {
             s.push_str(&format!(
@@ -163,7 +165,11 @@ impl Table1 {
     }
 
     fn latex_caption(&self) -> String {
-        let sizes: Vec<String> = self.rows.iter().map(|r| format!("{}: {}", latex_method(r.key), size(r).replace('×', "$\\times$"))).collect();
+        let sizes: Vec<String> = self
+            .rows
+            .iter()
+            .map(|r| format!("{}: {}", latex_method(r.key), size(r).replace('×', "$\\times$")))
+            .collect();
         format!(
             "Comparison of success rate, path efficiency, and mean collision between sparse and RLIHF reward settings. \
              Mean $\\pm$ SD (population) over all final-evaluation episodes of all runs of each condition \

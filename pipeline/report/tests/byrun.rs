@@ -16,10 +16,20 @@ fn close(a: f64, b: f64, tol: f64) {
 
 /// A run of `total` steps evaluated at 0 (return 0) and at `total` (return 2 · auc), so its
 /// normalised AUC is `auc`; `successes` of 10 final episodes succeed, each with `collisions`.
-fn run_with(alpha: Option<f64>, subject: Option<&str>, seed: u64, total: u64, last_t: f64, auc: f64, successes: usize, collisions: f64) -> RunView {
+fn run_with(
+    alpha: Option<f64>,
+    subject: Option<&str>,
+    seed: u64,
+    total: u64,
+    last_t: f64,
+    auc: f64,
+    successes: usize,
+    collisions: f64,
+) -> RunView {
     let (condition, a) = alpha.map_or((Condition::Sparse, 0.0), |a| (Condition::Rlihf, a));
     let info = RunInfo { run: run_message(condition, a, subject, seed, total, total), steps: StepSummary::default() };
-    let final_episodes = (0..10).map(|i| FinalEpisode { success: i < successes, path_efficiency: 0.5, collisions }).collect();
+    let final_episodes =
+        (0..10).map(|i| FinalEpisode { success: i < successes, path_efficiency: 0.5, collisions }).collect();
     let curve = vec![(0.0, 0.0), (last_t, 2.0 * auc * total as f64 / last_t)];
     RunView { key: CondKey::of(&info), info, curve, final_episodes }
 }
@@ -89,7 +99,11 @@ fn a_run_that_never_reaches_the_threshold_counts_at_its_total_steps() {
 fn collision_runs() -> Vec<RunView> {
     // Seed k: sparse collisions, and (s02, s03) per alpha; the fit uses sparse at alpha 0.
     let sparse = [3.0, 2.5, 3.5];
-    let by_alpha = [(0.1, [[2.8, 3.0], [2.6, 2.2], [3.1, 3.3]]), (0.3, [[2.0, 2.4], [2.1, 1.9], [2.9, 2.5]]), (0.5, [[1.5, 1.1], [1.2, 1.6], [2.0, 2.2]])];
+    let by_alpha = [
+        (0.1, [[2.8, 3.0], [2.6, 2.2], [3.1, 3.3]]),
+        (0.3, [[2.0, 2.4], [2.1, 1.9], [2.9, 2.5]]),
+        (0.5, [[1.5, 1.1], [1.2, 1.6], [2.0, 2.2]]),
+    ];
     let mut v = Vec::new();
     for k in 0..3 {
         let seed = k as u64 + 1;
@@ -132,7 +146,16 @@ fn claim_runs(subjects: usize) -> Vec<RunView> {
         v.push(run_with(None, None, seed, 100, 100.0, sparse_auc[k], sparse_success[k], 1.0));
         for j in 0..subjects {
             let s = format!("s{:02}", j + 2);
-            v.push(run_with(Some(0.3), Some(&s), seed, 100, 100.0, sparse_auc[k] + 0.05 + 0.01 * (j + k) as f64, 3, 1.0));
+            v.push(run_with(
+                Some(0.3),
+                Some(&s),
+                seed,
+                100,
+                100.0,
+                sparse_auc[k] + 0.05 + 0.01 * (j + k) as f64,
+                3,
+                1.0,
+            ));
         }
         v.push(run_with(Some(0.5), Some("s02"), seed, 100, 100.0, sparse_auc[k], [6, 8, 9][k], 1.0));
         v.push(run_with(Some(0.1), Some("s02"), seed, 100, 100.0, sparse_auc[k] + noise[k], 1, 1.0));
@@ -140,8 +163,15 @@ fn claim_runs(subjects: usize) -> Vec<RunView> {
     v
 }
 
-fn find<'a>(cs: &'a [report::claims::ClaimResult], id: &str, needle: &str, metric: RunMetric) -> &'a report::claims::ClaimResult {
-    cs.iter().find(|c| c.id == id && c.metric == metric && (c.claim.contains(needle) || c.comparison.contains(needle))).unwrap()
+fn find<'a>(
+    cs: &'a [report::claims::ClaimResult],
+    id: &str,
+    needle: &str,
+    metric: RunMetric,
+) -> &'a report::claims::ClaimResult {
+    cs.iter()
+        .find(|c| c.id == id && c.metric == metric && (c.claim.contains(needle) || c.comparison.contains(needle)))
+        .unwrap()
 }
 
 #[test]

@@ -9,7 +9,7 @@ use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::basic::Compression;
 use report::ReportError;
 use report::fixture::{FixtureWriter, run_message};
-use report::log::{Condition, EVAL_TOPIC, EPISODE_TOPIC, RUN_TOPIC};
+use report::log::{Condition, EPISODE_TOPIC, EVAL_TOPIC, RUN_TOPIC};
 use report::metrics::{from_mcap, read};
 use serde_json::Value;
 
@@ -109,8 +109,13 @@ fn written_files_match_the_schema_files() {
     let out = dir.path().join("metrics");
     one_run(dir.path()).write(&out).unwrap();
     let schemas = concat!(env!("CARGO_MANIFEST_DIR"), "/../../schemas");
-    for (file, table) in [("episodes.parquet", "metrics_episodes"), ("curve.parquet", "metrics_curve"), ("final.parquet", "metrics_final")] {
-        let spec: Value = serde_json::from_str(&std::fs::read_to_string(format!("{schemas}/{table}.arrow.json")).unwrap()).unwrap();
+    for (file, table) in [
+        ("episodes.parquet", "metrics_episodes"),
+        ("curve.parquet", "metrics_curve"),
+        ("final.parquet", "metrics_final"),
+    ] {
+        let spec: Value =
+            serde_json::from_str(&std::fs::read_to_string(format!("{schemas}/{table}.arrow.json")).unwrap()).unwrap();
         assert_eq!(spec["table"], table);
         let builder = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(out.join(file)).unwrap()).unwrap();
         let schema = builder.schema().clone();
@@ -165,7 +170,16 @@ fn bad_json_names_the_message() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("bad.mcap");
     let good = serde_json::to_vec(&common::train(0, 10, 0.0, 0.0)).unwrap();
-    write_raw(&p, &[(RUN_TOPIC, &run_json()), (EPISODE_TOPIC, &good), (EPISODE_TOPIC, &good), (EPISODE_TOPIC, b"{\"episode\": 2,"), (EVAL_TOPIC, &final_eval_json())]);
+    write_raw(
+        &p,
+        &[
+            (RUN_TOPIC, &run_json()),
+            (EPISODE_TOPIC, &good),
+            (EPISODE_TOPIC, &good),
+            (EPISODE_TOPIC, b"{\"episode\": 2,"),
+            (EVAL_TOPIC, &final_eval_json()),
+        ],
+    );
     let e = from_mcap(&p).unwrap_err();
     assert!(matches!(e, ReportError::BadJson { index: 2, topic: EPISODE_TOPIC, .. }), "{e}");
     assert!(e.to_string().contains("message 2"), "{e}");
@@ -175,7 +189,8 @@ fn bad_json_names_the_message() {
 fn no_final_evaluation_is_an_error() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("nofinal.mcap");
-    let periodic = serde_json::to_vec(&report::fixture::evaluation(0, false, vec![common::ep(false, 0.5, 0, 0.0)])).unwrap();
+    let periodic =
+        serde_json::to_vec(&report::fixture::evaluation(0, false, vec![common::ep(false, 0.5, 0, 0.0)])).unwrap();
     write_raw(&p, &[(RUN_TOPIC, &run_json()), (EVAL_TOPIC, &periodic)]);
     let e = from_mcap(&p).unwrap_err();
     assert!(matches!(e, ReportError::NoFinalEvaluation { .. }), "{e}");

@@ -93,7 +93,12 @@ fn labels_name_their_table_row() {
 }
 
 fn build_missing(dir: &Path) -> (report::ReportOutputs, String, String) {
-    let missing = vec!["a0.5/s02/seed1".to_string(), "a0.3/s03/seed1".to_string(), "sparse/seed3".to_string(), "decoder[s04]".to_string()];
+    let missing = vec![
+        "a0.5/s02/seed1".to_string(),
+        "a0.3/s03/seed1".to_string(),
+        "sparse/seed3".to_string(),
+        "decoder[s04]".to_string(),
+    ];
     let inputs = common::inputs(common::hand_metrics(dir), missing);
     let out = dir.join("report");
     let outputs = report::build(&inputs, &out).unwrap();
@@ -108,7 +113,10 @@ fn missing_runs_are_named_not_fatal() {
     let (outputs, md, table) = build_missing(dir.path());
     assert_eq!((outputs.missing_runs, outputs.runs, outputs.table1_rows), (4, 3, 3));
     assert!(md.contains("**4 run(s) of the grid failed or have no metrics.**"), "{md}");
-    assert!(md.contains("- `a0.5/s02/seed1`: Table I row \"RLIHF alpha = 0.5\" has no run left: its three cells are empty"), "{md}");
+    assert!(
+        md.contains("- `a0.5/s02/seed1`: Table I row \"RLIHF alpha = 0.5\" has no run left: its three cells are empty"),
+        "{md}"
+    );
     assert!(md.contains("- `a0.3/s03/seed1`: Table I row \"RLIHF alpha = 0.3\" (success rate, path efficiency, mean collision) pools 1 of 2 runs; Fig. 3 has no panel for s03 and the per-subject claim (d) leaves s03 out"), "{md}");
     assert!(md.contains("- `sparse/seed3`: Table I row \"RL sparse\""), "{md}");
     assert!(md.contains("- `decoder[s04]`: not a run of Table I"), "{md}");
@@ -143,9 +151,22 @@ fn same_inputs_give_byte_identical_outputs() {
     let b = build_fixture(&dir.path().join("b"));
     assert_eq!(a.files, b.files);
     for name in [
-        "table1.md", "table1.tex", "table1.csv", "fig2_learning_curves.svg", "fig2_learning_curves.png", "fig3_subjects.svg",
-        "fig3_subjects.png", "decoders.md", "decoders.csv", "fig_decoders.svg", "fig_decoders.png", "learning_speed.csv", "run_stats.csv",
-        "comparisons.csv", "claims.csv", "REPORT.md",
+        "table1.md",
+        "table1.tex",
+        "table1.csv",
+        "fig2_learning_curves.svg",
+        "fig2_learning_curves.png",
+        "fig3_subjects.svg",
+        "fig3_subjects.png",
+        "decoders.md",
+        "decoders.csv",
+        "fig_decoders.svg",
+        "fig_decoders.png",
+        "learning_speed.csv",
+        "run_stats.csv",
+        "comparisons.csv",
+        "claims.csv",
+        "REPORT.md",
     ] {
         assert!(a.files.iter().any(|f| f == name), "{name} not written");
         let x = std::fs::read(a.dir.join(name)).unwrap();
@@ -161,7 +182,9 @@ fn png_figures_are_pngs_of_the_right_size() {
     let out = build_fixture(&dir.path().join("r")).dir;
     // Fig. 3, one panel: at least 560 wide for its legend; 270 per panel row + 50 title + a
     // legend of 3 rows (22 px each + 14).
-    for (name, w, h) in [("fig2_learning_curves.png", 960u32, 600u32), ("fig3_subjects.png", 560, 400), ("fig_decoders.png", 640, 440)] {
+    for (name, w, h) in
+        [("fig2_learning_curves.png", 960u32, 600u32), ("fig3_subjects.png", 560, 400), ("fig_decoders.png", 640, 440)]
+    {
         let png = std::fs::read(out.join(name)).unwrap();
         assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "{name}");
         let be = |i: usize| u32::from_be_bytes([png[i], png[i + 1], png[i + 2], png[i + 3]]);
@@ -243,7 +266,12 @@ fn svg_texts(svg: &str) -> Vec<(f64, String)> {
     for (i, _) in svg.match_indices("<text") {
         let rest = &svg[i..];
         let open = &rest[..rest.find('>').unwrap()];
-        let y = open.split(" y=\"").nth(1).and_then(|v| v.split('"').next()).and_then(|v| v.parse().ok()).unwrap_or(f64::NAN);
+        let y = open
+            .split(" y=\"")
+            .nth(1)
+            .and_then(|v| v.split('"').next())
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(f64::NAN);
         let body = &rest[open.len() + 1..];
         out.push((y, body[..body.find("</text>").unwrap()].trim().to_string()));
     }
@@ -278,7 +306,13 @@ fn fig3_panels_share_one_y_axis() {
     let dir = tempfile::tempdir().unwrap();
     let out = synthetic_report(dir.path());
     let texts = svg_texts(&std::fs::read_to_string(out.join("fig3_subjects.svg")).unwrap());
-    let is_y_tick = |s: &str| s.split_once('.').is_some_and(|(a, b)| a.trim_start_matches('-').bytes().all(|c| c.is_ascii_digit()) && b.len() == 2 && b.bytes().all(|c| c.is_ascii_digit()));
+    let is_y_tick = |s: &str| {
+        s.split_once('.').is_some_and(|(a, b)| {
+            a.trim_start_matches('-').bytes().all(|c| c.is_ascii_digit())
+                && b.len() == 2
+                && b.bytes().all(|c| c.is_ascii_digit())
+        })
+    };
     let mut counts: BTreeMap<&str, usize> = BTreeMap::new();
     for (_, t) in texts.iter().filter(|t| is_y_tick(&t.1)) {
         *counts.entry(t.as_str()).or_default() += 1;

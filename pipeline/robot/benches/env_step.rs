@@ -8,7 +8,9 @@ use robot::{ArmKind, Env, EnvConfig, Task, policy};
 fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("env_step");
     g.throughput(Throughput::Elements(1));
-    for (task, arm) in [Task::LiftPlace, Task::Reach].into_iter().flat_map(|t| [(t, ArmKind::Kinematic), (t, ArmKind::Dynamic)]) {
+    for (task, arm) in
+        [Task::LiftPlace, Task::Reach].into_iter().flat_map(|t| [(t, ArmKind::Kinematic), (t, ArmKind::Dynamic)])
+    {
         let mut env = Env::new(EnvConfig { arm, ..EnvConfig::for_task(task) }).unwrap();
         let mut pi = policy::random(1);
         let mut obs = env.reset(0);

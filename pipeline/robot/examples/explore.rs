@@ -58,7 +58,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             g |= step.grasped;
             l |= step.grasped && step.reward == lift_reward;
             let goal = &layout.goal;
-            o |= (cube.x - goal.center[0]).abs() < goal.half_extent[0] && (cube.y - goal.center[1]).abs() < goal.half_extent[1];
+            o |= (cube.x - goal.center[0]).abs() < goal.half_extent[0]
+                && (cube.y - goal.center[1]).abs() < goal.half_extent[1];
             s |= step.success;
             collisions += step.collisions as u64;
             if step.done {

@@ -35,15 +35,7 @@ pub const Q_MAX: [f64; DOF] = [2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 
 /// Joint velocity limits (rad/s).
 pub const QD_MAX: [f64; DOF] = [2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61];
 /// robosuite's initial joint configuration of the Panda: gripper above the table, pointing down.
-pub const INIT_Q: [f64; DOF] = [
-    0.0,
-    PI / 16.0,
-    0.0,
-    -FRAC_PI_2 - PI / 3.0,
-    0.0,
-    PI - 0.2,
-    FRAC_PI_4,
-];
+pub const INIT_Q: [f64; DOF] = [0.0, PI / 16.0, 0.0, -FRAC_PI_2 - PI / 3.0, 0.0, PI - 0.2, FRAC_PI_4];
 /// Kept clear of the hard limits so that clamping never parks a joint exactly on one.
 pub const LIMIT_MARGIN: f64 = 1e-3;
 
@@ -79,9 +71,7 @@ pub fn forward(base: &Isometry3<f64>, q: &[f64; DOF]) -> Frames {
         joints[i] = t;
     }
     let flange = t * Isometry3::translation(0.0, 0.0, FLANGE_D);
-    let tcp = flange
-        * Isometry3::rotation(Vector3::z() * HAND_YAW)
-        * Isometry3::translation(0.0, 0.0, TCP_OFFSET);
+    let tcp = flange * Isometry3::rotation(Vector3::z() * HAND_YAW) * Isometry3::translation(0.0, 0.0, TCP_OFFSET);
     Frames { joints, flange, tcp }
 }
 
@@ -188,9 +178,7 @@ pub fn from_pose(p: &rapier3d::math::Pose) -> Isometry3<f64> {
     let r = p.rotation;
     Isometry3::from_parts(
         Translation3::new(t.x as f64, t.y as f64, t.z as f64),
-        UnitQuaternion::from_quaternion(rapier3d::na::Quaternion::new(
-            r.w as f64, r.x as f64, r.y as f64, r.z as f64,
-        )),
+        UnitQuaternion::from_quaternion(rapier3d::na::Quaternion::new(r.w as f64, r.x as f64, r.y as f64, r.z as f64)),
     )
 }
 
@@ -240,7 +228,11 @@ mod tests {
         let p4 = add(shoulder, rot([0.0825, 0.316], q2));
         let p6 = add(p4, rot([-0.0825, 0.384], q2 - q4));
         let flange = add(p6, rot([0.088, -0.107], q2 - q4 - q6));
-        assert!(close(f.flange.translation.vector, [flange[0], 0.0, flange[1]], 1e-9), "{}", f.flange.translation.vector);
+        assert!(
+            close(f.flange.translation.vector, [flange[0], 0.0, flange[1]], 1e-9),
+            "{}",
+            f.flange.translation.vector
+        );
         assert!(close(f.joints[5].translation.vector, [p6[0], 0.0, p6[1]], 1e-9));
         // robosuite's pose holds the gripper 11.3 degrees off vertical (pitch q2 - q4 - q6).
         let z = f.tcp.rotation * Vector3::z();

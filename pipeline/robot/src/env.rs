@@ -7,13 +7,13 @@ use rand_chacha::ChaCha8Rng;
 use rapier3d::na::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::arm::{self, DOF, IkSettings, INIT_Q};
+use crate::RobotError;
+use crate::arm::{self, DOF, INIT_Q, IkSettings};
 use crate::layout::Layout;
 use crate::obs;
 use crate::oracle::{Observed, OracleConfig};
 use crate::path::{self, Box3};
 use crate::scene::{ArmKind, DynamicsConfig, FINGER_MAX, Pair, PhysicsSettings, RobotPose, Scene};
-use crate::RobotError;
 
 /// Which task the episode scores.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -159,7 +159,10 @@ impl EnvConfig {
                 )));
             }
             if v > 0.0 && self.task != Task::LiftPlace {
-                return Err(RobotError::Config(format!("{name} applies to the lift-place task only, got {v} with task {}", self.task)));
+                return Err(RobotError::Config(format!(
+                    "{name} applies to the lift-place task only, got {v} with task {}",
+                    self.task
+                )));
             }
         }
         if self.horizon == 0 {
@@ -355,11 +358,8 @@ impl Env {
     pub fn episode_metrics(&self) -> EpisodeMetrics {
         let mut m = self.m.clone();
         let remaining = if m.success { 0.0 } else { self.remaining_path() };
-        m.path_efficiency = if m.travelled > 1e-9 {
-            ((m.reference_length - remaining) / m.travelled).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
+        m.path_efficiency =
+            if m.travelled > 1e-9 { ((m.reference_length - remaining) / m.travelled).clamp(0.0, 1.0) } else { 0.0 };
         m
     }
 

@@ -10,9 +10,9 @@ use std::io::{Seek, Write};
 use rapier3d::na::{Isometry3, UnitQuaternion, Vector3};
 use serde_json::{Value, json};
 
+use crate::RobotError;
 use crate::layout::Layout;
 use crate::scene::{Carrier, RobotPose, Scene};
-use crate::RobotError;
 
 /// JSON Schema of `foxglove.FrameTransforms`.
 pub const FRAME_TRANSFORMS_SCHEMA: &str = include_str!("../../../schemas/mcap/foxglove.FrameTransforms.json");
@@ -106,9 +106,8 @@ fn transform(t_ns: u64, child: &str, iso: &Isometry3<f64>) -> Value {
 
 /// `foxglove.FrameTransforms` for the base, links 1..7, both fingers, the grip site and the cube.
 pub fn frame_transforms(t_ns: u64, robot: &RobotPose, cube: &Isometry3<f64>) -> Value {
-    let mut tfs: Vec<Value> = (0..robot.links.len())
-        .map(|i| transform(t_ns, &carrier_frame(Carrier::Link(i)), &robot.links[i]))
-        .collect();
+    let mut tfs: Vec<Value> =
+        (0..robot.links.len()).map(|i| transform(t_ns, &carrier_frame(Carrier::Link(i)), &robot.links[i])).collect();
     tfs.push(transform(t_ns, "finger_left", &robot.fingers[0]));
     tfs.push(transform(t_ns, "finger_right", &robot.fingers[1]));
     tfs.push(transform(t_ns, "grip_site", &robot.frames.tcp));
@@ -117,7 +116,15 @@ pub fn frame_transforms(t_ns: u64, robot: &RobotPose, cube: &Isometry3<f64>) -> 
 }
 
 /// A scene entity with every array Foxglove's schema names (empty where unused).
-fn entity(t_ns: u64, id: &str, frame: &str, locked: bool, kind: &str, cubes: Vec<Value>, cylinders: Vec<Value>) -> Value {
+fn entity(
+    t_ns: u64,
+    id: &str,
+    frame: &str,
+    locked: bool,
+    kind: &str,
+    cubes: Vec<Value>,
+    cylinders: Vec<Value>,
+) -> Value {
     json!({
         "timestamp": time(t_ns),
         "frame_id": frame,
@@ -158,25 +165,55 @@ fn at(c: [f64; 3]) -> Isometry3<f64> {
 /// `cube` frame) and the arm's collision shapes (locked to their bodies' frames).
 pub fn scene_update(t_ns: u64, layout: &Layout, scene: &Scene) -> Value {
     let t = &layout.table;
-    let mut ents = vec![entity(t_ns, "table", WORLD_FRAME, false, "table", vec![cube_prim(
-        &at([0.0, 0.0, t.top_z - t.thickness / 2.0]),
-        [2.0 * t.half_x, 2.0 * t.half_y, t.thickness],
-        [0.55, 0.4, 0.25, 1.0],
-    )], vec![])];
+    let mut ents = vec![entity(
+        t_ns,
+        "table",
+        WORLD_FRAME,
+        false,
+        "table",
+        vec![cube_prim(
+            &at([0.0, 0.0, t.top_z - t.thickness / 2.0]),
+            [2.0 * t.half_x, 2.0 * t.half_y, t.thickness],
+            [0.55, 0.4, 0.25, 1.0],
+        )],
+        vec![],
+    )];
     for o in &layout.obstacles {
         let size = o.half_extent.map(|h| 2.0 * h);
-        ents.push(entity(t_ns, &format!("obstacle/{}", o.name), WORLD_FRAME, false, "obstacle",
-            vec![cube_prim(&at(o.center), size, [0.8, 0.2, 0.2, 1.0])], vec![]));
+        ents.push(entity(
+            t_ns,
+            &format!("obstacle/{}", o.name),
+            WORLD_FRAME,
+            false,
+            "obstacle",
+            vec![cube_prim(&at(o.center), size, [0.8, 0.2, 0.2, 1.0])],
+            vec![],
+        ));
     }
     let g = &layout.goal;
-    ents.push(entity(t_ns, "goal", WORLD_FRAME, false, "goal", vec![cube_prim(
-        &at([g.center[0], g.center[1], t.top_z + g.height / 2.0]),
-        [2.0 * g.half_extent[0], 2.0 * g.half_extent[1], g.height],
-        [0.1, 0.8, 0.2, 0.35],
-    )], vec![]));
+    ents.push(entity(
+        t_ns,
+        "goal",
+        WORLD_FRAME,
+        false,
+        "goal",
+        vec![cube_prim(
+            &at([g.center[0], g.center[1], t.top_z + g.height / 2.0]),
+            [2.0 * g.half_extent[0], 2.0 * g.half_extent[1], g.height],
+            [0.1, 0.8, 0.2, 0.35],
+        )],
+        vec![],
+    ));
     let s = 2.0 * layout.cube.half_size;
-    ents.push(entity(t_ns, "cube", "cube", true, "cube",
-        vec![cube_prim(&Isometry3::identity(), [s, s, s], [0.2, 0.3, 0.9, 1.0])], vec![]));
+    ents.push(entity(
+        t_ns,
+        "cube",
+        "cube",
+        true,
+        "cube",
+        vec![cube_prim(&Isometry3::identity(), [s, s, s], [0.2, 0.3, 0.9, 1.0])],
+        vec![],
+    ));
     ents.extend(robot_entities(t_ns, scene));
     json!({ "deletions": [], "entities": ents })
 }
@@ -190,7 +227,8 @@ fn robot_entities(t_ns: u64, scene: &Scene) -> Vec<Value> {
             let frame = carrier_frame(p.carrier);
             let (mut cubes, mut cyls) = (vec![], vec![]);
             if let Some(c) = p.shape.as_capsule() {
-                let f = |v: rapier3d::math::Vector| p.local * rapier3d::na::Point3::new(v.x as f64, v.y as f64, v.z as f64);
+                let f =
+                    |v: rapier3d::math::Vector| p.local * rapier3d::na::Point3::new(v.x as f64, v.y as f64, v.z as f64);
                 let (a, b) = (f(c.segment.a).coords, f(c.segment.b).coords);
                 cyls.push(cylinder_prim(a, b, c.radius as f64, grey));
             } else if let Some(b) = p.shape.as_cuboid() {

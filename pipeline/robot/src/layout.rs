@@ -113,32 +113,22 @@ impl Layout {
 
     /// Loads and validates a layout file.
     pub fn from_toml_path(p: &Path) -> Result<Layout, RobotError> {
-        let text = std::fs::read_to_string(p).map_err(|source| RobotError::LayoutRead {
-            path: p.to_path_buf(),
-            source,
-        })?;
+        let text =
+            std::fs::read_to_string(p).map_err(|source| RobotError::LayoutRead { path: p.to_path_buf(), source })?;
         Self::from_toml_str(&text, &p.display().to_string())
     }
 
     /// Parses and validates layout TOML; `origin` names the source in errors.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Layout, RobotError> {
-        let layout: Layout = toml::from_str(text).map_err(|e| RobotError::LayoutParse {
-            origin: origin.to_string(),
-            message: e.to_string(),
-        })?;
-        layout.validate().map_err(|message| RobotError::LayoutInvalid {
-            origin: origin.to_string(),
-            message,
-        })?;
+        let layout: Layout = toml::from_str(text)
+            .map_err(|e| RobotError::LayoutParse { origin: origin.to_string(), message: e.to_string() })?;
+        layout.validate().map_err(|message| RobotError::LayoutInvalid { origin: origin.to_string(), message })?;
         Ok(layout)
     }
 
     /// The tallest obstacle top, which the carry height of the scripted policy clears.
     pub fn obstacle_top(&self) -> f64 {
-        self.obstacles
-            .iter()
-            .map(|o| o.center[2] + o.half_extent[2])
-            .fold(self.table.top_z, f64::max)
+        self.obstacles.iter().map(|o| o.center[2] + o.half_extent[2]).fold(self.table.top_z, f64::max)
     }
 
     /// The goal point: the region's centre at the height of a cube resting on the table.
@@ -205,10 +195,7 @@ impl Layout {
 
     fn validate_obstacles(&self) -> Result<(), String> {
         if self.obstacles.len() < 3 {
-            return Err(format!(
-                "expected at least 3 [[obstacles]], found {}",
-                self.obstacles.len()
-            ));
+            return Err(format!("expected at least 3 [[obstacles]], found {}", self.obstacles.len()));
         }
         for (k, o) in self.obstacles.iter().enumerate() {
             for i in 0..3 {

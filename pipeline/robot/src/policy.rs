@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::env::Task;
 use crate::layout::Layout;
-use crate::{obs, RobotError};
+use crate::{RobotError, obs};
 
 /// Which built-in policy to run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -13,12 +13,12 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 use serde_json::json;
 
+use crate::RobotError;
 use crate::env::{Env, EnvConfig, EpisodeMetrics, Step, Task, episode_seed};
 use crate::foxglove::{self, FoxgloveChannels};
 use crate::layout::Layout;
 use crate::policy::{self, PolicyKind};
 use crate::scene::ArmKind;
-use crate::RobotError;
 
 /// JSON Schema of `/step`.
 pub const STEP_SCHEMA: &str = include_str!("../../../schemas/mcap/robot.Step.json");
@@ -45,7 +45,16 @@ pub struct RecordOptions {
 impl RecordOptions {
     /// Options with the default horizon (500) and layout.
     pub fn new(task: Task, episodes: usize, policy: PolicyKind, seed: u64, out: impl Into<PathBuf>) -> Self {
-        RecordOptions { task, episodes, policy, seed, out: out.into(), horizon: 500, layout: None, arm: ArmKind::Kinematic }
+        RecordOptions {
+            task,
+            episodes,
+            policy,
+            seed,
+            out: out.into(),
+            horizon: 500,
+            layout: None,
+            arm: ArmKind::Kinematic,
+        }
     }
 }
 
@@ -113,7 +122,14 @@ pub fn record(opts: &RecordOptions, progress: &mut dyn FnMut(usize)) -> Result<R
         None => Layout::for_task(opts.task),
     };
     // A recording shows each episode up to its success, so success ends it here.
-    let cfg = EnvConfig { task: opts.task, layout: layout.clone(), horizon: opts.horizon, arm: opts.arm, end_on_success: true, ..EnvConfig::default() };
+    let cfg = EnvConfig {
+        task: opts.task,
+        layout: layout.clone(),
+        horizon: opts.horizon,
+        arm: opts.arm,
+        end_on_success: true,
+        ..EnvConfig::default()
+    };
     let mut env = Env::new(cfg)?;
     let mut sink = open(&opts.out)?;
     let dt_ns = (env.config().control_dt * 1e9).round() as u64;

@@ -36,9 +36,9 @@ use rapier3d::parry::query;
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::arm::{self, Frames, DH, DOF, FLANGE_D, HAND_YAW, LIMIT_MARGIN, Q_MAX, Q_MIN};
-use crate::layout::Layout;
 use crate::RobotError;
+use crate::arm::{self, DH, DOF, FLANGE_D, Frames, HAND_YAW, LIMIT_MARGIN, Q_MAX, Q_MIN};
+use crate::layout::Layout;
 
 /// How the arm is simulated.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -192,10 +192,8 @@ impl RobotPose {
         let mut links = [*base; DOF + 1];
         links[1..].copy_from_slice(&frames.joints);
         let hand = frames.flange * Isometry3::rotation(Vector3::z() * HAND_YAW);
-        let fingers = [
-            hand * Isometry3::translation(0.0, opening, 0.0),
-            hand * Isometry3::translation(0.0, -opening, 0.0),
-        ];
+        let fingers =
+            [hand * Isometry3::translation(0.0, opening, 0.0), hand * Isometry3::translation(0.0, -opening, 0.0)];
         RobotPose { frames, links, fingers }
     }
 
@@ -430,7 +428,11 @@ impl Scene {
             if dynamic {
                 // The robot's parts never collide with each other (neighbouring capsules
                 // overlap at the joints; the fingers slide along the hand).
-                let groups = InteractionGroups::new(Group::GROUP_1, Group::ALL.difference(Group::GROUP_1), InteractionTestMode::And);
+                let groups = InteractionGroups::new(
+                    Group::GROUP_1,
+                    Group::ALL.difference(Group::GROUP_1),
+                    InteractionTestMode::And,
+                );
                 c = c
                     .mass(part_mass(p.name) as f32)
                     .contact_skin(self.dynamics.contact_skin as f32)
@@ -469,7 +471,10 @@ impl Scene {
                 .local_frame2(arm::to_pose(&z_to_x()))
                 // Half the IK's margin inside Panda's limits: rapier's limits are soft by
                 // a fraction of a milliradian, the published ones then still hold.
-                .limits(JointAxis::AngX, [(Q_MIN[i] + 0.5 * LIMIT_MARGIN) as f32, (Q_MAX[i] - 0.5 * LIMIT_MARGIN) as f32])
+                .limits(
+                    JointAxis::AngX,
+                    [(Q_MIN[i] + 0.5 * LIMIT_MARGIN) as f32, (Q_MAX[i] - 0.5 * LIMIT_MARGIN) as f32],
+                )
                 .motor_position(JointAxis::AngX, q[i] as f32, k, c)
                 .motor_max_force(JointAxis::AngX, TORQUE_MAX[i] as f32)
                 .build();
@@ -587,7 +592,9 @@ impl Scene {
         let Some(p) = self.parts.iter().find(|p| p.carrier == carrier) else { return f64::INFINITY };
         let pp = arm::to_pose(&(pose.carrier(carrier) * p.local));
         let cp = self.world.bodies[self.cube].position();
-        query::distance(&pp, p.shape.as_ref(), cp, self.cube_shape.as_ref()).map(|d| d.distance as f64).unwrap_or(f64::INFINITY)
+        query::distance(&pp, p.shape.as_ref(), cp, self.cube_shape.as_ref())
+            .map(|d| d.distance as f64)
+            .unwrap_or(f64::INFINITY)
     }
 
     fn carrier_handle(&self, c: Carrier) -> RigidBodyHandle {
@@ -641,11 +648,8 @@ impl Scene {
 
     /// World poses of the robot parts (and the held cube, last) for a configuration.
     fn part_poses(&self, pose: &RobotPose, held: Option<&Isometry3<f64>>) -> Vec<(Pose, &SharedShape)> {
-        let mut out: Vec<(Pose, &SharedShape)> = self
-            .parts
-            .iter()
-            .map(|p| (arm::to_pose(&(pose.carrier(p.carrier) * p.local)), &p.shape))
-            .collect();
+        let mut out: Vec<(Pose, &SharedShape)> =
+            self.parts.iter().map(|p| (arm::to_pose(&(pose.carrier(p.carrier) * p.local)), &p.shape)).collect();
         if let Some(h) = held {
             out.push((arm::to_pose(h), &self.cube_shape));
         }

@@ -3,7 +3,7 @@
 //! `fn name(arm)` below becomes the tests `name::kinematic` and `name::dynamic`.
 
 use robot::arm::{DOF, Q_MAX, Q_MIN};
-use robot::{obs, policy, ArmKind, Env, EnvConfig, Layout, RobotError, Task};
+use robot::{ArmKind, Env, EnvConfig, Layout, RobotError, Task, obs, policy};
 
 /// `mod name { kinematic, dynamic }` tests calling `name(ArmKind::..)`.
 macro_rules! for_both_arms {
@@ -367,7 +367,9 @@ fn scripted_policy_is_flagged_on_few_steps(arm: ArmKind) {
 /// The obstacles stand in the way of every shipped task: heading straight for the target
 /// collides from at least 90 % of random starts, the obstacle-aware route from at most 5 %.
 fn straight_line_controller_collides_and_the_scripted_policy_does_not(arm: ArmKind) {
-    for (task, scene) in [(Task::Reach, "reach-over-wall"), (Task::LiftPlace, "lift-place"), (Task::LiftPlace, "lift-short")] {
+    for (task, scene) in
+        [(Task::Reach, "reach-over-wall"), (Task::LiftPlace, "lift-place"), (Task::LiftPlace, "lift-short")]
+    {
         let judge = |kind| judge_policy_in(arm, task, Layout::built_in(scene).unwrap(), kind);
         let (straight, _, _) = judge(policy::PolicyKind::Straight);
         let (scripted, _, _) = judge(policy::PolicyKind::Scripted);
@@ -429,7 +431,8 @@ fn horizon_truncates(arm: ArmKind) {
 fn staged_rewards_pay_the_highest_stage_a_step_ends_in(arm: ArmKind) {
     let layout = Layout::built_in("lift-short").unwrap();
     let top = layout.obstacle_top();
-    let staged = EnvConfig { grasp_reward: 0.25, lift_reward: 0.5, layout: layout.clone(), ..config(arm, Task::LiftPlace) };
+    let staged =
+        EnvConfig { grasp_reward: 0.25, lift_reward: 0.5, layout: layout.clone(), ..config(arm, Task::LiftPlace) };
     for cfg in [staged.clone(), EnvConfig { grasp_reward: 0.0, lift_reward: 0.0, ..staged }] {
         let mut env = Env::new(cfg.clone()).unwrap();
         let mut seen = std::collections::BTreeSet::new();
@@ -450,14 +453,24 @@ fn staged_rewards_pay_the_highest_stage_a_step_ends_in(arm: ArmKind) {
                 0.0
             };
             let expected = stage + cfg.collision_penalty * s.collisions as f32;
-            assert_eq!(s.reward, expected, "{arm}: step {} (grasped {}, success {})", env.elapsed(), s.grasped, s.success);
+            assert_eq!(
+                s.reward,
+                expected,
+                "{arm}: step {} (grasped {}, success {})",
+                env.elapsed(),
+                s.grasped,
+                s.success
+            );
             seen.insert((s.grasped, s.grasped && lifted, s.success));
             if s.done || s.truncated {
                 break;
             }
         }
         assert!(env.episode_metrics().success, "{arm}: the scripted policy solves lift-short");
-        assert!(seen.contains(&(true, false, false)) && seen.contains(&(true, true, false)), "{arm}: stages seen {seen:?}");
+        assert!(
+            seen.contains(&(true, false, false)) && seen.contains(&(true, true, false)),
+            "{arm}: stages seen {seen:?}"
+        );
     }
 }
 
@@ -485,7 +498,9 @@ fn task_and_config_parse() {
     assert_eq!(cfg.task, Task::Reach);
     assert_eq!(cfg.horizon, 500);
     assert!(!cfg.end_on_success, "robosuite's Lift semantics by default");
-    let cfg: EnvConfig = serde_json::from_str(r#"{"task": "reach", "collision_penalty": -0.5, "oracle": {"idle_is_error": false}}"#).unwrap();
+    let cfg: EnvConfig =
+        serde_json::from_str(r#"{"task": "reach", "collision_penalty": -0.5, "oracle": {"idle_is_error": false}}"#)
+            .unwrap();
     assert!(!cfg.oracle.idle_is_error);
     assert!(serde_json::from_str::<EnvConfig>(r#"{"oracle": {"idle": true}}"#).is_err());
     assert_eq!(cfg.collision_penalty, -0.5);
@@ -501,7 +516,10 @@ fn task_and_config_parse() {
     assert!(serde_json::from_str::<EnvConfig>(r#"{"arms": "dynamic"}"#).is_err());
     assert_eq!("dynamic".parse::<ArmKind>().unwrap(), ArmKind::Dynamic);
     assert!(matches!("soft".parse::<ArmKind>(), Err(RobotError::UnknownArm(_))));
-    let bad = EnvConfig { dynamics: robot::DynamicsConfig { solver_iterations: 0, ..Default::default() }, ..EnvConfig::default() };
+    let bad = EnvConfig {
+        dynamics: robot::DynamicsConfig { solver_iterations: 0, ..Default::default() },
+        ..EnvConfig::default()
+    };
     assert!(matches!(Env::new(bad), Err(RobotError::Config(_))));
     let bad = EnvConfig { substeps: 0, ..EnvConfig::default() };
     assert!(matches!(Env::new(bad), Err(RobotError::Config(_))));

@@ -51,9 +51,9 @@ fn recording_reads_back(arm: ArmKind) {
         let schema = msg.channel.schema.as_ref().expect("every channel has a schema");
         assert_eq!(schema.encoding, "jsonschema");
         assert_eq!(msg.channel.message_encoding, "json");
-        let idx = *compiled.entry(schema.name.clone()).or_insert_with(|| {
-            compile(&mut schemas, &schema.name, std::str::from_utf8(&schema.data).unwrap())
-        });
+        let idx = *compiled
+            .entry(schema.name.clone())
+            .or_insert_with(|| compile(&mut schemas, &schema.name, std::str::from_utf8(&schema.data).unwrap()));
         let value: serde_json::Value = serde_json::from_slice(&msg.data).unwrap();
         if let Err(e) = schemas.validate(&value, idx) {
             panic!("{} message invalid: {e}", msg.channel.topic);

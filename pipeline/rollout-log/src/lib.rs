@@ -166,16 +166,41 @@ mod tests {
     }
 
     fn score(success: bool) -> EpisodeScore {
-        EpisodeScore { success, path_efficiency: 0.5, collisions: 1, length: 40, env_return: if success { 1.0 } else { -0.1 } }
+        EpisodeScore {
+            success,
+            path_efficiency: 0.5,
+            collisions: 1,
+            length: 40,
+            env_return: if success { 1.0 } else { -0.1 },
+        }
     }
 
     #[test]
     fn every_type_matches_its_schema_and_round_trips() {
         let run = RunMessage {
-            condition: Condition::Rlihf, alpha: 0.3, subject: Some("s02".into()), seed: 1, task: "reach".into(),
-            total_steps: 100, eval_every: 50, eval_episodes: 2, horizon: 25, feedback_interval: 1, feedback_delay: 0,
+            condition: Condition::Rlihf,
+            alpha: 0.3,
+            subject: Some("s02".into()),
+            seed: 1,
+            task: "reach".into(),
+            total_steps: 100,
+            eval_every: 50,
+            eval_episodes: 2,
+            horizon: 25,
+            feedback_interval: 1,
+            feedback_delay: 0,
         };
-        let step = StepMessage { timestep: 3, episode: 0, action: [0.1; 7], r_env: 0.0, r_hf: 0.12, reward: 0.12, p_t: Some(0.1), erroneous: false, collision: false };
+        let step = StepMessage {
+            timestep: 3,
+            episode: 0,
+            action: [0.1; 7],
+            r_env: 0.0,
+            r_hf: 0.12,
+            reward: 0.12,
+            p_t: Some(0.1),
+            erroneous: false,
+            collision: false,
+        };
         let episode = EpisodeMessage::new(0, 25, score(true), 2.5);
         let eval = EvalMessage::new(50, false, vec![score(true), score(false)]);
         let values = [

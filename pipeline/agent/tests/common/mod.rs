@@ -45,10 +45,7 @@ pub fn mlp_forward(sizes: &[usize], p: &[f64], x: &[f64], rows: usize) -> Vec<Ve
     for l in 0..sizes.len() - 1 {
         let (fi, fo) = (sizes[l], sizes[l + 1]);
         let input = if l == 0 { x } else { &outs[l - 1][..] };
-        let (w, b) = (
-            &p[off..off + fi * fo],
-            &p[off + fi * fo..off + fi * fo + fo],
-        );
+        let (w, b) = (&p[off..off + fi * fo], &p[off + fi * fo..off + fi * fo + fo]);
         off += fi * fo + fo;
         let mut out = vec![0.0; rows * fo];
         for r in 0..rows {
@@ -91,14 +88,7 @@ pub fn fd_grad(x: &[f64], h: f64, mut f: impl FnMut(&[f64]) -> f64) -> Vec<f64> 
 
 /// Squashed-Gaussian actions and log-probabilities (SB3's formula) from head rows
 /// `[mu | raw log std]`.
-pub fn squash(
-    head: &[f64],
-    eps: &[f64],
-    rows: usize,
-    a: usize,
-    lo: f64,
-    hi: f64,
-) -> (Vec<f64>, Vec<f64>) {
+pub fn squash(head: &[f64], eps: &[f64], rows: usize, a: usize, lo: f64, hi: f64) -> (Vec<f64>, Vec<f64>) {
     let (mut act, mut logp) = (vec![0.0; rows * a], vec![0.0; rows]);
     for r in 0..rows {
         let mut lp = 0.0;
@@ -109,9 +99,7 @@ pub fn squash(
             let u = mu + std * eps[r * a + j];
             let t = u.tanh();
             act[r * a + j] = t;
-            let gauss = -((u - mu) * (u - mu)) / (2.0 * std * std)
-                - ls
-                - 0.5 * (2.0 * std::f64::consts::PI).ln();
+            let gauss = -((u - mu) * (u - mu)) / (2.0 * std * std) - ls - 0.5 * (2.0 * std::f64::consts::PI).ln();
             lp += gauss - (1.0 - t * t + 1e-6).ln();
         }
         logp[r] = lp;
@@ -136,11 +124,7 @@ pub struct AdamRef {
 
 impl AdamRef {
     pub fn new(n: usize) -> Self {
-        AdamRef {
-            m: vec![0.0; n],
-            v: vec![0.0; n],
-            t: 0,
-        }
+        AdamRef { m: vec![0.0; n], v: vec![0.0; n], t: 0 }
     }
     /// torch.optim.Adam's step (betas 0.9, 0.999, eps 1e-8).
     pub fn step(&mut self, p: &mut [f64], g: &[f64], lr: f64) {
@@ -220,28 +204,14 @@ impl RefSac {
         self.log_alpha = la[0];
         // targets
         let (a_next, lp_next) = self.policy(&self.actor, &batch.next, e_next, b);
-        let (t1, t2) = (
-            self.q(&self.target, 0, &batch.next, &a_next, b),
-            self.q(&self.target, 1, &batch.next, &a_next, b),
-        );
+        let (t1, t2) =
+            (self.q(&self.target, 0, &batch.next, &a_next, b), self.q(&self.target, 1, &batch.next, &a_next, b));
         let y: Vec<f64> = (0..b)
-            .map(|r| {
-                batch.rew[r]
-                    + batch.not_done[r] * self.gamma * (t1[r].min(t2[r]) - alpha * lp_next[r])
-            })
+            .map(|r| batch.rew[r] + batch.not_done[r] * self.gamma * (t1[r].min(t2[r]) - alpha * lp_next[r]))
             .collect();
         let critic_loss = |c: &[f64]| {
-            let (q1, q2) = (
-                self.q(c, 0, &batch.obs, &batch.act, b),
-                self.q(c, 1, &batch.obs, &batch.act, b),
-            );
-            let mse = |q: &[f64]| {
-                q.iter()
-                    .zip(&y)
-                    .map(|(q, y)| (q - y) * (q - y))
-                    .sum::<f64>()
-                    / b as f64
-            };
+            let (q1, q2) = (self.q(c, 0, &batch.obs, &batch.act, b), self.q(c, 1, &batch.obs, &batch.act, b));
+            let mse = |q: &[f64]| q.iter().zip(&y).map(|(q, y)| (q - y) * (q - y)).sum::<f64>() / b as f64;
             0.5 * (mse(&q1) + mse(&q2))
         };
         let c_loss = critic_loss(&self.critic);
@@ -252,14 +222,9 @@ impl RefSac {
         // actor through the updated critics
         let actor_loss = |p: &[f64]| {
             let (a_pi, lp) = self.policy(p, &batch.obs, e_obs, b);
-            let (q1, q2) = (
-                self.q(&self.critic, 0, &batch.obs, &a_pi, b),
-                self.q(&self.critic, 1, &batch.obs, &a_pi, b),
-            );
-            (0..b)
-                .map(|r| alpha * lp[r] - q1[r].min(q2[r]))
-                .sum::<f64>()
-                / b as f64
+            let (q1, q2) =
+                (self.q(&self.critic, 0, &batch.obs, &a_pi, b), self.q(&self.critic, 1, &batch.obs, &a_pi, b));
+            (0..b).map(|r| alpha * lp[r] - q1[r].min(q2[r])).sum::<f64>() / b as f64
         };
         let a_loss = actor_loss(&self.actor);
         let g_actor = fd_grad(&self.actor, 1e-6, actor_loss);
@@ -270,12 +235,7 @@ impl RefSac {
             *t = (1.0 - self.tau) * *t + self.tau * c;
         }
         self.last_grads = [g_actor, g_critic, g_alpha];
-        RefStats {
-            critic_loss: c_loss,
-            actor_loss: a_loss,
-            alpha,
-            entropy: -mean_lp,
-        }
+        RefStats { critic_loss: c_loss, actor_loss: a_loss, alpha, entropy: -mean_lp }
     }
 }
 
@@ -287,11 +247,7 @@ pub fn read_tensors(path: &Path) -> HashMap<String, (Vec<usize>, Vec<f32>)> {
         .into_iter()
         .filter(|(_, t)| t.dtype() == safetensors::Dtype::F32)
         .map(|(name, t)| {
-            let v = t
-                .data()
-                .chunks_exact(4)
-                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-                .collect();
+            let v = t.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
             (name, (t.shape().to_vec(), v))
         })
         .collect()
@@ -299,28 +255,14 @@ pub fn read_tensors(path: &Path) -> HashMap<String, (Vec<usize>, Vec<f32>)> {
 
 /// The flat parameter vectors (actor, critic, critic target, log alpha) of a checkpoint, in
 /// the crate's layout, from SB3's tensor names.
-pub fn flat_params(
-    t: &HashMap<String, (Vec<usize>, Vec<f32>)>,
-    layers: usize,
-    prefix: &str,
-) -> [Vec<f32>; 4] {
-    let get = |n: String| {
-        t.get(&format!("{prefix}{n}"))
-            .unwrap_or_else(|| panic!("missing {prefix}{n}"))
-            .1
-            .clone()
-    };
+pub fn flat_params(t: &HashMap<String, (Vec<usize>, Vec<f32>)>, layers: usize, prefix: &str) -> [Vec<f32>; 4] {
+    let get = |n: String| t.get(&format!("{prefix}{n}")).unwrap_or_else(|| panic!("missing {prefix}{n}")).1.clone();
     let mut actor = Vec::new();
     for i in 0..layers - 1 {
         actor.extend(get(format!("actor.latent_pi.{}.weight", 2 * i)));
         actor.extend(get(format!("actor.latent_pi.{}.bias", 2 * i)));
     }
-    for n in [
-        "actor.mu.weight",
-        "actor.log_std.weight",
-        "actor.mu.bias",
-        "actor.log_std.bias",
-    ] {
+    for n in ["actor.mu.weight", "actor.log_std.weight", "actor.mu.bias", "actor.log_std.bias"] {
         actor.extend(get(n.into()));
     }
     let critic = |p: &str| {
@@ -333,26 +275,13 @@ pub fn flat_params(
         }
         c
     };
-    let (c, ct) = (
-        critic("critic"),
-        if prefix.is_empty() {
-            critic("critic_target")
-        } else {
-            Vec::new()
-        },
-    );
+    let (c, ct) = (critic("critic"), if prefix.is_empty() { critic("critic_target") } else { Vec::new() });
     [actor, c, ct, get("log_ent_coef".into())]
 }
 
 /// The f64 backward of `mlp_forward` for the loss `sum(out * dout)`: parameter gradients
 /// and the input gradient.
-pub fn mlp_backward(
-    sizes: &[usize],
-    p: &[f64],
-    x: &[f64],
-    rows: usize,
-    dout: &[f64],
-) -> (Vec<f64>, Vec<f64>) {
+pub fn mlp_backward(sizes: &[usize], p: &[f64], x: &[f64], rows: usize, dout: &[f64]) -> (Vec<f64>, Vec<f64>) {
     let outs = mlp_forward(sizes, p, x, rows);
     let mut offs = vec![0];
     for w in sizes.windows(2) {

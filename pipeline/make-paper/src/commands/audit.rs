@@ -25,11 +25,7 @@ pub fn why(global: &Global, selection: &Selection, query: &str, json: bool) -> R
     let s = session(global, selection)?;
     let node = s.pipeline.graph.find(query)?;
     let cached = s.store.is_committed(&node.key);
-    let previous = if cached {
-        None
-    } else {
-        s.store.latest_by_identity()?.remove(&node.identity)
-    };
+    let previous = if cached { None } else { s.store.latest_by_identity()?.remove(&node.identity) };
     let report = WhyReport {
         identity: node.identity.clone(),
         key: node.key.to_hex(),
@@ -78,7 +74,8 @@ pub(crate) fn resolve(store: &Store, target: &str, selection: &Selection, global
         return manifest_at_path(path);
     }
     if target.len() >= engine::MIN_KEY_PREFIX && target.chars().all(|c| c.is_ascii_hexdigit()) {
-        let matches: Vec<Digest> = store.keys()?.into_iter().filter(|k| k.to_hex().starts_with(&target.to_ascii_lowercase())).collect();
+        let matches: Vec<Digest> =
+            store.keys()?.into_iter().filter(|k| k.to_hex().starts_with(&target.to_ascii_lowercase())).collect();
         match matches.len() {
             1 => return Ok(store.manifest(&matches[0])?),
             0 => {}
@@ -88,10 +85,20 @@ pub(crate) fn resolve(store: &Store, target: &str, selection: &Selection, global
     let s = session(global, selection)?;
     let node = s.pipeline.graph.find(target)?;
     if let (false, Some(note)) = (store.is_committed(&node.key), s.other_profiles_note()) {
-        bail!("{} is not in the store yet (key {}); {}", node.identity, node.key.short(), note.trim_start_matches("note: "));
+        bail!(
+            "{} is not in the store yet (key {}); {}",
+            node.identity,
+            node.key.short(),
+            note.trim_start_matches("note: ")
+        );
     }
     if !store.is_committed(&node.key) {
-        bail!("{} is not in the store yet (key {}); `make-paper why {}` says why", node.identity, node.key.short(), node.identity);
+        bail!(
+            "{} is not in the store yet (key {}); `make-paper why {}` says why",
+            node.identity,
+            node.key.short(),
+            node.identity
+        );
     }
     Ok(store.manifest(&node.key)?)
 }
@@ -99,7 +106,11 @@ pub(crate) fn resolve(store: &Store, target: &str, selection: &Selection, global
 fn manifest_at_path(path: &Path) -> Result<Manifest> {
     let mut dir: PathBuf = std::fs::canonicalize(path).with_context(|| format!("{}", path.display()))?;
     loop {
-        let candidate = if dir.is_file() && dir.file_name().is_some_and(|n| n == "manifest.json") { dir.clone() } else { dir.join("manifest.json") };
+        let candidate = if dir.is_file() && dir.file_name().is_some_and(|n| n == "manifest.json") {
+            dir.clone()
+        } else {
+            dir.join("manifest.json")
+        };
         if candidate.is_file() {
             return Manifest::read(&candidate).with_context(|| format!("reading {}", candidate.display()));
         }
@@ -123,7 +134,12 @@ fn lineage(store: &Store, manifest: &Manifest, role: Option<String>) -> Lineage 
         .iter()
         .map(|input| match store.manifest(&input.key) {
             Ok(m) => lineage(store, &m, Some(input.role.clone())),
-            Err(_) => Lineage { identity: format!("{} (missing from the store)", input.identity), key: input.key.to_hex(), role: Some(input.role.clone()), inputs: vec![] },
+            Err(_) => Lineage {
+                identity: format!("{} (missing from the store)", input.identity),
+                key: input.key.to_hex(),
+                role: Some(input.role.clone()),
+                inputs: vec![],
+            },
         })
         .collect();
     Lineage { identity: manifest.identity.clone(), key: manifest.key.to_hex(), role, inputs }
@@ -134,14 +150,22 @@ fn lineage(store: &Store, manifest: &Manifest, role: Option<String>) -> Lineage 
 fn render_lineage(l: &Lineage, prefix: &str, depth: usize, out: &mut String) {
     if depth == 0 {
         if !l.inputs.is_empty() {
-            out.push_str(&format!("{prefix}└── ... {} more instances upstream (--depth shows more levels)\n", upstream_count(l)));
+            out.push_str(&format!(
+                "{prefix}└── ... {} more instances upstream (--depth shows more levels)\n",
+                upstream_count(l)
+            ));
         }
         return;
     }
     for (i, input) in l.inputs.iter().enumerate() {
         let last = i + 1 == l.inputs.len();
         let role = input.role.as_deref().unwrap_or("");
-        out.push_str(&format!("{prefix}{} {role}: {} {}\n", if last { "└──" } else { "├──" }, input.identity, &input.key[..12]));
+        out.push_str(&format!(
+            "{prefix}{} {role}: {} {}\n",
+            if last { "└──" } else { "├──" },
+            input.identity,
+            &input.key[..12]
+        ));
         render_lineage(input, &format!("{prefix}{}", if last { "    " } else { "│   " }), depth - 1, out);
     }
 }
@@ -165,18 +189,25 @@ pub fn inspect(global: &Global, selection: &Selection, target: &str, json: bool,
     let manifest = resolve(&store, target, selection, global)?;
     let tree = lineage(&store, &manifest, None);
     if json {
-        let value = serde_json::json!({ "manifest": manifest, "path": store.instance_dir(&manifest.key), "lineage": tree });
+        let value =
+            serde_json::json!({ "manifest": manifest, "path": store.instance_dir(&manifest.key), "lineage": tree });
         println!("{}", serde_json::to_string_pretty(&value)?);
         return Ok(exit::OK);
     }
     let m = &manifest;
     let mut out = format!("{}  key {}\n", m.identity, m.key);
     out.push_str(&format!("  path      {}\n", store.instance_dir(&m.key).display()));
-    out.push_str(&format!("  status    {:?}, {:.2} s, finished {} on {}\n", m.status, m.duration_s, m.finished_at, m.host));
+    out.push_str(&format!(
+        "  status    {:?}, {:.2} s, finished {} on {}\n",
+        m.status, m.duration_s, m.finished_at, m.host
+    ));
     out.push_str(&format!("  code      {} (explicit version + source digest)\n", m.code_version.label()));
     out.push_str(&format!("  params    {}\n", engine::canonical_json(&m.params)));
     if !m.seeds.is_empty() {
-        out.push_str(&format!("  seeds     {}\n", m.seeds.iter().map(|(k, v)| format!("{k}={v}")).collect::<Vec<_>>().join(" ")));
+        out.push_str(&format!(
+            "  seeds     {}\n",
+            m.seeds.iter().map(|(k, v)| format!("{k}={v}")).collect::<Vec<_>>().join(" ")
+        ));
     }
     out.push_str("  outputs\n");
     for o in &m.outputs {
@@ -202,7 +233,12 @@ pub fn verify(global: &Global, json: bool, repair: bool) -> Result<u8> {
     }
     if json {
         let moved: Vec<String> = quarantined.iter().map(|p| p.display().to_string()).collect();
-        println!("{}", serde_json::to_string_pretty(&serde_json::json!({ "checked": checked, "problems": problems, "quarantined": moved }))?);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(
+                &serde_json::json!({ "checked": checked, "problems": problems, "quarantined": moved })
+            )?
+        );
     } else if problems.is_empty() {
         println!("verified {checked} instances in {}: every output matches its manifest", store.root().display());
     } else {
@@ -211,12 +247,18 @@ pub fn verify(global: &Global, json: bool, repair: bool) -> Result<u8> {
             println!("  {} {} {}: {}", p.identity, &p.key[..12], p.path, p.problem);
         }
         if repair {
-            println!("set aside {} corrupt instances; the next `make-paper reproduce` recomputes them:", quarantined.len());
+            println!(
+                "set aside {} corrupt instances; the next `make-paper reproduce` recomputes them:",
+                quarantined.len()
+            );
             for dir in &quarantined {
                 println!("  {}", dir.display());
             }
         } else {
-            println!("`make-paper verify --repair` sets the corrupt instances aside (in {}), and the next `reproduce` recomputes them", store.root().join("quarantine").display());
+            println!(
+                "`make-paper verify --repair` sets the corrupt instances aside (in {}), and the next `reproduce` recomputes them",
+                store.root().join("quarantine").display()
+            );
         }
     }
     let repaired = repair && quarantined.len() == corrupt_keys.len();
@@ -231,7 +273,8 @@ pub fn gc(global: &Global, profiles: &[String], dataset: Option<PathBuf>, dry_ru
     let removed = store.gc(&keep, dry_run)?;
     let bytes: u64 = removed.iter().map(|r| r.bytes).sum();
     if json {
-        let listed = serde_json::json!({ "dry_run": dry_run, "kept_profiles": names, "removed": removed, "bytes": bytes });
+        let listed =
+            serde_json::json!({ "dry_run": dry_run, "kept_profiles": names, "removed": removed, "bytes": bytes });
         println!("{}", serde_json::to_string_pretty(&listed)?);
         return Ok(exit::OK);
     }

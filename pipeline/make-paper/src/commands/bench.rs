@@ -120,11 +120,21 @@ pub fn run(command: BenchCommand) -> Result<u8> {
                 }
             }
             let seconds = clock.elapsed().as_secs_f64();
-            let result = EnvBench { task: task.to_string(), arm: arm.to_string(), steps, episodes, seconds, steps_per_s: steps as f64 / seconds };
+            let result = EnvBench {
+                task: task.to_string(),
+                arm: arm.to_string(),
+                steps,
+                episodes,
+                seconds,
+                steps_per_s: steps as f64 / seconds,
+            };
             if json {
                 println!("{}", serde_json::to_string_pretty(&result)?);
             } else {
-                println!("{} ({} arm): {steps} control steps ({episodes} episodes) in {seconds:.2} s: {:.0} steps/s", result.task, result.arm, result.steps_per_s);
+                println!(
+                    "{} ({} arm): {steps} control steps ({episodes} episodes) in {seconds:.2} s: {:.0} steps/s",
+                    result.task, result.arm, result.steps_per_s
+                );
             }
         }
         BenchCommand::Sac { env, steps, hidden, batch_size, updates_per_step, seed, json } => {
@@ -204,7 +214,14 @@ fn bench_eegnet(epochs: usize, batch_size: usize, threads: usize) -> Result<EegN
             let xb: Vec<f32> = batch.iter().flat_map(|&i| x[i * per..(i + 1) * per].iter().copied()).collect();
             let yb: Vec<u8> = batch.iter().map(|&i| labels[i]).collect();
             let xt = Tensor::from_vec(xb, (batch.len(), 1, channels, times), &Device::Cpu)?;
-            decoder::train::train_step(&mut net, &mut adam, &xt, &yb, &[1.0, 2.0], Dropout { rate: 0.25, rng: &mut rng })?;
+            decoder::train::train_step(
+                &mut net,
+                &mut adam,
+                &xt,
+                &yb,
+                &[1.0, 2.0],
+                Dropout { rate: 0.25, rng: &mut rng },
+            )?;
         }
         Ok(())
     })?;

@@ -60,7 +60,8 @@ fn optional_hz(flag: &str, text: &str) -> Result<Option<f64>> {
     if text.eq_ignore_ascii_case("none") {
         return Ok(None);
     }
-    let value: f64 = text.parse().map_err(|_| anyhow::anyhow!("--{flag} {text}: expected a frequency in Hz or `none`"))?;
+    let value: f64 =
+        text.parse().map_err(|_| anyhow::anyhow!("--{flag} {text}: expected a frequency in Hz or `none`"))?;
     anyhow::ensure!(value.is_finite() && value > 0.0, "--{flag} {text}: must be positive");
     Ok(Some(value))
 }
@@ -90,15 +91,33 @@ fn baseline(text: &str) -> Result<eeg::preprocess::Baseline> {
         if t.trim().eq_ignore_ascii_case("none") {
             return Ok(None);
         }
-        Ok(Some(t.trim().parse().map_err(|_| anyhow::anyhow!("--baseline {text}: `{t}` is not a time in seconds or `none`"))?))
+        Ok(Some(
+            t.trim()
+                .parse()
+                .map_err(|_| anyhow::anyhow!("--baseline {text}: `{t}` is not a time in seconds or `none`"))?,
+        ))
     };
-    let (a, b) = text.split_once(',').ok_or_else(|| anyhow::anyhow!("--baseline {text}: expected A,B (e.g. none,0)"))?;
+    let (a, b) =
+        text.split_once(',').ok_or_else(|| anyhow::anyhow!("--baseline {text}: expected A,B (e.g. none,0)"))?;
     Ok(eeg::preprocess::Baseline { start: edge(a)?, end: edge(b)? })
 }
 
 pub fn run(command: EegCommand) -> Result<u8> {
     match command {
-        EegCommand::Preprocess { file, out, subject, l_freq, h_freq, resample, reference, eog, events, tmin, tmax, baseline: base } => {
+        EegCommand::Preprocess {
+            file,
+            out,
+            subject,
+            l_freq,
+            h_freq,
+            resample,
+            reference,
+            eog,
+            events,
+            tmin,
+            tmax,
+            baseline: base,
+        } => {
             let params = eeg::preprocess::PreprocessParams {
                 l_freq: optional_hz("l-freq", &l_freq)?,
                 h_freq: optional_hz("h-freq", &h_freq)?,
@@ -120,8 +139,10 @@ pub fn run(command: EegCommand) -> Result<u8> {
             }
             let stem = file.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
             let subject = subject.unwrap_or_else(|| stem.split('_').next().unwrap_or(&stem).to_string());
-            let epochs = eeg::preprocess::epochs_from_recording(&recording, &subject, &params).with_context(|| format!("preprocessing {}", file.display()))?;
-            eeg::preprocess::write_epochs_parquet(&epochs, &out).with_context(|| format!("writing {}", out.display()))?;
+            let epochs = eeg::preprocess::epochs_from_recording(&recording, &subject, &params)
+                .with_context(|| format!("preprocessing {}", file.display()))?;
+            eeg::preprocess::write_epochs_parquet(&epochs, &out)
+                .with_context(|| format!("writing {}", out.display()))?;
             let errors = epochs.labels.iter().filter(|&&l| l == 1).count();
             println!(
                 "{}: {} epochs ({errors} error, {} correct), {} channels x {} samples at {} Hz -> {}",
@@ -140,7 +161,8 @@ pub fn run(command: EegCommand) -> Result<u8> {
             let info = eeg::info(&recording, &file);
             if json {
                 let mut value = serde_json::to_value(&info)?;
-                value["marker_meanings"] = serde_json::json!(MARKER_MEANINGS.iter().copied().collect::<std::collections::BTreeMap<_, _>>());
+                value["marker_meanings"] =
+                    serde_json::json!(MARKER_MEANINGS.iter().copied().collect::<std::collections::BTreeMap<_, _>>());
                 println!("{}", serde_json::to_string_pretty(&value)?);
             } else {
                 print!("{info}");

@@ -52,7 +52,11 @@ pub fn session(global: &Global, selection: &Selection) -> Result<Session> {
 
 /// A session for the commands that run instances: the profile is read and passed to `check`
 /// before the store is opened (and so created), so a refused profile leaves no trace on disk.
-pub fn writing_session(global: &Global, selection: &Selection, check: impl FnOnce(&Profile, &ProfileSource) -> Result<()>) -> Result<Session> {
+pub fn writing_session(
+    global: &Global,
+    selection: &Selection,
+    check: impl FnOnce(&Profile, &ProfileSource) -> Result<()>,
+) -> Result<Session> {
     let (profile, profile_source) = profile::load(&selection.profile, &selection.set)?;
     check(&profile, &profile_source)?;
     expand(open_store(global)?, profile, profile_source, selection)
@@ -72,10 +76,15 @@ impl Session {
         if manifests.is_empty() || self.pipeline.graph.nodes().iter().any(|n| self.store.is_committed(&n.key)) {
             return None;
         }
-        let mut names: Vec<&str> = manifests.iter().filter_map(|m| m.identity.strip_prefix("report[")?.strip_suffix(']')).collect();
+        let mut names: Vec<&str> =
+            manifests.iter().filter_map(|m| m.identity.strip_prefix("report[")?.strip_suffix(']')).collect();
         names.sort();
         names.dedup();
-        let held = if names.is_empty() { String::new() } else { format!(" (reports of: {}; pass --profile NAME)", names.join(", ")) };
+        let held = if names.is_empty() {
+            String::new()
+        } else {
+            format!(" (reports of: {}; pass --profile NAME)", names.join(", "))
+        };
         Some(format!(
             "note: the store {} holds {} instances, none of them of profile {}{held}",
             self.store.root().display(),
@@ -87,7 +96,11 @@ impl Session {
 
 /// The keys `profiles` reach, on the synthetic data and on `dataset`'s if given: what `gc`
 /// keeps and what `push`/`pull --profile` move.
-pub fn keys_reached(profiles: &[String], dataset: Option<&std::path::Path>, store: &Store) -> Result<std::collections::BTreeSet<engine::Digest>> {
+pub fn keys_reached(
+    profiles: &[String],
+    dataset: Option<&std::path::Path>,
+    store: &Store,
+) -> Result<std::collections::BTreeSet<engine::Digest>> {
     let mut keys = std::collections::BTreeSet::new();
     for name in profiles {
         let (profile, _) = profile::load(name, &[])?;

@@ -26,7 +26,11 @@ pub fn show(selection: &Selection, json: bool) -> Result<u8> {
         }
     }
     let text = toml::to_string(&table).context("writing the profile as TOML")?;
-    println!("# profile {source}{}: every field, defaults included (layout: {})\n", profile::with_sets(&resolved.overrides), resolved.layout_source);
+    println!(
+        "# profile {source}{}: every field, defaults included (layout: {})\n",
+        profile::with_sets(&resolved.overrides),
+        resolved.layout_source
+    );
     print!("{text}");
     Ok(exit::OK)
 }

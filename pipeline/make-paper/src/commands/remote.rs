@@ -56,7 +56,11 @@ pub fn push(global: &Global, args: &TransferArgs) -> Result<u8> {
     }
     let store = existing_store(global)?;
     let clock = Instant::now();
-    let keys: Vec<Digest> = if profiles.is_empty() { store.keys()? } else { keys_reached(profiles, dataset.as_deref(), &store)?.into_iter().collect() };
+    let keys: Vec<Digest> = if profiles.is_empty() {
+        store.keys()?
+    } else {
+        keys_reached(profiles, dataset.as_deref(), &store)?.into_iter().collect()
+    };
     let target = DirRemote::create(remote).with_context(|| format!("the remote {}", remote.display()))?;
     let moved = engine::push(&store, &target, &keys)?;
     print("pushed", remote, &moved, clock.elapsed().as_secs_f64(), *json)
@@ -70,7 +74,9 @@ pub fn pull(global: &Global, args: &TransferArgs) -> Result<u8> {
     let keys: Vec<Digest> = match (profiles.is_empty(), &source) {
         (false, _) => keys_reached(profiles, dataset.as_deref(), &store)?.into_iter().collect(),
         (true, Source::Dir(dir)) => dir.keys()?,
-        (true, Source::Http(_)) => bail!("an HTTP remote cannot list what it holds: pass --profile NAME to pull what a profile reaches"),
+        (true, Source::Http(_)) => {
+            bail!("an HTTP remote cannot list what it holds: pass --profile NAME to pull what a profile reaches")
+        }
     };
     let moved = engine::pull(&store, source.as_remote(), &keys)?;
     print("pulled", remote, &moved, clock.elapsed().as_secs_f64(), *json)
@@ -100,12 +106,19 @@ impl Source {
 fn open_remote(remote: &Path) -> Result<Source> {
     let text = remote.to_string_lossy();
     if text.starts_with("https://") {
-        bail!("{text}: HTTPS remotes are not supported by this build (it has no TLS stack); serve the store over http:// or mount it");
+        bail!(
+            "{text}: HTTPS remotes are not supported by this build (it has no TLS stack); serve the store over http:// or mount it"
+        );
     }
     if text.starts_with("http://") {
-        return Ok(Source::Http(HttpRemote { base: text.trim_end_matches('/').to_string(), agent: ureq::AgentBuilder::new().timeout_connect(std::time::Duration::from_secs(10)).build() }));
+        return Ok(Source::Http(HttpRemote {
+            base: text.trim_end_matches('/').to_string(),
+            agent: ureq::AgentBuilder::new().timeout_connect(std::time::Duration::from_secs(10)).build(),
+        }));
     }
-    Ok(Source::Dir(DirRemote::open(remote).with_context(|| format!("the remote {} (a make-paper store)", remote.display()))?))
+    Ok(Source::Dir(
+        DirRemote::open(remote).with_context(|| format!("the remote {} (a make-paper store)", remote.display()))?,
+    ))
 }
 
 /// A store published read-only on a web server: `GET BASE/objects/<key>/manifest.json`, and the
@@ -147,7 +160,9 @@ impl Remote for HttpRemote {
     fn output(&self, key: &Digest, path: &str) -> engine::Result<Box<dyn Read + '_>> {
         match self.get(&format!("objects/{}/out/{path}", key.to_hex()))? {
             Some(response) => Ok(Box::new(response.into_reader())),
-            None => Err(EngineError::CorruptTransfer { what: format!("remote {} instance {key}: {path} is missing (HTTP 404)", self.base) }),
+            None => Err(EngineError::CorruptTransfer {
+                what: format!("remote {} instance {key}: {path} is missing (HTTP 404)", self.base),
+            }),
         }
     }
 

@@ -47,7 +47,8 @@ fn with_downstream(store: &Store, firsts: Vec<Manifest>) -> Result<Vec<Manifest>
 fn targets(s: &Session, target: &str, selection: &Selection, global: &Global) -> Result<Vec<Manifest>> {
     let of_stage: Vec<&engine::Node> = s.pipeline.graph.nodes().iter().filter(|n| n.parts.stage == target).collect();
     if of_stage.len() > 1 {
-        let missing: Vec<&str> = of_stage.iter().filter(|n| !s.store.is_committed(&n.key)).map(|n| n.identity.as_str()).collect();
+        let missing: Vec<&str> =
+            of_stage.iter().filter(|n| !s.store.is_committed(&n.key)).map(|n| n.identity.as_str()).collect();
         if !missing.is_empty() {
             bail!("not in the store yet: {} (run `make-paper reproduce` first)", missing.join(", "));
         }
@@ -75,11 +76,18 @@ pub fn replay(global: &Global, selection: &Selection, target: &str, downstream: 
     let firsts = targets(&s, target, selection, global)?;
     let manifests = if downstream { with_downstream(&s.store, firsts)? } else { firsts };
     let stages = stages_by_name(&s);
-    let scratch = tempfile::Builder::new().prefix("replay-").tempdir_in(s.store.root()).context("creating a scratch directory in the store")?;
+    let scratch = tempfile::Builder::new()
+        .prefix("replay-")
+        .tempdir_in(s.store.root())
+        .context("creating a scratch directory in the store")?;
     let mut entries = Vec::new();
     for (i, manifest) in manifests.iter().enumerate() {
         let Some(stage) = stages.get(&manifest.stage) else {
-            bail!("{}: this profile has no `{}` stage to replay it with (pass the --profile that made it)", manifest.identity, manifest.stage);
+            bail!(
+                "{}: this profile has no `{}` stage to replay it with (pass the --profile that made it)",
+                manifest.identity,
+                manifest.stage
+            );
         };
         if stage.code_version() != manifest.code_version && !json {
             eprintln!(
@@ -117,7 +125,12 @@ fn render_replay(entries: &[ReplayEntry]) -> String {
         } else if r.differences.is_empty() {
             out.push_str(&format!("identical  {} ({} files)\n", r.identity, r.files_compared));
         } else {
-            out.push_str(&format!("DIFFERS    {} ({} of {} files)\n", r.identity, r.differences.len(), r.files_compared));
+            out.push_str(&format!(
+                "DIFFERS    {} ({} of {} files)\n",
+                r.identity,
+                r.differences.len(),
+                r.files_compared
+            ));
             for d in &r.differences {
                 out.push_str(&format!("  {}: {}\n", d.path, e.details.get(&d.path).map(String::as_str).unwrap_or("")));
             }
@@ -139,7 +152,8 @@ fn side(global: &Global, selection: &Selection, spec: &str) -> Result<(String, I
         let set = engine::instances_of_store(&store)?;
         return Ok((format!("store {spec}"), set, store));
     }
-    let selection = Selection { profile: spec.to_string(), dataset: selection.dataset.clone(), set: selection.set.clone() };
+    let selection =
+        Selection { profile: spec.to_string(), dataset: selection.dataset.clone(), set: selection.set.clone() };
     let s = session(global, &selection)?;
     Ok((format!("profile {}", s.profile.name), engine::instances_of_graph(&s.pipeline.graph), s.store))
 }
@@ -205,11 +219,16 @@ struct CellChange {
 /// Rows are matched by their leading columns, as few as tell every row of both tables apart
 /// (Table I's method; run_stats' condition, alpha and seed; ...).
 fn table_changes(a: &Rows, b: &Rows) -> Vec<CellChange> {
-    let label = |row: &Vec<(String, String)>, k: usize| row.iter().take(k).map(|c| c.1.as_str()).collect::<Vec<_>>().join("/");
-    let unique = |rows: &Rows, k: usize| rows.iter().map(|r| label(r, k)).collect::<std::collections::HashSet<_>>().len() == rows.len();
+    let label =
+        |row: &Vec<(String, String)>, k: usize| row.iter().take(k).map(|c| c.1.as_str()).collect::<Vec<_>>().join("/");
+    let unique = |rows: &Rows, k: usize| {
+        rows.iter().map(|r| label(r, k)).collect::<std::collections::HashSet<_>>().len() == rows.len()
+    };
     let widest = a.iter().chain(b).map(Vec::len).max().unwrap_or(1);
     let k = (1..=widest).find(|&k| unique(a, k) && unique(b, k)).unwrap_or(widest);
-    let by_row = |rows: &Rows| -> BTreeMap<String, BTreeMap<String, String>> { rows.iter().map(|r| (label(r, k), r.iter().cloned().collect())).collect() };
+    let by_row = |rows: &Rows| -> BTreeMap<String, BTreeMap<String, String>> {
+        rows.iter().map(|r| (label(r, k), r.iter().cloned().collect())).collect()
+    };
     let (a, b) = (by_row(a), by_row(b));
     let mut changes = Vec::new();
     let rows: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
@@ -230,7 +249,10 @@ fn table_changes(a: &Rows, b: &Rows) -> Vec<CellChange> {
 fn tables_changes(a: &BTreeMap<String, Rows>, b: &BTreeMap<String, Rows>) -> BTreeMap<String, Vec<CellChange>> {
     let empty = Rows::new();
     let names: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
-    names.into_iter().map(|n| (n.clone(), table_changes(a.get(n).unwrap_or(&empty), b.get(n).unwrap_or(&empty)))).collect()
+    names
+        .into_iter()
+        .map(|n| (n.clone(), table_changes(a.get(n).unwrap_or(&empty), b.get(n).unwrap_or(&empty))))
+        .collect()
 }
 
 /// Differing cells shown per table before the rest is counted.
@@ -284,7 +306,12 @@ fn render_diff(label_a: &str, n_a: usize, label_b: &str, n_b: usize, entries: &[
             DiffEntry::OnlyInA { identity, key } => out.push_str(&format!("  only in A  {identity} {}\n", &key[..12])),
             DiffEntry::OnlyInB { identity, key } => out.push_str(&format!("  only in B  {identity} {}\n", &key[..12])),
             DiffEntry::Changed { identity, key_a, key_b, parts, changes } => {
-                out.push_str(&format!("  changed    {identity} {} -> {} ({})\n", &key_a[..12], &key_b[..12], parts.join(", ")));
+                out.push_str(&format!(
+                    "  changed    {identity} {} -> {} ({})\n",
+                    &key_a[..12],
+                    &key_b[..12],
+                    parts.join(", ")
+                ));
                 for c in changes {
                     out.push_str(&format!("             - {c}\n"));
                 }
@@ -302,7 +329,13 @@ mod tests {
     fn csv_fields_may_be_quoted_with_commas_and_doubled_quotes() {
         let rows = parse_csv("claim,verdict\r\n\"(a) faster, sooner\",\"says \"\"no\"\"\"\nb,yes\n");
         assert_eq!(rows.len(), 2);
-        assert_eq!(rows[0], [("claim".to_string(), "(a) faster, sooner".to_string()), ("verdict".to_string(), "says \"no\"".to_string())]);
+        assert_eq!(
+            rows[0],
+            [
+                ("claim".to_string(), "(a) faster, sooner".to_string()),
+                ("verdict".to_string(), "says \"no\"".to_string())
+            ]
+        );
         assert_eq!(rows[1][1].1, "yes");
     }
 
@@ -310,8 +343,12 @@ mod tests {
     fn table_changes_match_rows_by_as_few_leading_columns_as_tell_them_apart() {
         let a = parse_csv("subject,auc\ns02,0.9\ns03,0.7\n");
         let b = parse_csv("subject,auc\ns03,0.7\ns02,0.8\ns04,0.6\n");
-        let changes: Vec<String> = table_changes(&a, &b).iter().map(|c| format!("{} {} {:?} {:?}", c.row, c.column, c.a, c.b)).collect();
-        assert_eq!(changes, ["s02 auc Some(\"0.9\") Some(\"0.8\")", "s04 auc None Some(\"0.6\")", "s04 subject None Some(\"s04\")"]);
+        let changes: Vec<String> =
+            table_changes(&a, &b).iter().map(|c| format!("{} {} {:?} {:?}", c.row, c.column, c.a, c.b)).collect();
+        assert_eq!(
+            changes,
+            ["s02 auc Some(\"0.9\") Some(\"0.8\")", "s04 auc None Some(\"0.6\")", "s04 subject None Some(\"s04\")"]
+        );
         let a = parse_csv("condition,seed,auc\nrlihf,1,0.5\nrlihf,2,0.6\n");
         let b = parse_csv("condition,seed,auc\nrlihf,1,0.5\nrlihf,2,0.7\n");
         let changes: Vec<String> = table_changes(&a, &b).iter().map(|c| format!("{} {}", c.row, c.column)).collect();

@@ -8,9 +8,9 @@ use engine::{Decision, Graph, NodeId, Outcome, PlanItem, RunOptions};
 use serde::Serialize;
 
 use super::{Session, crate_versions, session, writing_session};
-use crate::stages::report::{ReportInstance, ReportSource, assemble};
 use crate::profile::{Profile, ProfileSource};
 use crate::render;
+use crate::stages::report::{ReportInstance, ReportSource, assemble};
 use crate::{Global, Selection, exit};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -125,7 +125,11 @@ impl Target {
 
     /// `smoke`, or `smoke (--only decoder[s02])`: the profile as plan's header names it.
     fn label(&self, profile: &str) -> String {
-        if self.patterns.is_empty() { profile.to_string() } else { format!("{profile} (--only {})", self.patterns.join(" ")) }
+        if self.patterns.is_empty() {
+            profile.to_string()
+        } else {
+            format!("{profile} (--only {})", self.patterns.join(" "))
+        }
     }
 
     /// The plan line of a report built after the run over whatever exists.
@@ -151,7 +155,10 @@ impl Target {
             reason: if cached {
                 "cached".to_string()
             } else {
-                format!("partial: {absent} of its {} inputs neither cached nor selected; built over the rest, not cached", node.inputs.len())
+                format!(
+                    "partial: {absent} of its {} inputs neither cached nor selected; built over the rest, not cached",
+                    node.inputs.len()
+                )
             },
             changes: Vec::new(),
         })
@@ -166,7 +173,15 @@ fn instance_command(global: &Global, selection: &Selection) -> Result<Vec<String
         Ok(path) => path.display().to_string(),
         Err(_) => selection.profile.clone(),
     };
-    let mut command = vec![exe.display().to_string(), "--quiet".into(), "--store".into(), store.display().to_string(), "run-instance".into(), "--profile".into(), profile];
+    let mut command = vec![
+        exe.display().to_string(),
+        "--quiet".into(),
+        "--store".into(),
+        store.display().to_string(),
+        "run-instance".into(),
+        "--profile".into(),
+        profile,
+    ];
     if let Some(dir) = &selection.dataset {
         command.push("--dataset".into());
         command.push(std::fs::canonicalize(dir)?.display().to_string());
@@ -183,9 +198,13 @@ fn instance_command(global: &Global, selection: &Selection) -> Result<Vec<String
 fn check_script_paths(selection: &Selection) -> Result<()> {
     let dataset = selection.dataset.as_ref().map(|d| d.display().to_string());
     let sets = selection.set.iter().map(|v| ("--set", Some(v)));
-    for (option, value) in [("--profile", Some(&selection.profile)), ("--dataset", dataset.as_ref())].into_iter().chain(sets) {
+    for (option, value) in
+        [("--profile", Some(&selection.profile)), ("--dataset", dataset.as_ref())].into_iter().chain(sets)
+    {
         if let Some(value) = value.filter(|v| v.chars().any(char::is_control)) {
-            anyhow::bail!("{option} {value:?}: contains a control character, which cannot go into a Slurm batch script");
+            anyhow::bail!(
+                "{option} {value:?}: contains a control character, which cannot go into a Slurm batch script"
+            );
         }
     }
     Ok(())
@@ -210,15 +229,22 @@ pub fn run_instance(global: &Global, selection: &Selection, key: &str) -> Result
     let s = writing_session(global, selection, |_, _| Ok(()))?;
     let key = engine::slurm::parse_key(key)?;
     let Some(node) = s.pipeline.graph.nodes().iter().find(|n| n.key == key) else {
-        anyhow::bail!("no instance of profile {} has key {key}: was the job submitted with another profile or binary?", s.profile.name);
+        anyhow::bail!(
+            "no instance of profile {} has key {key}: was the job submitted with another profile or binary?",
+            s.profile.name
+        );
     };
     let opts = RunOptions { jobs: 1, progress: false, crate_versions: crate_versions() };
     // As a local run does: `gc` waits for this job instead of deleting its inputs under it.
     let _shared = s.store.lock_shared()?;
     match engine::run_instance(&s.pipeline.graph, node, &s.store, &opts, &engine::NoProgress) {
         Outcome::Failed { error, log } => {
-            eprintln!("{} failed: {error}
-log: {}", node.identity, log.display());
+            eprintln!(
+                "{} failed: {error}
+log: {}",
+                node.identity,
+                log.display()
+            );
             Ok(exit::FAILURE)
         }
         _ => Ok(exit::OK),
@@ -266,17 +292,34 @@ struct InstanceOutcome<'a> {
     outcome: &'a Outcome,
 }
 
-pub fn reproduce(global: &Global, selection: &Selection, jobs: Option<usize>, cluster: &ClusterArgs, output: &OutputArgs, only: &OnlyArgs) -> Result<u8> {
+pub fn reproduce(
+    global: &Global,
+    selection: &Selection,
+    jobs: Option<usize>,
+    cluster: &ClusterArgs,
+    output: &OutputArgs,
+    only: &OnlyArgs,
+) -> Result<u8> {
     let (reports, force) = (output.reports.as_deref(), output.force);
-    let s = writing_session(global, selection, |profile, source| if reports.is_none() && !force { refuse_a_shipped_name(profile, source) } else { Ok(()) })?;
+    let s = writing_session(global, selection, |profile, source| {
+        if reports.is_none() && !force { refuse_a_shipped_name(profile, source) } else { Ok(()) }
+    })?;
     let target = Target::new(&s, &only.only)?;
     let graph = target.graph(&s);
     let mut plan = engine::plan(graph, &s.store)?;
     if let Some(remote) = &output.remote {
-        let wanted: Vec<engine::Digest> = plan.iter().filter(|p| p.status == Decision::Run).map(|p| graph.node(p.node).key).collect();
+        let wanted: Vec<engine::Digest> =
+            plan.iter().filter(|p| p.status == Decision::Run).map(|p| graph.node(p.node).key).collect();
         let pulled = super::remote::pull_planned(&s.store, remote, &wanted)?;
         if !global.quiet {
-            eprintln!("pulled {} of {} instances to run from {} ({} files, {})", pulled.instances, wanted.len(), remote.display(), pulled.files, render::bytes(pulled.bytes));
+            eprintln!(
+                "pulled {} of {} instances to run from {} ({} files, {})",
+                pulled.instances,
+                wanted.len(),
+                remote.display(),
+                pulled.files,
+                render::bytes(pulled.bytes)
+            );
         }
         plan = engine::plan(graph, &s.store)?;
     }
@@ -310,28 +353,45 @@ pub fn reproduce(global: &Global, selection: &Selection, jobs: Option<usize>, cl
             cached: plan.len() - to_run,
             failed: failures.len(),
             reports: written.as_ref().map(|_| reports_dir.display().to_string()),
-            instances: report.outcomes.iter().map(|(identity, outcome)| InstanceOutcome { identity, outcome }).collect(),
+            instances: report
+                .outcomes
+                .iter()
+                .map(|(identity, outcome)| InstanceOutcome { identity, outcome })
+                .collect(),
         };
         println!("{}", serde_json::to_string_pretty(&summary)?);
     }
     if failures.is_empty() {
         if !global.quiet {
-            eprintln!("done: {} ran, {} cached; {}", report.ran(), plan.len() - to_run, published_note(written.as_ref(), &reports_dir));
+            eprintln!(
+                "done: {} ran, {} cached; {}",
+                report.ran(),
+                plan.len() - to_run,
+                published_note(written.as_ref(), &reports_dir)
+            );
         }
         return Ok(exit::OK);
     }
     eprintln!("\n{} of {} instances did not complete:", failures.len(), plan.len());
     for (identity, outcome) in &failures {
         match outcome {
-            Outcome::Failed { error, log } => eprintln!("  FAILED  {identity}: {error}\n          log: {}", log.display()),
+            Outcome::Failed { error, log } => {
+                eprintln!("  FAILED  {identity}: {error}\n          log: {}", log.display())
+            }
             Outcome::Skipped { failed_input } => eprintln!("  skipped {identity}: its input {failed_input} failed"),
             _ => {}
         }
     }
     if let Some(Published::Partial { missing }) = written {
-        eprintln!("A partial report with {missing} missing inputs is in {} (REPORT.md names them).", reports_dir.display());
+        eprintln!(
+            "A partial report with {missing} missing inputs is in {} (REPORT.md names them).",
+            reports_dir.display()
+        );
     }
-    eprintln!("What completed is cached; fix the cause and run the same command again to resume:\n  {}", this_command());
+    eprintln!(
+        "What completed is cached; fix the cause and run the same command again to resume:\n  {}",
+        this_command()
+    );
     Ok(exit::FAILURE)
 }
 
@@ -359,7 +419,8 @@ fn refuse_a_shipped_name(profile: &Profile, source: &ProfileSource) -> Result<()
 /// The command line as typed, quoted for a POSIX shell, for a hint to paste.
 fn this_command() -> String {
     let mut args = std::env::args();
-    let program = args.next().map(|p| Path::new(&p).file_name().map_or(p.clone(), |f| f.to_string_lossy().into_owned()));
+    let program =
+        args.next().map(|p| Path::new(&p).file_name().map_or(p.clone(), |f| f.to_string_lossy().into_owned()));
     program.into_iter().chain(args).map(|a| engine::slurm::shell_quote(&a)).collect::<Vec<_>>().join(" ")
 }
 
@@ -418,7 +479,8 @@ fn publish_report(s: &Session, dir: &Path) -> Result<Published> {
         copy_dir_files(&s.store.out_dir(&node.key), dir)?;
         return Ok(Published::Complete);
     }
-    let params: ReportInstance = serde_json::from_value(node.parts.params.clone()).context("the report's parameters")?;
+    let params: ReportInstance =
+        serde_json::from_value(node.parts.params.clone()).context("the report's parameters")?;
     let sources: Vec<ReportSource> = node
         .inputs
         .iter()

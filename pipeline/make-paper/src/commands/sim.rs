@@ -52,9 +52,16 @@ pub fn run(command: SimCommand, quiet: bool) -> Result<u8> {
     opts.horizon = horizon;
     opts.layout = layout;
     opts.arm = arm.parse().map_err(|e| anyhow::anyhow!("--arm {arm}: {e}"))?;
-    let bar = ProgressBar::with_draw_target(Some(episodes as u64), if quiet || json { ProgressDrawTarget::hidden() } else { ProgressDrawTarget::stderr() });
-    bar.set_style(ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} episodes").unwrap_or_else(|_| ProgressStyle::default_bar()));
-    let summary = robot::record::record(&opts, &mut |done| bar.set_position(done as u64)).with_context(|| format!("recording to {}", out.display()))?;
+    let bar = ProgressBar::with_draw_target(
+        Some(episodes as u64),
+        if quiet || json { ProgressDrawTarget::hidden() } else { ProgressDrawTarget::stderr() },
+    );
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} episodes")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let summary = robot::record::record(&opts, &mut |done| bar.set_position(done as u64))
+        .with_context(|| format!("recording to {}", out.display()))?;
     bar.finish_and_clear();
     if json {
         println!("{}", serde_json::to_string_pretty(&summary)?);

@@ -19,10 +19,16 @@ pub const NAME: &str = "dataset";
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(tag = "source", rename_all = "snake_case", deny_unknown_fields)]
 pub enum DatasetParams {
-    Synthetic { subject: String, synthetic: eeg::synthetic::SyntheticParams },
+    Synthetic {
+        subject: String,
+        synthetic: eeg::synthetic::SyntheticParams,
+    },
     /// Real recordings: the files' blake3 digests are part of the key, their path is not
     /// (moving the dataset does not rerun anything; changing a byte does).
-    Import { subject: String, files: Vec<ImportedFile> },
+    Import {
+        subject: String,
+        files: Vec<ImportedFile>,
+    },
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]

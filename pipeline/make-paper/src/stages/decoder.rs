@@ -6,8 +6,8 @@
 use engine::{CodeVersion, RunContext, Stage, StageFailure};
 use serde::{Deserialize, Serialize};
 
-use super::preprocess::EPOCHS_FILE;
 use super::fail;
+use super::preprocess::EPOCHS_FILE;
 
 /// Bumped by hand when results change for a reason the sources do not show.
 const EXPLICIT_VERSION: u32 = 1;
@@ -50,7 +50,8 @@ impl Stage for Decoder {
     fn run(&self, ctx: &RunContext) -> Result<(), StageFailure> {
         let mut p: DecoderInstance = ctx.params()?;
         p.decoder.threads = self.threads;
-        let read = |path: std::path::PathBuf| eeg::preprocess::read_epochs_parquet(&path).map_err(|e| fail(path.display(), e));
+        let read =
+            |path: std::path::PathBuf| eeg::preprocess::read_epochs_parquet(&path).map_err(|e| fail(path.display(), e));
         let heldout = read(ctx.input(HELDOUT_ROLE)?.file(EPOCHS_FILE))?;
         let train = ctx
             .inputs_with_prefix(TRAIN_ROLE_PREFIX)
@@ -68,10 +69,17 @@ impl Stage for Decoder {
         })
         .map_err(|e| fail(format!("decoder[{}]", p.heldout), e))?;
         for (i, row) in output.curve.iter().enumerate() {
-            ctx.log(format!("epoch {:>3}: {row:?} ({:.2} s)", i + 1, output.epoch_seconds.get(i).copied().unwrap_or(0.0)));
+            ctx.log(format!(
+                "epoch {:>3}: {row:?} ({:.2} s)",
+                i + 1,
+                output.epoch_seconds.get(i).copied().unwrap_or(0.0)
+            ));
         }
         let m = output.metrics();
-        ctx.log(format!("held-out balanced accuracy {:?}, AUC {:?}, best epoch {}", m.balanced_accuracy, m.auc, m.best_epoch));
+        ctx.log(format!(
+            "held-out balanced accuracy {:?}, AUC {:?}, best epoch {}",
+            m.balanced_accuracy, m.auc, m.best_epoch
+        ));
         output.write(ctx.out_dir()).map_err(|e| fail(format!("decoder[{}]", p.heldout), e))?;
         Ok(())
     }

@@ -38,9 +38,16 @@ impl Stage for Preprocess {
         let set = raw.file(&format!("{}_robot.set", p.subject));
         ctx.progress_message("reading");
         let recording = eeg::read_recording(&set).map_err(|e| fail(&p.subject, e))?;
-        ctx.log(format!("read {}: {} channels, {} samples at {} Hz", set.display(), recording.channels.len(), recording.n_samples(), recording.sfreq));
+        ctx.log(format!(
+            "read {}: {} channels, {} samples at {} Hz",
+            set.display(),
+            recording.channels.len(),
+            recording.n_samples(),
+            recording.sfreq
+        ));
         ctx.progress_message("filtering, resampling, epoching");
-        let epochs = eeg::preprocess::epochs_from_recording(&recording, &p.subject, &p.preprocess).map_err(|e| fail(&p.subject, e))?;
+        let epochs = eeg::preprocess::epochs_from_recording(&recording, &p.subject, &p.preprocess)
+            .map_err(|e| fail(&p.subject, e))?;
         let errors = epochs.labels.iter().filter(|&&l| l == 1).count();
         let summary = serde_json::json!({
             "subject": p.subject,
@@ -53,7 +60,8 @@ impl Stage for Preprocess {
             "tmin": epochs.tmin,
         });
         ctx.log(format!("{} epochs ({errors} error)", epochs.labels.len()));
-        eeg::preprocess::write_epochs_parquet(&epochs, &ctx.out_dir().join(EPOCHS_FILE)).map_err(|e| fail(&p.subject, e))?;
+        eeg::preprocess::write_epochs_parquet(&epochs, &ctx.out_dir().join(EPOCHS_FILE))
+            .map_err(|e| fail(&p.subject, e))?;
         std::fs::write(ctx.out_dir().join(SUMMARY_FILE), serde_json::to_string_pretty(&summary)? + "\n")?;
         Ok(())
     }

@@ -67,12 +67,19 @@ impl Stage for Rollout {
             Some(alpha) => {
                 let path = ctx.input(DECODER_ROLE)?.file(decoder::BANK_FILE);
                 let bank = decoder::read_bank(&path).map_err(|e| fail(path.display(), e))?;
-                let bank = agent::feedback::FeedbackBank { subject: bank.subject, label: bank.label, p_error: bank.p_error };
+                let bank =
+                    agent::feedback::FeedbackBank { subject: bank.subject, label: bank.label, p_error: bank.p_error };
                 (agent::rollout::Condition::Rlihf { alpha }, Some(bank))
             }
         };
         let id = agent::rollout::RunIdentity { condition, subject: p.subject.clone(), seed: p.seed };
-        ctx.log(format!("{}: {} steps of {} (horizon {})", p.label(), p.rollout.total_steps, p.rollout.env.task, p.rollout.env.horizon));
+        ctx.log(format!(
+            "{}: {} steps of {} (horizon {})",
+            p.label(),
+            p.rollout.total_steps,
+            p.rollout.env.task,
+            p.rollout.env.horizon
+        ));
         let out = ctx.out_dir().join(LOG_FILE);
         let every = checkpoint_interval()?;
         let resume = ctx.resume_dir().map(|dir| agent::rollout::Resume { dir: dir.to_path_buf(), every });
@@ -92,7 +99,11 @@ impl Stage for Rollout {
         }
         ctx.log(format!(
             "final: success {:.2}, mean env return {:.3}; {} episodes, {} updates, {} messages",
-            summary.final_success_rate, summary.final_mean_env_return, summary.episodes, summary.updates, summary.messages
+            summary.final_success_rate,
+            summary.final_mean_env_return,
+            summary.episodes,
+            summary.updates,
+            summary.messages
         ));
         let json = serde_json::to_vec_pretty(&summary).map_err(|e| fail(SUMMARY_FILE, e))?;
         std::fs::write(ctx.out_dir().join(SUMMARY_FILE), json).map_err(|e| fail(SUMMARY_FILE, e))?;
