@@ -422,7 +422,7 @@ fn evaluation(
             let step = env.step(&controller.env_action(&sac.act_deterministic(&obs)));
             env_return += step.reward as f64;
             let i = env.elapsed();
-            if render && (i % render_stride == 0 || step.done || step.truncated) {
+            if render && (i.is_multiple_of(render_stride) || step.done || step.truncated) {
                 let ti = t0 + i as u64 * dt_ns;
                 log.frame(ti, &foxglove::frame_transforms(ti, &env.robot_pose(), &env.cube_pose()))?;
             }

@@ -60,7 +60,7 @@ pub fn parse_edf(bytes: &[u8], path: &Path, opts: &EdfOptions) -> Result<Recordi
     let sfreq = keep.first().map_or(0.0, |&i| h.signals[i].samples_per_record as f64 / h.record_s);
     let record_len: usize = h.signals.iter().map(|s| s.samples_per_record).sum::<usize>() * width(h.bdf);
     let body = &bytes[h.header_bytes..];
-    let n_records = if record_len == 0 { 0 } else { h.n_records.min(body.len() / record_len) };
+    let n_records = body.len().checked_div(record_len).map_or(0, |n| h.n_records.min(n));
     if h.n_records != usize::MAX && body.len() < h.n_records.saturating_mul(record_len) {
         return Err(EegError::format(
             path,
@@ -136,7 +136,7 @@ fn parse_header(bytes: &[u8], path: &Path) -> Result<EdfHeader, EegError> {
     let n_records_raw = num(236, 8, "number of records")?;
     let record_s = num(244, 8, "record duration")?;
     let ns = num(252, 4, "number of signals")?;
-    if !(ns >= 0.0 && ns < 10_000.0) {
+    if !(0.0..10_000.0).contains(&ns) {
         return Err(EegError::format(path, fmt, format!("number of signals {ns} out of range")));
     }
     let ns = ns as usize;
@@ -183,7 +183,7 @@ fn parse_signals(sh: &[u8], ns: usize, path: &Path, fmt: &'static str) -> Result
             n(b_dmax, "digital max")?,
         );
         let spr = n(b_spr, "samples per record")?;
-        if !(spr >= 0.0 && spr < 1e7) {
+        if !(0.0..1e7).contains(&spr) {
             return Err(EegError::format(path, fmt, format!("signal {} ({label}): samples per record {spr}", i + 1)));
         }
         let annotation = label == "EDF Annotations" || label == "BDF Annotations";

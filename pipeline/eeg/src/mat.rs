@@ -396,7 +396,7 @@ fn to_f64_vec(ty: u32, b: &[u8], be: bool) -> Result<Vec<f64>, String> {
         MI_DOUBLE | MI_INT64 | MI_UINT64 => 8,
         other => return Err(format!("unknown numeric data type {other}")),
     };
-    if b.len() % width != 0 {
+    if !b.len().is_multiple_of(width) {
         return Err(format!("{} bytes is not a whole number of {width}-byte values", b.len()));
     }
     Ok(match ty {

@@ -126,7 +126,7 @@ pub fn epochs_from_recording(rec: &Recording, subject: &str, p: &PreprocessParam
     if !(rec.sfreq > 0.0 && rec.sfreq.is_finite()) {
         return Err(perr(subject, format!("sampling rate {} is not positive", rec.sfreq)));
     }
-    if !(p.tmax >= p.tmin) {
+    if matches!(p.tmax.partial_cmp(&p.tmin), None | Some(std::cmp::Ordering::Less)) {
         return Err(perr(subject, format!("tmax {} < tmin {}", p.tmax, p.tmin)));
     }
     let (mut signals, sfreq) = continuous(rec, &eeg, p).map_err(|m| perr(subject, m))?;
@@ -141,10 +141,13 @@ pub fn epochs_from_recording(rec: &Recording, subject: &str, p: &PreprocessParam
     Ok(epochs)
 }
 
+/// Channel names, sampling rate (Hz) and one row of samples per channel.
+pub type Continuous = (Vec<String>, f64, Vec<Vec<f64>>);
+
 /// The EEG channels after filtering and resampling (no re-reference yet), in microvolts as
 /// f64, with their names and the new rate: the continuous stage, exposed for comparisons
 /// against MNE.
-pub fn eeg_continuous(rec: &Recording, p: &PreprocessParams) -> Result<(Vec<String>, f64, Vec<Vec<f64>>), EegError> {
+pub fn eeg_continuous(rec: &Recording, p: &PreprocessParams) -> Result<Continuous, EegError> {
     let eeg: Vec<usize> = (0..rec.channels.len()).filter(|&i| rec.channels[i].kind == ChannelKind::Eeg).collect();
     let (signals, sfreq) = continuous(rec, &eeg, p).map_err(|m| perr("?", m))?;
     Ok((eeg.iter().map(|&i| rec.channels[i].name.clone()).collect(), sfreq, signals))

@@ -106,7 +106,7 @@ impl Resampler {
         inv[..k].copy_from_slice(&spec[..k]);
         inv[k..].fill(Complex::default());
         inv[0].im = 0.0;
-        if self.new_len % 2 == 0
+        if self.new_len.is_multiple_of(2)
             && let Some(last) = inv.last_mut()
         {
             last.im = 0.0;

@@ -185,7 +185,7 @@ impl SyntheticParams {
         {
             return bad("probabilities must lie in [0, 1]".into());
         }
-        if !(self.trial_s >= 2.5 && self.trial_s <= 60.0) || !(self.lead_s >= 1.0 && self.lead_s <= 600.0) {
+        if !((2.5..=60.0).contains(&self.trial_s) && (1.0..=600.0).contains(&self.lead_s)) {
             return bad(format!(
                 "trial_s = {} (>= 2.5 s) / lead_s = {} (>= 1 s) out of range",
                 self.trial_s, self.lead_s

@@ -305,7 +305,7 @@ pub fn run_slurm(
         // Arrays that can never start (an upstream task failed): cancel, then resubmit later.
         for (id, (_, reason)) in &queue {
             if reason.contains("DependencyNeverSatisfied") && blocked_cancelled.insert(id.clone()) {
-                let _ = run_tool("scancel", &[id.clone()]);
+                let _ = run_tool("scancel", std::slice::from_ref(id));
             }
         }
         let in_flight: HashSet<String> = state

@@ -16,6 +16,7 @@ fn close(a: f64, b: f64, tol: f64) {
 
 /// A run of `total` steps evaluated at 0 (return 0) and at `total` (return 2 · auc), so its
 /// normalised AUC is `auc`; `successes` of 10 final episodes succeed, each with `collisions`.
+#[allow(clippy::too_many_arguments)]
 fn run_with(
     alpha: Option<f64>,
     subject: Option<&str>,

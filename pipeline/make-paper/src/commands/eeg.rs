@@ -7,6 +7,8 @@ use clap::Subcommand;
 
 use crate::exit;
 
+// The command line is parsed once: boxing the large variant would buy nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Subcommand)]
 pub enum EegCommand {
     /// Channels, types, sampling rate, duration and event counts of a recording
