@@ -47,9 +47,10 @@ fn emit_dependency_versions(lock: &Path) {
         if let Some(n) = line.strip_prefix("name = ") {
             name = Some(n.trim_matches('"'));
         } else if let (Some(v), Some(n)) = (line.strip_prefix("version = "), name.take())
-            && RECORDED_DEPENDENCIES.contains(&n) {
-                found.push(format!("{n}={}", v.trim_matches('"')));
-            }
+            && RECORDED_DEPENDENCIES.contains(&n)
+        {
+            found.push(format!("{n}={}", v.trim_matches('"')));
+        }
     }
     found.sort();
     found.dedup();

@@ -12,7 +12,7 @@ use std::path::Path;
 fn main() {
     if let Some(dir) = std::env::args().nth(1) {
         let p = SyntheticParams { trials_per_subject: 20, block_size: 10, ..SyntheticParams::default() };
-        let files = eeg::synthetic::write_subject(&p, "s02", Path::new(&dir)).expect("write");
+        let files = eeg::synthetic::write_subject(&p.for_subject("s02").expect("s02"), Path::new(&dir)).expect("write");
         println!("{}", files[0].display());
         return;
     }

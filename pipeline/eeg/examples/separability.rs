@@ -44,7 +44,7 @@ fn main() {
     let mut all = Vec::new();
     for s in subject_ids(&params) {
         let t0 = Instant::now();
-        let files = write_subject(&params, &s, dir.path()).expect("generate");
+        let files = write_subject(&params.for_subject(&s).expect("subject"), dir.path()).expect("generate");
         let t_gen = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
         let rec = eeg::read_recording(&files[0]).expect("read");

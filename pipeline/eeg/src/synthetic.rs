@@ -204,10 +204,10 @@ pub fn subject_ids(params: &SyntheticParams) -> Vec<String> {
 }
 
 /// Generates one subject and writes `out_dir/<id>_robot.set` and `.fdt`; returns both paths.
-pub fn write_subject(params: &SyntheticParams, subject: &str, out_dir: &Path) -> Result<Vec<PathBuf>, EegError> {
-    let rec = generate_subject(params, subject)?;
+pub fn write_subject(subject: &SubjectSynthesis, out_dir: &Path) -> Result<Vec<PathBuf>, EegError> {
+    let rec = generate(subject)?;
     std::fs::create_dir_all(out_dir).map_err(|e| EegError::io(out_dir, e))?;
-    let set = out_dir.join(format!("{subject}_robot.set"));
+    let set = out_dir.join(format!("{}_robot.set", subject.id()));
     let positions = electrode_positions();
     crate::eeglab::write_set(&rec, &set, Some(&positions))
 }
@@ -233,16 +233,50 @@ pub struct Trial {
     pub feedback_s: f64,
 }
 
+/// What one subject's recording is generated from, and nothing more: the shared settings,
+/// the subject's own row of the table, and the row's position (its generator stream). A
+/// pipeline instance holds this, so that editing another subject's row does not rerun it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SubjectSynthesis {
+    /// Position of the subject in the full table.
+    pub index: usize,
+    /// The shared settings, with `subjects` cut down to this subject's row.
+    pub settings: SyntheticParams,
+}
+
+impl SubjectSynthesis {
+    pub fn id(&self) -> &str {
+        self.settings.subjects.first().map_or("", |s| s.id.as_str())
+    }
+}
+
+impl SyntheticParams {
+    /// The part of these settings that `subject`'s recording depends on.
+    pub fn for_subject(&self, subject: &str) -> Result<SubjectSynthesis, EegError> {
+        self.validate()?;
+        let ids = subject_ids(self);
+        let index = ids
+            .iter()
+            .position(|s| s == subject)
+            .ok_or_else(|| EegError::Params(format!("unknown subject {subject:?}; known: {ids:?}")))?;
+        let settings = SyntheticParams { n_subjects: 1, subjects: vec![self.subjects[index].clone()], ..self.clone() };
+        Ok(SubjectSynthesis { index, settings })
+    }
+}
+
 /// Generates one subject's recording in memory.
 pub fn generate_subject(params: &SyntheticParams, subject: &str) -> Result<Recording, EegError> {
+    generate(&params.for_subject(subject)?)
+}
+
+/// Generates the recording a [`SubjectSynthesis`] describes.
+pub fn generate(subject: &SubjectSynthesis) -> Result<Recording, EegError> {
+    let params = &subject.settings;
     params.validate()?;
-    let idx = subject_ids(params)
-        .iter()
-        .position(|s| s == subject)
-        .ok_or_else(|| EegError::Params(format!("unknown subject {subject:?}; known: {:?}", subject_ids(params))))?;
-    let sp = &params.subjects[idx];
+    let sp = params.subjects.first().ok_or_else(|| EegError::Params("no subject row".into()))?;
     let mut rng = ChaCha8Rng::seed_from_u64(params.seed);
-    rng.set_stream(idx as u64 + 1);
+    rng.set_stream(subject.index as u64 + 1);
     let (trials, mut events) = schedule(params, &mut rng);
     let n =
         ((params.lead_s + trials.last().map_or(0.0, |t| t.feedback_s) + params.trial_s) * params.sfreq).ceil() as usize;

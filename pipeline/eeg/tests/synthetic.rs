@@ -72,15 +72,15 @@ fn layout_and_markers_match_the_real_dataset() {
 fn files_round_trip_and_are_byte_identical_for_the_same_seed() {
     let p = small();
     let dir = tempfile::tempdir().unwrap();
-    let a = write_subject(&p, "s03", &dir.path().join("a")).unwrap();
-    let b = write_subject(&p, "s03", &dir.path().join("b")).unwrap();
+    let a = write_subject(&p.for_subject("s03").unwrap(), &dir.path().join("a")).unwrap();
+    let b = write_subject(&p.for_subject("s03").unwrap(), &dir.path().join("b")).unwrap();
     assert_eq!(a[0].file_name().unwrap(), "s03_robot.set");
     assert_eq!(a[1].file_name().unwrap(), "s03_robot.fdt");
     for (x, y) in a.iter().zip(&b) {
         assert_eq!(std::fs::read(x).unwrap(), std::fs::read(y).unwrap(), "{}", x.display());
     }
     let other = SyntheticParams { seed: 1, ..p.clone() };
-    let c = write_subject(&other, "s03", &dir.path().join("c")).unwrap();
+    let c = write_subject(&other.for_subject("s03").unwrap(), &dir.path().join("c")).unwrap();
     assert_ne!(std::fs::read(&a[1]).unwrap(), std::fs::read(&c[1]).unwrap());
     let generated = generate_subject(&p, "s03").unwrap();
     let read = read_recording(&a[0]).unwrap();
@@ -164,4 +164,16 @@ fn blinks_show_on_eog_and_frontal_channels_only() {
     let o1 = correlation(ch("EOG1"), ch("O1"));
     assert!(fp1 > 0.5, "EOG1-Fp1 correlation {fp1}");
     assert!(o1.abs() < 0.3, "EOG1-O1 correlation {o1}");
+}
+
+#[test]
+fn a_subject_depends_on_its_own_row_only() {
+    let p = small();
+    let mut other = p.clone();
+    other.subjects[2].errp_gain *= 2.0; // s04's row
+    assert_eq!(p.for_subject("s03").unwrap(), other.for_subject("s03").unwrap());
+    assert_ne!(p.for_subject("s04").unwrap(), other.for_subject("s04").unwrap());
+    let s03 = p.for_subject("s03").unwrap();
+    assert_eq!((s03.index, s03.settings.subjects.len(), s03.id()), (1, 1, "s03"));
+    assert!(p.for_subject("s99").is_err());
 }

@@ -204,9 +204,10 @@ impl<'a> RunContext<'a> {
     /// Appends a line to the instance's log (kept in the store beside its outputs).
     pub fn log(&self, line: impl AsRef<str>) {
         if let Ok(mut guard) = self.log.lock()
-            && let Some(file) = guard.as_mut() {
-                let _ = writeln!(file, "{}", line.as_ref());
-            }
+            && let Some(file) = guard.as_mut()
+        {
+            let _ = writeln!(file, "{}", line.as_ref());
+        }
     }
 
     pub fn progress(&self, position: u64, length: u64) {

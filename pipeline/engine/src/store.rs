@@ -476,9 +476,10 @@ impl Store {
             fs::read_to_string(&cache_path).ok().and_then(|t| serde_json::from_str(&t).ok()).unwrap_or_default();
         let name = path.to_string_lossy().to_string();
         if let Some(entry) = cache.get(&name)
-            && (entry.size, entry.mtime_ns, entry.inode) == (size, mtime_ns, inode) {
-                return Ok(entry.blake3);
-            }
+            && (entry.size, entry.mtime_ns, entry.inode) == (size, mtime_ns, inode)
+        {
+            return Ok(entry.blake3);
+        }
         let (blake3, _) = hash_file(&path)?;
         if !self.exists() {
             return Ok(blake3);

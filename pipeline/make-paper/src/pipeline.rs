@@ -77,7 +77,9 @@ pub fn build(profile: &Profile, source: &DatasetSource, store: &Store) -> Result
     for params in datasets {
         let subject = params.subject().to_string();
         let seeds = match &params {
-            DatasetParams::Synthetic { synthetic, .. } => BTreeMap::from([("synthetic".to_string(), synthetic.seed)]),
+            DatasetParams::Synthetic { synthetic, .. } => {
+                BTreeMap::from([("synthetic".to_string(), synthetic.settings.seed)])
+            }
             DatasetParams::Import { .. } => BTreeMap::new(),
         };
         let raw = add(&mut graph, &stages.dataset, &subject, &params, vec![], seeds)?;
@@ -228,10 +230,13 @@ fn add(
 
 fn dataset_params(profile: &Profile, source: &DatasetSource, store: &Store) -> Result<Vec<DatasetParams>> {
     match source {
-        DatasetSource::Synthetic => Ok(eeg::synthetic::subject_ids(&profile.synthetic)
+        DatasetSource::Synthetic => eeg::synthetic::subject_ids(&profile.synthetic)
             .into_iter()
-            .map(|subject| DatasetParams::Synthetic { subject, synthetic: profile.synthetic.clone() })
-            .collect()),
+            .map(|subject| {
+                let synthetic = profile.synthetic.for_subject(&subject)?;
+                Ok(DatasetParams::Synthetic { subject, synthetic })
+            })
+            .collect(),
         DatasetSource::Directory(dir) => import_params(dir, store),
     }
 }

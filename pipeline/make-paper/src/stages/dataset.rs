@@ -21,14 +21,12 @@ pub const NAME: &str = "dataset";
 pub enum DatasetParams {
     Synthetic {
         subject: String,
-        synthetic: eeg::synthetic::SyntheticParams,
+        /// Only what this subject's recording reads (its row of the table, not the others').
+        synthetic: eeg::synthetic::SubjectSynthesis,
     },
     /// Real recordings: the files' blake3 digests are part of the key, their path is not
     /// (moving the dataset does not rerun anything; changing a byte does).
-    Import {
-        subject: String,
-        files: Vec<ImportedFile>,
-    },
+    Import { subject: String, files: Vec<ImportedFile> },
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -66,7 +64,7 @@ impl Stage for Dataset {
         match ctx.params::<DatasetParams>()? {
             DatasetParams::Synthetic { subject, synthetic } => {
                 ctx.progress_message("generating");
-                let files = eeg::synthetic::write_subject(&synthetic, &subject, ctx.out_dir())
+                let files = eeg::synthetic::write_subject(&synthetic, ctx.out_dir())
                     .map_err(|e| fail(format!("generating {subject}"), e))?;
                 for file in files {
                     ctx.log(format!("wrote {}", file.display()));
