@@ -35,7 +35,7 @@ pub enum AgentError {
     Log { path: PathBuf, reason: String },
     /// The run was stopped on request after the checkpoint of this step (see
     /// [`crate::rollout::RunEvent`]); running it again with the same directory continues it.
-    #[error("stopped after the checkpoint at step {timestep}")]
+    #[error("stopped on request after step {timestep}, where it checkpointed: the next run continues from there")]
     Interrupted { timestep: u64 },
     /// An environment name that [`crate::bench_training`] does not know.
     #[error("unknown environment {0:?}: expected \"pendulum\" or \"lift-place\"")]

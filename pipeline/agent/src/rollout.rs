@@ -152,9 +152,11 @@ struct Pending {
     terminal: bool,
 }
 
-/// What a run reports while it trains. The callback's answer matters only after
-/// [`RunEvent::Checkpointed`]: `Break` stops the run there with [`AgentError::Interrupted`],
-/// as a crash would (tests use it; a pipeline always continues).
+/// What a run reports while it trains. The callback's answer: `Break` after
+/// [`RunEvent::Progress`] asks the run to stop at the end of the current episode, after a
+/// checkpoint (at once when it keeps none); `Break` after [`RunEvent::Checkpointed`] stops it
+/// there. Either way it returns [`AgentError::Interrupted`], and running it again with the same
+/// [`Resume`] continues from that checkpoint.
 #[derive(Debug, Clone, PartialEq)]
 pub enum RunEvent {
     Progress {
@@ -208,6 +210,7 @@ pub fn run(
         Some(r) => Some(Checkpointer::open(r, run_key(&run_msg, cfg)?)?),
         None => None,
     };
+    let mut stop_requested = false;
     let mut at = Position::default();
     if let Some(c) = &checkpoints {
         let restored = c.load().and_then(|r| {
@@ -308,10 +311,13 @@ pub fn run(
         } else if t % cfg.eval_every as u64 == 0 {
             evaluations.push((t, evaluate(&sac, &mut log, t, false)?.mean_env_return));
         }
-        if t % 256 == 0 || t == total {
-            let _ = events(RunEvent::Progress { timestep: t, total });
+        if (t % 256 == 0 || t == total) && events(RunEvent::Progress { timestep: t, total }).is_break() {
+            if checkpoints.is_none() {
+                return Err(AgentError::Interrupted { timestep: t });
+            }
+            stop_requested = true;
         }
-        if let Some(c) = checkpoints.as_mut().filter(|c| ended && t < total && c.due()) {
+        if let Some(c) = checkpoints.as_mut().filter(|c| ended && t < total && (stop_requested || c.due())) {
             let done = at.segments;
             let position = Position {
                 timestep: t,
@@ -324,7 +330,7 @@ pub fn run(
             std::mem::replace(&mut log, next).finish()?;
             c.save(position, feedback.as_ref().map(|(_, s)| s.state()), &sac)?;
             at.segments = done + 1;
-            if events(RunEvent::Checkpointed { timestep: t }).is_break() {
+            if events(RunEvent::Checkpointed { timestep: t }).is_break() || stop_requested {
                 return Err(AgentError::Interrupted { timestep: t });
             }
         }

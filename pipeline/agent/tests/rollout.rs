@@ -260,3 +260,36 @@ fn a_checkpoint_of_another_run_or_a_damaged_one_is_not_used() {
     );
     assert_eq!(std::fs::read(&expected).unwrap(), std::fs::read(&out).unwrap());
 }
+
+#[test]
+fn a_stop_asked_for_during_an_episode_checkpoints_at_its_end_and_the_rerun_ends_with_the_same_log() {
+    let cfg = RolloutConfig { total_steps: 400, eval_every: 100, ..tiny() };
+    let dir = tempfile::tempdir().unwrap();
+    let whole = dir.path().join("whole.mcap");
+    run(&cfg, &rlihf(0.3), Some(&bank()), &whole, None, &mut go).unwrap();
+
+    // Checkpoints are not due (an hour apart): only the stop makes one.
+    let resume = Resume { dir: dir.path().join("ckpt"), every: Duration::from_secs(3600) };
+    let out = dir.path().join("stopped.mcap");
+    let stop_at_first_progress = |e: RunEvent| {
+        if matches!(e, RunEvent::Progress { .. }) { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
+    };
+    let err = run(&cfg, &rlihf(0.3), Some(&bank()), &out, Some(&resume), &mut { stop_at_first_progress }).unwrap_err();
+    // Progress at step 256, in the episode that ends at step 275.
+    assert!(matches!(err, agent::AgentError::Interrupted { timestep: 275 }), "{err}");
+    let mut resumed_at = None;
+    run(&cfg, &rlihf(0.3), Some(&bank()), &out, Some(&resume), &mut |e| {
+        if let RunEvent::Resumed { timestep } = e {
+            resumed_at = Some(timestep);
+        }
+        ControlFlow::Continue(())
+    })
+    .unwrap();
+    assert_eq!(resumed_at, Some(275));
+    assert_eq!(std::fs::read(&whole).unwrap(), std::fs::read(&out).unwrap(), "the stopped and resumed log differs");
+
+    // Without checkpoints, a stop ends the run at once.
+    let err = run(&cfg, &rlihf(0.3), Some(&bank()), &dir.path().join("x.mcap"), None, &mut { stop_at_first_progress })
+        .unwrap_err();
+    assert!(matches!(err, agent::AgentError::Interrupted { timestep: 256 }), "{err}");
+}

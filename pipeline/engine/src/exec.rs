@@ -6,8 +6,9 @@ use std::fs::File;
 use std::io::Write;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::PathBuf;
-use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc;
+use std::sync::{Arc, Mutex};
 use std::time::{Instant, SystemTime};
 
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -28,6 +29,10 @@ pub struct RunOptions {
     pub progress: bool,
     /// Recorded in every manifest: the versions of the crates that produced it.
     pub crate_versions: BTreeMap<String, String>,
+    /// Nonzero (the application stores the number of the signal that asked for it): start no
+    /// more instances, and let the running ones see [`RunContext::stop_requested`] and end
+    /// early, at a point from which a later run continues.
+    pub stop: Arc<AtomicUsize>,
 }
 
 impl Default for RunOptions {
@@ -36,6 +41,7 @@ impl Default for RunOptions {
             jobs: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
             progress: false,
             crate_versions: BTreeMap::new(),
+            stop: Arc::default(),
         }
     }
 }
@@ -45,6 +51,8 @@ impl Default for RunOptions {
 pub enum Outcome {
     /// Already in the store when the plan was made.
     Cached,
+    /// Not started: a stop was requested first.
+    NotStarted,
     /// Committed by another process while this one waited for the lock.
     CommittedElsewhere,
     Ran {
@@ -115,6 +123,9 @@ pub fn run_local(graph: &Graph, plan: &[PlanItem], store: &Store, opts: &RunOpti
                     outcomes[i] = Some(Outcome::Skipped { failed_input });
                     continue;
                 }
+                if opts.stop.load(Ordering::SeqCst) != 0 {
+                    break;
+                }
                 if running >= opts.jobs || !node.inputs.values().all(|d| state[d.0] == State::Done) {
                     continue;
                 }
@@ -142,7 +153,7 @@ pub fn run_local(graph: &Graph, plan: &[PlanItem], store: &Store, opts: &RunOpti
         .nodes()
         .iter()
         .zip(outcomes)
-        .map(|(n, o)| (n.identity.clone(), o.unwrap_or(Outcome::Skipped { failed_input: "?".into() })))
+        .map(|(n, o)| (n.identity.clone(), o.unwrap_or(Outcome::NotStarted)))
         .collect();
     Ok(RunReport { outcomes })
 }
@@ -238,6 +249,7 @@ fn try_run_instance(
         resume_dir: Some(store.resume_dir(&node.key)),
         log: Mutex::new(Some(log)),
         progress,
+        stop: &opts.stop,
     };
     let result = catch_unwind(AssertUnwindSafe(|| node.stage.run(&ctx)));
     let error = match result {
@@ -385,7 +397,7 @@ impl Bars {
             Outcome::CommittedElsewhere => format!("  done  {identity} (committed by another run)"),
             Outcome::Failed { error, .. } => format!("  FAIL  {identity}: {error}"),
             Outcome::Skipped { failed_input } => format!("  skip  {identity} (input {failed_input} failed)"),
-            Outcome::Cached => return,
+            Outcome::Cached | Outcome::NotStarted => return,
         };
         if self.lines {
             eprintln!("{line}");

@@ -6,6 +6,7 @@ use std::fs::File;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
+use std::sync::atomic::AtomicUsize;
 
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
@@ -147,7 +148,11 @@ pub struct RunContext<'a> {
     pub(crate) resume_dir: Option<PathBuf>,
     pub(crate) log: Mutex<Option<File>>,
     pub(crate) progress: &'a dyn ProgressSink,
+    pub(crate) stop: &'a AtomicUsize,
 }
+
+/// The stop flag of a context outside any run: never set.
+static NEVER_STOPPED: AtomicUsize = AtomicUsize::new(0);
 
 impl<'a> RunContext<'a> {
     /// A context outside any store, for unit tests of a stage and for `replay`-like tools.
@@ -158,7 +163,16 @@ impl<'a> RunContext<'a> {
         out_dir: PathBuf,
         log: Option<File>,
     ) -> RunContext<'a> {
-        RunContext { identity, params, inputs, out_dir, resume_dir: None, log: Mutex::new(log), progress: &NoProgress }
+        RunContext {
+            identity,
+            params,
+            inputs,
+            out_dir,
+            resume_dir: None,
+            log: Mutex::new(log),
+            progress: &NoProgress,
+            stop: &NEVER_STOPPED,
+        }
     }
 
     /// The same context with a directory for checkpoints (see [`RunContext::resume_dir`]).
@@ -208,6 +222,13 @@ impl<'a> RunContext<'a> {
         {
             let _ = writeln!(file, "{}", line.as_ref());
         }
+    }
+
+    /// Whether the run was asked to stop (Ctrl-C, SIGTERM). A long stage that can continue
+    /// later (from a checkpoint in [`RunContext::resume_dir`]) ends early and fails; a short
+    /// one may ignore it and finish.
+    pub fn stop_requested(&self) -> bool {
+        self.stop.load(std::sync::atomic::Ordering::SeqCst) != 0
     }
 
     pub fn progress(&self, position: u64, length: u64) {

@@ -8,6 +8,7 @@ mod choices;
 mod commands;
 mod compare;
 mod deviations;
+mod interrupt;
 mod pipeline;
 mod profile;
 mod render;
@@ -26,6 +27,10 @@ pub mod exit {
     pub const FAILURE: u8 = 1;
     /// The command could not run: bad arguments, a malformed profile or input file.
     pub const ERROR: u8 = 2;
+    /// Stopped by SIGINT (130) or SIGTERM (143), as shells report a process killed by them.
+    pub fn stopped_by(signal: usize) -> u8 {
+        u8::try_from(128 + signal).unwrap_or(FAILURE)
+    }
 }
 
 #[derive(Parser)]
@@ -98,9 +103,11 @@ enum Command {
     /// Run every stage of a profile that is not cached yet (with --only, just the instances
     /// that match and what they need).
     ///
-    /// Interrupted (Ctrl-C, a kill, a Slurm time limit)? Run it again: finished instances are
-    /// cached, and each unfinished rollout continues from its last checkpoint (taken every
-    /// MAKE_PAPER_CHECKPOINT_SECS seconds, default 60) with the same result as an
+    /// Ctrl-C or SIGTERM stops it cleanly: no new instance starts, running rollouts save a
+    /// checkpoint at the end of their episode, and it exits 130 / 143 (a second signal stops at
+    /// once). Interrupted in any way (also a kill, a Slurm time limit)? Run it again: finished
+    /// instances are cached, and each unfinished rollout continues from its last checkpoint
+    /// (taken every MAKE_PAPER_CHECKPOINT_SECS seconds, default 60) with the same result as an
     /// uninterrupted run.
     Reproduce {
         #[command(flatten)]

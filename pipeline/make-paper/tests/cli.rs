@@ -1179,6 +1179,63 @@ fn a_reproduce_killed_during_the_rollouts_resumes_them_and_ends_with_the_same_by
     assert_eq!(resumed, whole, "a resumed rollout differs from the uninterrupted one");
 }
 
+/// Waits until some instance is running (its staging directory exists), then sends `signal`
+/// and returns the exit code and what the process printed.
+fn stop_with(mut child: std::process::Child, store: &Path, signal: &str) -> (Option<i32>, String) {
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(300);
+    let running = || std::fs::read_dir(store.join("staging")).map(|d| d.count() > 0).unwrap_or(false);
+    while !running() {
+        assert!(child.try_wait().unwrap().is_none(), "the run ended before the {signal}");
+        assert!(std::time::Instant::now() < deadline, "no instance started");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    // Into the rollouts, past the quick stages.
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    let pid = child.id().to_string();
+    assert!(Command::new("kill").args([&format!("-{signal}"), &pid]).status().unwrap().success());
+    let out = child.wait_with_output().unwrap();
+    (out.status.code(), String::from_utf8_lossy(&out.stderr).to_string())
+}
+
+#[test]
+fn sigint_and_sigterm_stop_a_run_at_its_rollouts_checkpoints_and_the_rerun_continues_from_them() {
+    let sb = Sandbox::new();
+    let smoke = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../profiles/smoke.toml")).unwrap();
+    let long =
+        smoke.replace("total_steps = 400", "total_steps = 3000").replace("alphas = [0.1, 0.3]", "alphas = [0.3]");
+    let profile = sb.dir.path().join("long.toml");
+    std::fs::write(&profile, long).unwrap();
+    let reproduce = || {
+        let mut cmd = Command::new(BIN);
+        cmd.args(["reproduce", "--profile"]).arg(&profile).arg("--store").arg(sb.store());
+        cmd.arg("--reports").arg(sb.dir.path().join("reports"));
+        // Checkpoints are never due: only a stop makes one.
+        cmd.env("MAKE_PAPER_CHECKPOINT_SECS", "3600").current_dir(sb.dir.path());
+        cmd.stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped());
+        cmd
+    };
+    for (signal, code) in [("INT", 130), ("TERM", 143)] {
+        let before = checkpointed_step(&sb.store());
+        let (status, stderr) = stop_with(reproduce().spawn().unwrap(), &sb.store(), signal);
+        assert_eq!(status, Some(code), "SIG{signal}: {stderr}");
+        assert!(stderr.contains(&format!("stopped by SIG{signal}")), "{stderr}");
+        assert!(checkpointed_step(&sb.store()) > before, "no rollout checkpointed on SIG{signal}: {stderr}");
+        assert_eq!(std::fs::read_dir(sb.store().join("staging")).unwrap().count(), 0, "staging left after SIG{signal}");
+        assert!(!sb.dir.path().join("reports").exists(), "a report was written by a stopped run");
+        sb.ok(&["verify"]);
+    }
+    let out = reproduce().output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let resumed = std::fs::read_dir(sb.store().join("objects"))
+        .unwrap()
+        .flatten()
+        .filter_map(|e| std::fs::read_to_string(e.path().join("log.txt")).ok())
+        .filter(|l| l.contains("resumed from the checkpoint after step"))
+        .count();
+    assert!(resumed >= 1, "no rollout continued from its checkpoint");
+    assert_eq!(rollout_digests(&sb.store()).len(), 4);
+}
+
 #[test]
 fn bench_eegnet_json_reports_epoch_time_and_inference_rate() {
     let sb = Sandbox::new();

@@ -2,8 +2,11 @@
 
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
 
 use anyhow::{Context, Result};
+
 use engine::{Decision, Graph, NodeId, Outcome, PlanItem, RunOptions};
 use serde::Serialize;
 
@@ -234,7 +237,9 @@ pub fn run_instance(global: &Global, selection: &Selection, key: &str) -> Result
             s.profile.name
         );
     };
-    let opts = RunOptions { jobs: 1, progress: false, crate_versions: crate_versions() };
+    // A Slurm time limit sends SIGTERM before SIGKILL: a rollout checkpoints in between.
+    let stop = crate::interrupt::install(true)?;
+    let opts = RunOptions { jobs: 1, progress: false, crate_versions: crate_versions(), stop: Arc::clone(&stop) };
     // As a local run does: `gc` waits for this job instead of deleting its inputs under it.
     let _shared = s.store.lock_shared()?;
     match engine::run_instance(&s.pipeline.graph, node, &s.store, &opts, &engine::NoProgress) {
@@ -245,7 +250,10 @@ log: {}",
                 node.identity,
                 log.display()
             );
-            Ok(exit::FAILURE)
+            match stop.load(Ordering::SeqCst) {
+                0 => Ok(exit::FAILURE),
+                signal => Ok(exit::stopped_by(signal)),
+            }
         }
         _ => Ok(exit::OK),
     }
@@ -341,7 +349,10 @@ pub fn reproduce(
             s.store.root().display()
         );
     }
-    let report = execute(&s, graph, &plan, global, selection, jobs, cluster)?;
+    let (report, stopped_by) = execute(&s, graph, &plan, global, selection, jobs, cluster)?;
+    if stopped_by != 0 {
+        return Ok(stopped(&report, stopped_by, global));
+    }
     let failures = report.failures();
     let reports_dir = reports.map(Path::to_path_buf).unwrap_or_else(|| Path::new("reports").join(&s.profile.name));
     let written = if target.report { Some(publish_report(&s, &reports_dir)?) } else { None };
@@ -424,7 +435,24 @@ fn this_command() -> String {
     program.into_iter().chain(args).map(|a| engine::slurm::shell_quote(&a)).collect::<Vec<_>>().join(" ")
 }
 
-/// Runs the plan's instances with the chosen executor.
+/// What a run stopped by a signal says, and its exit code (130, 143).
+fn stopped(report: &engine::RunReport, signal: usize, global: &Global) -> u8 {
+    let count = |f: fn(&Outcome) -> bool| report.outcomes.iter().filter(|(_, o)| f(o)).count();
+    let at_checkpoint = count(|o| matches!(o, Outcome::Failed { .. }));
+    let not_started = count(|o| matches!(o, Outcome::NotStarted | Outcome::Skipped { .. }));
+    if !global.quiet {
+        eprintln!(
+            "stopped by {}: {} ran, {at_checkpoint} stopped early (rollouts at a checkpoint), {not_started} not started; \
+             no report written. Run the same command again to continue.",
+            crate::interrupt::name(signal),
+            report.ran()
+        );
+    }
+    exit::stopped_by(signal)
+}
+
+/// Runs the plan's instances with the chosen executor; also returns the signal that stopped
+/// the run (0: none).
 fn execute(
     s: &Session,
     graph: &Graph,
@@ -433,14 +461,18 @@ fn execute(
     selection: &Selection,
     jobs: Option<usize>,
     cluster: &ClusterArgs,
-) -> Result<engine::RunReport> {
-    let opts = RunOptions {
+) -> Result<(engine::RunReport, usize)> {
+    let mut opts = RunOptions {
         jobs: jobs.unwrap_or_else(|| RunOptions::default().jobs).max(1),
         progress: !global.quiet,
         crate_versions: crate_versions(),
+        stop: Arc::default(),
     };
-    Ok(match cluster.executor {
-        Executor::Local => engine::run_local(graph, plan, &s.store, &opts)?,
+    let report = match cluster.executor {
+        Executor::Local => {
+            opts.stop = crate::interrupt::install(global.quiet)?;
+            engine::run_local(graph, plan, &s.store, &opts)?
+        }
         Executor::Slurm => {
             let slurm = slurm_options(global, selection, cluster)?;
             let quiet = global.quiet;
@@ -450,7 +482,8 @@ fn execute(
                 }
             })?
         }
-    })
+    };
+    Ok((report, opts.stop.load(Ordering::SeqCst)))
 }
 
 /// The end of the `done:` line: where the report went, or why there is none.

@@ -85,7 +85,12 @@ impl Stage for Rollout {
         let resume = ctx.resume_dir().map(|dir| agent::rollout::Resume { dir: dir.to_path_buf(), every });
         let mut events = |event| {
             match event {
-                RunEvent::Progress { timestep, total } => ctx.progress(timestep, total),
+                RunEvent::Progress { timestep, total } => {
+                    ctx.progress(timestep, total);
+                    if ctx.stop_requested() {
+                        return ControlFlow::Break(());
+                    }
+                }
                 RunEvent::Resumed { timestep } => ctx.log(format!("resumed from the checkpoint after step {timestep}")),
                 RunEvent::Checkpointed { timestep } => ctx.log(format!("checkpoint after step {timestep}")),
                 RunEvent::Discarded { reason } => ctx.log(format!("checkpoint not used, starting over: {reason}")),
