@@ -816,6 +816,33 @@ fn a_profile_file_named_like_a_shipped_profile_is_refused_unless_forced() {
 }
 
 #[test]
+fn two_profile_files_with_one_name_do_not_overwrite_each_others_reports() {
+    let sb = Sandbox::new();
+    let smoke = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../profiles/smoke.toml")).unwrap();
+    let mine = smoke.replace("name = \"smoke\"", "name = \"mine\"");
+    assert_ne!(smoke, mine);
+    for dir in ["a", "b"] {
+        std::fs::create_dir_all(sb.dir.path().join(dir)).unwrap();
+        std::fs::write(sb.dir.path().join(dir).join("mine.toml"), &mine).unwrap();
+    }
+    sb.ok(&["reproduce", "--quiet", "--profile", "a/mine.toml"]);
+    // The same file again: its own reports, written over.
+    sb.ok(&["reproduce", "--quiet", "--profile", "a/mine.toml"]);
+    let table = std::fs::read(sb.dir.path().join("reports/mine/table1.csv")).unwrap();
+
+    let out = sb.run(&["reproduce", "--quiet", "--profile", "b/mine.toml"]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("reports/mine") && err.contains("a/mine.toml") && err.contains("--force"), "{err}");
+    assert_eq!(std::fs::read(sb.dir.path().join("reports/mine/table1.csv")).unwrap(), table);
+    // Elsewhere, or forced, it runs.
+    sb.ok(&["reproduce", "--quiet", "--profile", "b/mine.toml", "--reports", "b-reports"]);
+    sb.ok(&["reproduce", "--quiet", "--profile", "b/mine.toml", "--force"]);
+    let writer = std::fs::read_to_string(sb.dir.path().join("reports/mine/.written-by")).unwrap();
+    assert!(writer.trim().ends_with("b/mine.toml"), "{writer}");
+}
+
+#[test]
 fn bench_sac_json_reports_steps_per_second() {
     let out = Sandbox::new().ok(&["bench", "sac", "--steps", "50", "--hidden", "16,16", "--batch-size", "8", "--json"]);
     let json: serde_json::Value = serde_json::from_str(&out).unwrap();

@@ -310,7 +310,12 @@ pub fn reproduce(
 ) -> Result<u8> {
     let (reports, force) = (output.reports.as_deref(), output.force);
     let s = writing_session(global, selection, |profile, source| {
-        if reports.is_none() && !force { refuse_a_shipped_name(profile, source) } else { Ok(()) }
+        if force {
+            return Ok(());
+        }
+        let dir = reports.map(Path::to_path_buf).unwrap_or_else(|| Path::new("reports").join(&profile.name));
+        refuse_another_profiles_reports(source, &dir)?;
+        if reports.is_none() { refuse_a_shipped_name(profile, source) } else { Ok(()) }
     })?;
     let target = Target::new(&s, &only.only)?;
     let graph = target.graph(&s);
@@ -427,6 +432,33 @@ fn refuse_a_shipped_name(profile: &Profile, source: &ProfileSource) -> Result<()
     Ok(())
 }
 
+/// Which profile file last published into a reports directory (built-in profiles leave none:
+/// their names are protected by [`refuse_a_shipped_name`]).
+const WRITTEN_BY: &str = ".written-by";
+
+fn writer_of(source: &ProfileSource) -> Option<String> {
+    match source {
+        ProfileSource::File(path) => {
+            Some(std::fs::canonicalize(path).unwrap_or_else(|_| path.clone()).display().to_string())
+        }
+        ProfileSource::BuiltIn(_) => None,
+    }
+}
+
+/// Two profile files with one `name` would overwrite each other's reports/<name>/.
+fn refuse_another_profiles_reports(source: &ProfileSource, dir: &Path) -> Result<()> {
+    let Ok(previous) = std::fs::read_to_string(dir.join(WRITTEN_BY)) else { return Ok(()) };
+    let previous = previous.trim();
+    if writer_of(source).as_deref() != Some(previous) {
+        anyhow::bail!(
+            "{} holds the report of another profile ({previous}), which this run would overwrite; \
+             give the profile a name of its own, or pass --reports DIR or --force",
+            dir.display()
+        );
+    }
+    Ok(())
+}
+
 /// The command line as typed, quoted for a POSIX shell, for a hint to paste.
 fn this_command() -> String {
     let mut args = std::env::args();
@@ -508,6 +540,13 @@ enum Published {
 fn publish_report(s: &Session, dir: &Path) -> Result<Published> {
     let node = s.pipeline.graph.node(s.pipeline.report);
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let marker = dir.join(WRITTEN_BY);
+    match writer_of(&s.profile_source) {
+        Some(writer) => std::fs::write(&marker, writer + "\n"),
+        None => std::fs::remove_file(&marker)
+            .or_else(|e| if e.kind() == std::io::ErrorKind::NotFound { Ok(()) } else { Err(e) }),
+    }
+    .with_context(|| format!("writing {}", marker.display()))?;
     if s.store.is_committed(&node.key) {
         copy_dir_files(&s.store.out_dir(&node.key), dir)?;
         return Ok(Published::Complete);
