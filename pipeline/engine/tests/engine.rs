@@ -418,6 +418,16 @@ fn manifests_validate_against_the_schema() {
         let mut broken = value.clone();
         broken.as_object_mut().unwrap().remove("outputs");
         assert!(schemas.validate(&broken, index).is_err());
+        // A code version with a platform and its parts (what make-paper's stages record).
+        let mut full = value.clone();
+        full["code_version"]["platform"] = json!("x86_64-avx512");
+        full["code_version"]["parts"] =
+            json!({"pipeline/agent/src/sac.rs": "0123456789abcdef", "dependency rand": "0.10.0"});
+        if let Err(e) = schemas.validate(&full, index) {
+            panic!("a manifest with code parts does not match the schema: {e}");
+        }
+        full["code_version"]["parts"] = json!({"pipeline/agent/src/sac.rs": 1});
+        assert!(schemas.validate(&full, index).is_err());
     }
 }
 
