@@ -62,6 +62,12 @@ pub enum Outcome {
         error: String,
         log: PathBuf,
     },
+    /// Ended early because a stop was requested (a rollout, at a checkpoint a later run
+    /// continues from); its log is kept as a failure's is.
+    Stopped {
+        error: String,
+        log: PathBuf,
+    },
     /// Not attempted because an instance it depends on failed.
     Skipped {
         failed_input: String,
@@ -80,7 +86,7 @@ impl RunReport {
     pub fn failures(&self) -> Vec<(&str, &Outcome)> {
         self.outcomes
             .iter()
-            .filter(|(_, o)| matches!(o, Outcome::Failed { .. } | Outcome::Skipped { .. }))
+            .filter(|(_, o)| matches!(o, Outcome::Failed { .. } | Outcome::Stopped { .. } | Outcome::Skipped { .. }))
             .map(|(id, o)| (id.as_str(), o))
             .collect()
     }
@@ -116,15 +122,15 @@ pub fn run_local(graph: &Graph, plan: &[PlanItem], store: &Store, opts: &RunOpti
                 if state[i] != State::Pending {
                     continue;
                 }
+                if opts.stop.load(Ordering::SeqCst) != 0 {
+                    break;
+                }
                 if let Some(failed) = node.inputs.values().find(|d| state[d.0] == State::Failed) {
                     state[i] = State::Failed;
                     let failed_input = graph.node(*failed).identity.clone();
                     bars.finished(&node.identity, &Outcome::Skipped { failed_input: failed_input.clone() });
                     outcomes[i] = Some(Outcome::Skipped { failed_input });
                     continue;
-                }
-                if opts.stop.load(Ordering::SeqCst) != 0 {
-                    break;
                 }
                 if running >= opts.jobs || !node.inputs.values().all(|d| state[d.0] == State::Done) {
                     continue;
@@ -143,7 +149,10 @@ pub fn run_local(graph: &Graph, plan: &[PlanItem], store: &Store, opts: &RunOpti
             }
             let Ok((id, outcome)) = done_rx.recv() else { break };
             running -= 1;
-            state[id.0] = if matches!(outcome, Outcome::Failed { .. }) { State::Failed } else { State::Done };
+            state[id.0] = match outcome {
+                Outcome::Failed { .. } | Outcome::Stopped { .. } => State::Failed,
+                _ => State::Done,
+            };
             bars.finished(&graph.node(id).identity, &outcome);
             outcomes[id.0] = Some(outcome);
         }
@@ -258,9 +267,13 @@ fn try_run_instance(
         Err(panic) => Some(format!("panicked: {}", panic_text(&panic))),
     };
     if let Some(error) = error {
-        ctx.log(format!("\nFAILED: {error}"));
+        let stopped = ctx.stop_requested();
+        ctx.log(format!("\n{}: {error}", if stopped { "STOPPED" } else { "FAILED" }));
         drop(ctx);
-        return Ok(fail(store, staging, &node.key, error));
+        return Ok(match fail(store, staging, &node.key, error) {
+            Outcome::Failed { error, log } if stopped => Outcome::Stopped { error, log },
+            outcome => outcome,
+        });
     }
     let seconds = clock.elapsed().as_secs_f64();
     ctx.log(format!("\nfinished in {seconds:.3} s"));
@@ -396,6 +409,7 @@ impl Bars {
             Outcome::Ran { seconds } => format!("  done  {identity} ({seconds:.1} s)"),
             Outcome::CommittedElsewhere => format!("  done  {identity} (committed by another run)"),
             Outcome::Failed { error, .. } => format!("  FAIL  {identity}: {error}"),
+            Outcome::Stopped { error, .. } => format!("  stop  {identity}: {error}"),
             Outcome::Skipped { failed_input } => format!("  skip  {identity} (input {failed_input} failed)"),
             Outcome::Cached | Outcome::NotStarted => return,
         };

@@ -75,6 +75,7 @@ enum ProfileCommand {
     Show {
         #[command(flatten)]
         selection: Selection,
+        /// Print the profile as JSON instead of TOML.
         #[arg(long)]
         json: bool,
     },
@@ -125,6 +126,7 @@ enum Command {
     /// Run one instance by key and commit it (what each Slurm job runs).
     #[command(hide = true)]
     RunInstance {
+        /// The instance's key (64 hex digits), as the job script names it.
         key: String,
         #[command(flatten)]
         selection: Selection,
@@ -144,6 +146,7 @@ enum Command {
     Status {
         #[command(flatten)]
         selection: Selection,
+        /// Print the per-stage counts and the failures as JSON.
         #[arg(long)]
         json: bool,
     },
@@ -153,6 +156,7 @@ enum Command {
         instance: String,
         #[command(flatten)]
         selection: Selection,
+        /// Print the instance, its key and each changed part as JSON.
         #[arg(long)]
         json: bool,
     },
@@ -180,6 +184,7 @@ enum Command {
         downstream: bool,
         #[command(flatten)]
         selection: Selection,
+        /// Print each replayed instance and its differing files as JSON.
         #[arg(long)]
         json: bool,
     },
@@ -192,11 +197,13 @@ enum Command {
         b: String,
         #[command(flatten)]
         selection: Selection,
+        /// Print the differing instances and report cells as JSON.
         #[arg(long)]
         json: bool,
     },
     /// Rehash every artifact in the store; exit 1 and list those that no longer match.
     Verify {
+        /// Print the checked instances and each problem as JSON.
         #[arg(long)]
         json: bool,
         /// Move each corrupt instance into STORE/quarantine/ (kept, not deleted), so that the
@@ -230,6 +237,7 @@ enum Command {
     Dag {
         #[command(flatten)]
         selection: Selection,
+        /// mermaid (GitHub renders it in Markdown), dot (Graphviz) or json.
         #[arg(long, value_enum, default_value_t = DagFormat::Mermaid)]
         format: DagFormat,
     },
@@ -240,6 +248,7 @@ enum Command {
     /// Print a shell completion script: `make-paper completions bash > ~/.local/share/bash-completion/completions/make-paper`
     /// (zsh: into a directory on $fpath as _make-paper; fish: ~/.config/fish/completions/make-paper.fish).
     Completions {
+        /// The shell to write the completion script for.
         #[arg(value_enum)]
         shell: clap_complete::Shell,
     },
@@ -284,13 +293,13 @@ fn main() -> ExitCode {
         Command::Replay { target, downstream, selection, json } => {
             commands::replay::replay(&cli.global, &selection, &target, downstream, json)
         }
-        Command::Diff { a, b, selection, json } => commands::replay::diff(&cli.global, &selection, &a, &b, json),
+        Command::Diff { a, b, selection, json } => commands::diff::diff(&cli.global, &selection, &a, &b, json),
         Command::Verify { json, repair } => commands::audit::verify(&cli.global, json, repair),
         Command::Gc { mut profiles, built_in, dataset, dry_run, json } => {
             if built_in {
                 profiles.extend(profile::built_in_names().map(str::to_string));
             }
-            commands::audit::gc(&cli.global, &profiles, dataset, dry_run, json)
+            commands::gc::gc(&cli.global, &profiles, dataset, dry_run, json)
         }
         Command::Profile(ProfileCommand::Show { selection, json }) => commands::profiles::show(&selection, json),
         Command::Dag { selection, format } => commands::run::dag(&cli.global, &selection, format),
@@ -334,4 +343,28 @@ fn error_text(e: &anyhow::Error) -> String {
         }
     }
     parts.join(": ")
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::CommandFactory;
+
+    fn without_help(cmd: &clap::Command, path: &str, missing: &mut Vec<String>) {
+        for arg in cmd.get_arguments() {
+            let id = arg.get_id().as_str();
+            if arg.get_help().is_none() && arg.get_long_help().is_none() && id != "help" && id != "version" {
+                missing.push(format!("{path} <{id}>"));
+            }
+        }
+        for sub in cmd.get_subcommands() {
+            without_help(sub, &format!("{path} {}", sub.get_name()), missing);
+        }
+    }
+
+    #[test]
+    fn every_option_and_argument_has_help_text() {
+        let mut missing = Vec::new();
+        without_help(&super::Cli::command(), "make-paper", &mut missing);
+        assert!(missing.is_empty(), "without help text: {missing:#?}");
+    }
 }

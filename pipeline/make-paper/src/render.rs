@@ -2,8 +2,6 @@
 
 use engine::{Decision, PlanItem};
 
-use crate::commands::run::StageStatus;
-
 /// Left-aligned columns, two spaces apart.
 pub fn table(header: &[&str], rows: &[Vec<String>]) -> String {
     let mut widths: Vec<usize> = header.iter().map(|h| h.len()).collect();
@@ -38,27 +36,6 @@ pub fn plan(profile: &str, items: &[PlanItem]) -> String {
         })
         .collect();
     out.push_str(&table(&["STATUS", "INSTANCE", "KEY", "REASON"], &rows));
-    out
-}
-
-pub fn status(profile: &str, dataset: &str, stages: &[StageStatus]) -> String {
-    let total: usize = stages.iter().map(|s| s.total).sum();
-    let done: usize = stages.iter().map(|s| s.done).sum();
-    let mut out = format!("profile {profile} on {dataset}: {done}/{total} instances done\n\n");
-    let rows: Vec<Vec<String>> = stages
-        .iter()
-        .map(|s| {
-            vec![s.stage.clone(), format!("{}/{}", s.done, s.total), s.to_run.to_string(), s.failed.len().to_string()]
-        })
-        .collect();
-    out.push_str(&table(&["STAGE", "DONE", "TO RUN", "FAILED"], &rows));
-    let failed: Vec<_> = stages.iter().flat_map(|s| &s.failed).collect();
-    if !failed.is_empty() {
-        out.push_str("\nfailed last time:\n");
-        for f in failed {
-            out.push_str(&format!("  {}: {}\n    log: {}\n", f.identity, f.error, f.log));
-        }
-    }
     out
 }
 

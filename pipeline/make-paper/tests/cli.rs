@@ -6,6 +6,17 @@ use std::process::{Command, Output};
 
 const BIN: &str = env!("CARGO_BIN_EXE_make-paper");
 
+/// How many instances the smoke profile has, as `plan` counts them (the one test that pins the
+/// number is `plan_json_lists_stage_key_status_and_reason`): every other command must agree.
+fn smoke_instances() -> usize {
+    static COUNT: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
+    *COUNT.get_or_init(|| {
+        let sb = Sandbox::new();
+        let plan: serde_json::Value = serde_json::from_str(&sb.ok(&["plan", "--profile", "smoke", "--json"])).unwrap();
+        plan.as_array().unwrap().len()
+    })
+}
+
 struct Sandbox {
     dir: tempfile::TempDir,
 }
@@ -67,12 +78,16 @@ fn plan_status_and_why_tell_what_runs_and_why() {
     snapshot!("plan_smoke_fresh", sb.ok(&["plan", "--profile", "smoke"]));
     let first = sb.run(&["reproduce", "--profile", "smoke"]);
     assert!(first.status.success(), "{}", String::from_utf8_lossy(&first.stderr));
-    assert!(String::from_utf8_lossy(&first.stderr).contains("done: 24 ran, 0 cached"));
+    assert!(
+        String::from_utf8_lossy(&first.stderr).contains(&format!("done: {n} ran, 0 cached", n = smoke_instances()))
+    );
     snapshot!("status_smoke_done", sb.ok(&["status", "--profile", "smoke"]));
 
     // A second reproduce of a finished profile executes nothing.
     let second = sb.run(&["reproduce", "--profile", "smoke"]);
-    assert!(String::from_utf8_lossy(&second.stderr).contains("done: 0 ran, 24 cached"));
+    assert!(
+        String::from_utf8_lossy(&second.stderr).contains(&format!("done: 0 ran, {n} cached", n = smoke_instances()))
+    );
 
     // One parameter edited: the preprocessing reruns, the raw data does not, and plan says why.
     let edited = sb.edited_profile();
@@ -156,7 +171,7 @@ fn dag_draws_the_stages_of_a_profile_with_their_counts() {
     let expected = [("dataset", 3), ("preprocess", 3), ("decoder", 3), ("rollout", 7), ("metrics", 7), ("report", 1)];
     assert_eq!(stages, expected.map(|(n, c)| (n.to_string(), c)));
     let total: u64 = stages.iter().map(|s| s.1).sum();
-    assert_eq!(total, 24, "every instance of `plan` is in one stage");
+    assert_eq!(total, smoke_instances() as u64, "every instance of `plan` is in one stage");
     assert!(sb.ok(&["dag", "--profile", "smoke"]).contains("rollout -->|\"rollout (7)\"| metrics"));
 }
 
@@ -166,7 +181,9 @@ fn push_and_pull_through_a_directory_remote_move_each_instance_once_and_refuse_a
     sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
     let remote = sb.dir.path().join("remote");
     let remote_arg = remote.to_str().unwrap();
-    assert!(sb.ok(&["push", "--remote", remote_arg]).starts_with("pushed 24 instances"));
+    assert!(
+        sb.ok(&["push", "--remote", remote_arg]).starts_with(&format!("pushed {n} instances", n = smoke_instances()))
+    );
     assert!(
         sb.ok(&["push", "--remote", remote_arg]).starts_with("pushed 0 instances (0 files, 0 B)"),
         "a second push sends nothing"
@@ -178,11 +195,11 @@ fn push_and_pull_through_a_directory_remote_move_each_instance_once_and_refuse_a
     std::fs::create_dir_all(other.store().join("staging").join("0".repeat(64) + ".1.0")).unwrap();
     let pulled: serde_json::Value =
         serde_json::from_str(&other.ok(&["pull", "--remote", remote_arg, "--profile", "smoke", "--json"])).unwrap();
-    assert_eq!(pulled["instances"], 24);
+    assert_eq!(pulled["instances"].as_u64(), Some(smoke_instances() as u64));
     assert_eq!(output_digests(&other.store()), output_digests(&sb.store()));
-    assert!(other.ok(&["verify"]).contains("verified 24 instances"));
+    assert!(other.ok(&["verify"]).contains(&format!("verified {n} instances", n = smoke_instances())));
     let out = other.run(&["reproduce", "--profile", "smoke", "--reports", "r"]);
-    assert!(String::from_utf8_lossy(&out.stderr).contains("done: 0 ran, 24 cached"));
+    assert!(String::from_utf8_lossy(&out.stderr).contains(&format!("done: 0 ran, {n} cached", n = smoke_instances())));
 
     // reproduce --remote pulls what it would compute
     let third = Sandbox::new();
@@ -190,8 +207,8 @@ fn push_and_pull_through_a_directory_remote_move_each_instance_once_and_refuse_a
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
         out.status.success()
-            && err.contains("pulled 24 of 24 instances to run")
-            && err.contains("done: 0 ran, 24 cached"),
+            && err.contains(&format!("pulled {n} of {n} instances to run", n = smoke_instances()))
+            && err.contains(&format!("done: 0 ran, {n} cached", n = smoke_instances())),
         "{err}"
     );
 
@@ -262,7 +279,7 @@ fn a_store_published_on_a_web_server_is_pulled_checked_and_reproduced_from() {
     let other = Sandbox::new();
     let pulled: serde_json::Value =
         serde_json::from_str(&other.ok(&["pull", "--remote", &remote, "--profile", "smoke", "--json"])).unwrap();
-    assert_eq!(pulled["instances"], 24);
+    assert_eq!(pulled["instances"].as_u64(), Some(smoke_instances() as u64));
     assert_eq!(output_digests(&other.store()), output_digests(&sb.store()));
     let out = other.run(&["pull", "--remote", &remote]);
     assert!(out.status.code() == Some(2) && String::from_utf8_lossy(&out.stderr).contains("cannot list"));
@@ -274,8 +291,8 @@ fn a_store_published_on_a_web_server_is_pulled_checked_and_reproduced_from() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
         out.status.success()
-            && err.contains("pulled 24 of 24 instances to run")
-            && err.contains("done: 0 ran, 24 cached"),
+            && err.contains(&format!("pulled {n} of {n} instances to run", n = smoke_instances()))
+            && err.contains(&format!("done: 0 ran, {n} cached", n = smoke_instances())),
         "{err}"
     );
 
@@ -335,7 +352,7 @@ fn a_pull_killed_in_the_middle_of_a_file_leaves_nothing_torn_and_the_next_pull_c
     let pulled: serde_json::Value =
         serde_json::from_str(&other.ok(&["pull", "--remote", remote.to_str().unwrap(), "--json"])).unwrap();
     assert!(pulled["instances"].as_u64().unwrap() >= 1);
-    assert!(other.ok(&["verify"]).contains("verified 24 instances"));
+    assert!(other.ok(&["verify"]).contains(&format!("verified {n} instances", n = smoke_instances())));
     assert_eq!(std::fs::read_dir(&staging).unwrap().count(), 0, "the dead attempt's staging is left");
 }
 
@@ -379,7 +396,7 @@ fn read_only_commands_create_no_store_and_suggest_what_was_meant() {
     );
     let run: serde_json::Value =
         serde_json::from_str(&sb.ok(&["reproduce", "--profile", "smoke", "--quiet", "--json"])).unwrap();
-    assert_eq!((run["ran"].as_u64(), run["cached"].as_u64()), (Some(0), Some(24)));
+    assert_eq!((run["ran"].as_u64(), run["cached"].as_u64()), (Some(0), Some(smoke_instances() as u64)));
     assert_eq!(run["instances"][0]["outcome"], "cached");
     let gc: serde_json::Value =
         serde_json::from_str(&sb.ok(&["gc", "--profile", "smoke", "--dry-run", "--json"])).unwrap();
@@ -393,6 +410,7 @@ fn plan_json_lists_stage_key_status_and_reason() {
     let sb = Sandbox::new();
     let plan: serde_json::Value = serde_json::from_str(&sb.ok(&["plan", "--profile", "smoke", "--json"])).unwrap();
     let items = plan.as_array().unwrap();
+    // 3 datasets, 3 preprocess, 3 decoders, 7 rollouts with their 7 metrics, 1 report.
     assert_eq!(items.len(), 24);
     for item in items {
         assert_eq!(item["status"], "run");
@@ -436,7 +454,7 @@ fn flip_one_byte(path: &Path) {
 fn a_corrupt_artifact_is_named_refused_as_an_input_and_repaired() {
     let sb = Sandbox::new();
     sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
-    assert!(sb.ok(&["verify"]).contains("verified 24 instances"));
+    assert!(sb.ok(&["verify"]).contains(&format!("verified {n} instances", n = smoke_instances())));
     let manifest = |identity: &str| -> serde_json::Value {
         let json: serde_json::Value =
             serde_json::from_str(&sb.ok(&["inspect", identity, "--profile", "smoke", "--json"])).unwrap();
@@ -488,7 +506,7 @@ fn a_corrupt_artifact_is_named_refused_as_an_input_and_repaired() {
     assert!(String::from_utf8_lossy(&out.stdout).contains("set aside 1 corrupt instances"));
     assert_eq!(std::fs::read_dir(sb.store().join("quarantine")).unwrap().count(), 1);
     sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
-    assert!(sb.ok(&["verify"]).contains("verified 24 instances in"));
+    assert!(sb.ok(&["verify"]).contains(&format!("verified {n} instances in", n = smoke_instances())));
     assert_eq!(manifest("preprocess[s04]")["outputs_digest"], epochs["outputs_digest"]);
     assert_eq!(manifest("decoder[s02]")["outputs_digest"], decoder["outputs_digest"]);
 }
@@ -560,7 +578,7 @@ fn a_full_disk_and_a_read_only_store_are_named_and_a_rerun_after_freeing_space_c
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let verify = Command::new(BIN).args(["verify", "--store"]).arg(&store).output().unwrap();
     assert!(
-        String::from_utf8_lossy(&verify.stdout).contains("verified 24 instances"),
+        String::from_utf8_lossy(&verify.stdout).contains(&format!("verified {n} instances", n = smoke_instances())),
         "{}",
         String::from_utf8_lossy(&verify.stdout)
     );
@@ -614,8 +632,8 @@ fn gc_removes_only_what_no_profile_reaches() {
     let done = sb.ok(&["gc", "--profile", "smoke"]);
     assert!(done.starts_with("removed 19 instances"), "{done}");
     let status = sb.ok(&["status", "--profile", "smoke"]);
-    assert!(status.contains("24/24 instances done"), "{status}");
-    assert!(sb.ok(&["verify"]).contains("verified 24 instances"));
+    assert!(status.contains(&format!("{n}/{n} instances done", n = smoke_instances())), "{status}");
+    assert!(sb.ok(&["verify"]).contains(&format!("verified {n} instances", n = smoke_instances())));
 }
 
 #[test]
@@ -763,7 +781,7 @@ fn reproduce_smoke_writes_table_i_the_figures_and_the_report() {
     std::fs::remove_dir_all(&reports).unwrap();
     let out = sb.run(&["reproduce", "--profile", "smoke"]);
     assert!(
-        String::from_utf8_lossy(&out.stderr).contains("done: 0 ran, 24 cached"),
+        String::from_utf8_lossy(&out.stderr).contains(&format!("done: 0 ran, {n} cached", n = smoke_instances())),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
@@ -910,10 +928,10 @@ fn two_concurrent_reproduce_runs_compute_each_instance_once() {
     assert!(a.status.success() && b.status.success());
     assert_eq!(
         ran_count(&a.stderr) + ran_count(&b.stderr),
-        24,
-        "each of the 24 instances is computed by exactly one run"
+        smoke_instances(),
+        "each instance is computed by exactly one run"
     );
-    assert_eq!(std::fs::read_dir(sb.store().join("objects")).unwrap().count(), 24);
+    assert_eq!(std::fs::read_dir(sb.store().join("objects")).unwrap().count(), smoke_instances());
     assert_eq!(std::fs::read_dir(sb.store().join("staging")).unwrap().count(), 0);
     assert!(sb.ok(&["verify"]).contains("every output matches"));
 }
@@ -1099,7 +1117,7 @@ fn a_soak_of_three_reproducers_with_audits_beside_them_and_random_kills_computes
     let quiet = Sandbox::new();
     quiet.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
     let expected = output_digests(&quiet.store());
-    assert_eq!(expected.len(), 24);
+    assert_eq!(expected.len(), smoke_instances());
     let sb = Sandbox::new();
     let started = std::time::Instant::now();
     let (mut kills, mut audits, mut rounds) = (0, 0, 0);
@@ -1113,7 +1131,10 @@ fn a_soak_of_three_reproducers_with_audits_beside_them_and_random_kills_computes
         assert_eq!(output_digests(&store), expected, "the soaked store differs from a quiet run");
         assert_eq!(std::fs::read_dir(store.join("staging")).unwrap().count(), 0);
         let verify = Command::new(BIN).args(["verify", "--store"]).arg(&store).output().unwrap();
-        assert!(String::from_utf8_lossy(&verify.stdout).contains("verified 24 instances in"));
+        assert!(
+            String::from_utf8_lossy(&verify.stdout)
+                .contains(&format!("verified {n} instances in", n = smoke_instances()))
+        );
         (kills, audits, rounds) = (kills + soak.kills, audits + soak.audits, rounds + 1);
     }
     assert!(kills >= 2, "only {kills} kills landed in {rounds} rounds");
@@ -1246,6 +1267,7 @@ fn sigint_and_sigterm_stop_a_run_at_its_rollouts_checkpoints_and_the_rerun_conti
         let (status, stderr) = stop_with(reproduce().spawn().unwrap(), &sb.store(), signal);
         assert_eq!(status, Some(code), "SIG{signal}: {stderr}");
         assert!(stderr.contains(&format!("stopped by SIG{signal}")), "{stderr}");
+        assert!(stderr.contains("  stop  rollout[") && !stderr.contains("FAIL"), "{stderr}");
         assert!(checkpointed_step(&sb.store()) > before, "no rollout checkpointed on SIG{signal}: {stderr}");
         assert_eq!(std::fs::read_dir(sb.store().join("staging")).unwrap().count(), 0, "staging left after SIG{signal}");
         assert!(!sb.dir.path().join("reports").exists(), "a report was written by a stopped run");
@@ -1345,7 +1367,10 @@ fn reproduce_only_computes_what_the_match_needs_and_nothing_else() {
     let out = sb.run(&["reproduce", "--profile", "smoke", "--only", "decoder[s02]"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains("--only selects 7 of 24 instances, 0 cached, 7 to run"), "{stderr}");
+    assert!(
+        stderr.contains(&format!("--only selects 7 of {n} instances, 0 cached, 7 to run", n = smoke_instances())),
+        "{stderr}"
+    );
     assert!(stderr.contains("no report written"), "{stderr}");
     assert_eq!(ran_count(&out.stderr), 7);
     assert!(!sb.dir.path().join("reports").exists(), "--only without `report` wrote reports/");
@@ -1405,7 +1430,7 @@ fn reproduce_only_report_builds_a_partial_report_naming_the_missing_runs() {
     );
     // Not cached: a report with gaps is never a result.
     let status = sb.ok(&["status", "--profile", "smoke"]);
-    assert!(status.contains("2/24 instances done"), "{status}");
+    assert!(status.contains(&format!("2/{n} instances done", n = smoke_instances())), "{status}");
 }
 
 #[test]

@@ -253,8 +253,8 @@ pub fn csv(claims: &[ClaimResult]) -> String {
         s.push_str(&format!(
             "{},{},{},{},{},{},{n},{unit},{est},{lo},{hi},{stat},{},{mde},{}\n",
             c.id,
-            csv_field(&c.claim),
-            csv_field(&c.comparison),
+            crate::csv::field(&c.claim),
+            crate::csv::field(&c.comparison),
             c.metric.id(),
             c.claimed.symbol(),
             c.test_name(),
@@ -263,11 +263,6 @@ pub fn csv(claims: &[ClaimResult]) -> String {
         ));
     }
     s
-}
-
-/// A CSV field, quoted when it holds a comma or a quote.
-fn csv_field(s: &str) -> String {
-    if s.contains([',', '"']) { format!("\"{}\"", s.replace('"', "\"\"")) } else { s.to_string() }
 }
 
 /// The power and level the smallest detectable effects are given at, for the report's text.

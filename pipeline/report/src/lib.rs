@@ -13,6 +13,7 @@
 
 pub mod byrun;
 pub mod claims;
+pub mod csv;
 pub mod data;
 mod error;
 pub mod figures;

@@ -7,7 +7,7 @@ use anyhow::{Context, Result, bail};
 use engine::{Digest, Manifest, Store};
 use serde::Serialize;
 
-use super::{existing_store, keys_reached, session};
+use super::{existing_store, session};
 use crate::{Global, Selection, exit, render};
 
 #[derive(Serialize)]
@@ -263,25 +263,4 @@ pub fn verify(global: &Global, json: bool, repair: bool) -> Result<u8> {
     }
     let repaired = repair && quarantined.len() == corrupt_keys.len();
     Ok(if problems.is_empty() || repaired { exit::OK } else { exit::FAILURE })
-}
-
-pub fn gc(global: &Global, profiles: &[String], dataset: Option<PathBuf>, dry_run: bool, json: bool) -> Result<u8> {
-    let store = existing_store(global)?;
-    let mut seen = HashSet::new();
-    let names: Vec<String> = profiles.iter().filter(|n| seen.insert(n.as_str())).cloned().collect();
-    let keep: HashSet<Digest> = keys_reached(&names, dataset.as_deref(), &store)?.into_iter().collect();
-    let removed = store.gc(&keep, dry_run)?;
-    let bytes: u64 = removed.iter().map(|r| r.bytes).sum();
-    if json {
-        let listed =
-            serde_json::json!({ "dry_run": dry_run, "kept_profiles": names, "removed": removed, "bytes": bytes });
-        println!("{}", serde_json::to_string_pretty(&listed)?);
-        return Ok(exit::OK);
-    }
-    let verb = if dry_run { "would remove" } else { "removed" };
-    println!("{verb} {} instances ({}) not reached by {}", removed.len(), render::bytes(bytes), names.join(", "));
-    for r in &removed {
-        println!("  {} {} {}", &r.key[..12], r.identity, render::bytes(r.bytes));
-    }
-    Ok(exit::OK)
 }

@@ -15,15 +15,19 @@ pub enum BenchCommand {
     /// Control steps per second of the robot environment with random actions, on one thread
     /// (robosuite's Lift with OSC_POSE: 137 steps/s here).
     Env {
+        /// `lift-place` (the paper's task) or `reach`.
         #[arg(long, default_value = "lift-place", value_parser = crate::choices::TASKS)]
         task: String,
         /// `kinematic` or `dynamic` (a rapier multibody with joint motors).
         #[arg(long, default_value = "kinematic", value_parser = crate::choices::ARMS)]
         arm: String,
+        /// Control steps to time.
         #[arg(long, default_value_t = 20_000)]
         steps: usize,
+        /// Seed of the resets and of the random actions.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Print the result as JSON.
         #[arg(long)]
         json: bool,
     },
@@ -34,17 +38,22 @@ pub enum BenchCommand {
         /// `pendulum` (gymnasium's Pendulum-v1) or `lift-place` (the robot task).
         #[arg(long, default_value = "pendulum", value_parser = ["pendulum", "lift-place"])]
         env: String,
+        /// Training steps to time (after the untimed warm-up).
         #[arg(long, default_value_t = 2_000)]
         steps: usize,
         /// Hidden layer sizes, comma separated.
         #[arg(long, default_value = "256,256", value_delimiter = ',')]
         hidden: Vec<usize>,
+        /// Transitions per SAC update.
         #[arg(long, default_value_t = 256)]
         batch_size: usize,
+        /// Gradient updates per environment step.
         #[arg(long, default_value_t = 1.0)]
         updates_per_step: f64,
+        /// Seed of the agent and the environment.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Print the result as JSON.
         #[arg(long)]
         json: bool,
     },
@@ -57,10 +66,13 @@ pub enum BenchCommand {
         /// EEG epochs in the training set (a LOSO fold of the quick profile: ~5,500).
         #[arg(long, default_value_t = 5_500)]
         epochs: usize,
+        /// EEG epochs per optimiser step.
         #[arg(long, default_value_t = 64)]
         batch_size: usize,
+        /// Worker threads of the kernels.
         #[arg(long, default_value_t = 1)]
         threads: usize,
+        /// Print the result as JSON.
         #[arg(long)]
         json: bool,
     },
@@ -69,6 +81,7 @@ pub enum BenchCommand {
         /// Size of the scratch file in MiB.
         #[arg(long, default_value_t = 1024)]
         size_mib: usize,
+        /// Print the result as JSON.
         #[arg(long)]
         json: bool,
     },

@@ -14,6 +14,7 @@ pub enum EegCommand {
     /// Channels, types, sampling rate, duration and event counts of a recording
     /// (EEGLAB .set, BrainVision .vhdr, EDF/EDF+/BDF/BDF+).
     Info {
+        /// The recording: EEGLAB .set, BrainVision .vhdr, or EDF/EDF+/BDF/BDF+.
         file: PathBuf,
         /// Print a JSON object (channels, sfreq, n_samples, events, ...).
         #[arg(long)]
@@ -22,7 +23,9 @@ pub enum EegCommand {
     /// Preprocess one recording as the pipeline does (MNE's definitions: FIR band-pass, FFT
     /// resampling, average reference, epochs at the feedback markers) into a Parquet epochs table.
     Preprocess {
+        /// The recording: EEGLAB .set, BrainVision .vhdr, or EDF/EDF+/BDF/BDF+.
         file: PathBuf,
+        /// The Parquet epochs table to write (schemas/epochs.arrow.json).
         #[arg(long, default_value = "epochs.parquet")]
         out: PathBuf,
         /// Subject name written into the table (default: the file name up to the first `_`).

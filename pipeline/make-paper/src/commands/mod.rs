@@ -2,7 +2,9 @@
 
 pub mod audit;
 pub mod bench;
+pub mod diff;
 pub mod eeg;
+pub mod gc;
 pub mod profiles;
 pub mod remote;
 pub mod replay;

@@ -33,6 +33,7 @@ pub struct ClusterArgs {
     /// With --executor slurm: print the sbatch scripts instead of submitting them.
     #[arg(long)]
     pub dry_run: bool,
+    /// The partition to submit to (sbatch --partition; default: the cluster's).
     #[arg(long, help_heading = "Slurm")]
     pub partition: Option<String>,
     /// Time limit per job, as sbatch takes it (`2:00:00`).
@@ -41,8 +42,10 @@ pub struct ClusterArgs {
     /// Memory per job, as sbatch takes it (`8G`).
     #[arg(long, help_heading = "Slurm")]
     pub mem: Option<String>,
+    /// Cores per job (sbatch --cpus-per-task).
     #[arg(long, help_heading = "Slurm")]
     pub cpus_per_task: Option<u32>,
+    /// The account the jobs are charged to (sbatch --account).
     #[arg(long, help_heading = "Slurm")]
     pub account: Option<String>,
     /// At most this many tasks of one array at once.
@@ -250,10 +253,11 @@ log: {}",
                 node.identity,
                 log.display()
             );
-            match stop.load(Ordering::SeqCst) {
-                0 => Ok(exit::FAILURE),
-                signal => Ok(exit::stopped_by(signal)),
-            }
+            Ok(exit::FAILURE)
+        }
+        Outcome::Stopped { error, .. } => {
+            eprintln!("{} stopped: {error}", node.identity);
+            Ok(exit::stopped_by(stop.load(Ordering::SeqCst)))
         }
         _ => Ok(exit::OK),
     }
@@ -470,12 +474,13 @@ fn this_command() -> String {
 /// What a run stopped by a signal says, and its exit code (130, 143).
 fn stopped(report: &engine::RunReport, signal: usize, global: &Global) -> u8 {
     let count = |f: fn(&Outcome) -> bool| report.outcomes.iter().filter(|(_, o)| f(o)).count();
-    let at_checkpoint = count(|o| matches!(o, Outcome::Failed { .. }));
+    let at_checkpoint = count(|o| matches!(o, Outcome::Stopped { .. }));
+    let failed = count(|o| matches!(o, Outcome::Failed { .. }));
     let not_started = count(|o| matches!(o, Outcome::NotStarted | Outcome::Skipped { .. }));
     if !global.quiet {
         eprintln!(
-            "stopped by {}: {} ran, {at_checkpoint} stopped early (rollouts at a checkpoint), {not_started} not started; \
-             no report written. Run the same command again to continue.",
+            "stopped by {}: {} ran, {at_checkpoint} stopped early (rollouts at a checkpoint), {failed} failed, \
+             {not_started} not started; no report written. Run the same command again to continue.",
             crate::interrupt::name(signal),
             report.ran()
         );
@@ -633,7 +638,7 @@ pub fn status(global: &Global, selection: &Selection, json: bool) -> Result<u8> 
         });
         println!("{}", serde_json::to_string_pretty(&value)?);
     } else {
-        print!("{}", render::status(&s.profile.name, &s.dataset.to_string(), &stages));
+        print!("{}", render_status(&s.profile.name, &s.dataset.to_string(), &stages));
     }
     Ok(exit::OK)
 }
@@ -660,4 +665,25 @@ fn stage_status(s: &Session) -> Result<Vec<StageStatus>> {
         }
     }
     Ok(stages)
+}
+
+fn render_status(profile: &str, dataset: &str, stages: &[StageStatus]) -> String {
+    let total: usize = stages.iter().map(|s| s.total).sum();
+    let done: usize = stages.iter().map(|s| s.done).sum();
+    let mut out = format!("profile {profile} on {dataset}: {done}/{total} instances done\n\n");
+    let rows: Vec<Vec<String>> = stages
+        .iter()
+        .map(|s| {
+            vec![s.stage.clone(), format!("{}/{}", s.done, s.total), s.to_run.to_string(), s.failed.len().to_string()]
+        })
+        .collect();
+    out.push_str(&render::table(&["STAGE", "DONE", "TO RUN", "FAILED"], &rows));
+    let failed: Vec<_> = stages.iter().flat_map(|s| &s.failed).collect();
+    if !failed.is_empty() {
+        out.push_str("\nfailed last time:\n");
+        for f in failed {
+            out.push_str(&format!("  {}: {}\n    log: {}\n", f.identity, f.error, f.log));
+        }
+    }
+    out
 }

@@ -23,6 +23,8 @@ pub enum SimCommand {
         /// through them: what the obstacles are there to defeat) or `random`.
         #[arg(long, default_value = "scripted", value_parser = crate::choices::POLICIES)]
         policy: String,
+        /// Seed of the episodes' starts (episode i resets with a seed drawn from it) and of
+        /// the random policy.
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// Control steps (at 20 Hz) per episode.
@@ -35,6 +37,7 @@ pub enum SimCommand {
         /// with joint motors).
         #[arg(long, default_value = "kinematic", value_parser = crate::choices::ARMS)]
         arm: String,
+        /// The MCAP file to write.
         #[arg(long, default_value = "run.mcap")]
         out: PathBuf,
         /// Print the summary as JSON (success_rate, means, per_episode).

@@ -104,6 +104,15 @@ pub fn assemble(p: &ReportInstance, given: &[ReportSource]) -> Result<report::Re
             inputs.runs.push(report::metrics::read(dir).map_err(|e| fail(dir.display(), e))?);
         } else if source.role.starts_with(DECODER_ROLE_PREFIX) {
             inputs.decoders.push(read_decoder(&dir.join(decoder::METRICS_FILE))?);
+        } else {
+            return Err(fail(
+                &source.identity,
+                format!(
+                    "input role {:?} is neither {RUN_ROLE_PREFIX}* nor {DECODER_ROLE_PREFIX}*: \
+                     the report does not know what to do with it",
+                    source.role
+                ),
+            ));
         }
         inputs.provenance.keys.push((source.identity.clone(), source.key.clone()));
     }
@@ -156,5 +165,14 @@ mod tests {
         assert_eq!(json["deviations"][0]["ours"], "reach");
         let inputs = assemble(&serde_json::from_value(json).unwrap(), &[]).unwrap();
         assert_eq!(inputs.deviations, vec![d]);
+    }
+
+    #[test]
+    fn an_input_role_the_report_does_not_know_is_refused() {
+        let dir = std::env::temp_dir();
+        let given =
+            [ReportSource { role: "extra/x".into(), identity: "extra[x]".into(), key: "k".into(), dir: Some(dir) }];
+        let err = assemble(&instance(Vec::new()), &given).unwrap_err().to_string();
+        assert!(err.contains("extra[x]") && err.contains("\"extra/x\""), "{err}");
     }
 }
