@@ -242,7 +242,28 @@ fn cross_field_rules(p: &Profile) -> Result<(), String> {
     if !p.report.return_threshold.is_finite() {
         return Err(format!("[report] return_threshold must be finite, got {}", p.report.return_threshold));
     }
-    replay_fits(&p.rollout)
+    replay_fits(&p.rollout)?;
+    steps_fit(&p.rollout)
+}
+
+/// Steps of one run above which a profile is refused: the run's log grows with every step.
+const MAX_TOTAL_STEPS: usize = 100_000_000;
+/// Order of magnitude of a rollout log's bytes per step (steps, evaluations, the scene
+/// transforms), for the message.
+const LOG_BYTES_PER_STEP: f64 = 100.0;
+
+/// A run of more steps than anyone could wait for or store is a typo: say what it would need.
+fn steps_fit(r: &agent::rollout::RolloutConfig) -> Result<(), String> {
+    if r.total_steps <= MAX_TOTAL_STEPS {
+        return Ok(());
+    }
+    Err(format!(
+        "[rollout] total_steps = {} is above the limit of {MAX_TOTAL_STEPS}: one run would write about {:.0} GB of log \
+         and, at a few hundred steps per second, take about {:.0} days",
+        r.total_steps,
+        r.total_steps as f64 * LOG_BYTES_PER_STEP / 1e9,
+        r.total_steps as f64 / 300.0 / 86_400.0
+    ))
 }
 
 /// The replay buffer of one run must fit in memory: a run that cannot allocate it would fail
@@ -361,6 +382,7 @@ mod tests {
             ("[report]\nfig3_alpha = 0.7\n", "fig3_alpha"),
             ("[rollout]\ntotal_steps = 99999999999999\n[rollout.sac]\nbuffer_size = 99999999999999\n", "buffer_size"),
             ("[rollout]\ntotal_steps = 0\n", "total_steps"),
+            ("[rollout]\ntotal_steps = 99999999999999\n", "total_steps = 99999999999999 is above the limit"),
             ("[rollout]\neval_every = 0\n", "eval_every"),
             ("[rollout]\nfeedback_interval = 0\n", "feedback_interval"),
             ("[rollout]\ncontroller = \"osc\"\n", "controller"),
