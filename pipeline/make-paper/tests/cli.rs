@@ -184,10 +184,15 @@ fn push_and_pull_through_a_directory_remote_move_each_instance_once_and_refuse_a
     assert!(
         sb.ok(&["push", "--remote", remote_arg]).starts_with(&format!("pushed {n} instances", n = smoke_instances()))
     );
+    // The same remote by the name the project's .make-paper.toml gives it: nothing new to send.
+    std::fs::write(sb.dir.path().join(".make-paper.toml"), format!("[remotes]\nlab = {remote_arg:?}\n")).unwrap();
     assert!(
-        sb.ok(&["push", "--remote", remote_arg]).starts_with("pushed 0 instances (0 files, 0 B)"),
+        sb.ok(&["push", "--remote", "lab"]).starts_with("pushed 0 instances (0 files, 0 B)"),
         "a second push sends nothing"
     );
+    let out = sb.run(&["push", "--remote", "nope"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("it names lab"), "{}", String::from_utf8_lossy(&out.stderr));
 
     // pull into an empty store: the same instances, byte for byte; a stale staging
     // directory of a killed pull is no obstacle

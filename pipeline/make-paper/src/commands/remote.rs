@@ -15,9 +15,10 @@ use crate::{Global, exit, render};
 /// What `push` and `pull` take.
 #[derive(clap::Args)]
 pub struct TransferArgs {
-    /// The remote store: a directory (created by `push` if missing), or for `pull` also the
-    /// http:// URL of a web server publishing one.
-    #[arg(long, value_name = "DIR|URL")]
+    /// The remote store: a directory (created by `push` if missing), for `pull` also the
+    /// http:// URL of a web server publishing one, or a name from the [remotes] table of
+    /// ./.make-paper.toml (`lab = "/shared/store"`).
+    #[arg(long, value_name = "NAME|DIR|URL")]
     pub remote: PathBuf,
     /// Only what these profiles reach (repeatable; default: every instance the source holds).
     #[arg(long = "profile", short)]
@@ -49,8 +50,53 @@ fn print(verb: &str, remote: &Path, moved: &Transfer, seconds: f64, json: bool) 
     Ok(exit::OK)
 }
 
+/// The project's settings file, in the directory make-paper runs in.
+pub const CONFIG_FILE: &str = ".make-paper.toml";
+
+/// `--remote NAME` as the [remotes] table of `.make-paper.toml` spells it out; a directory or a
+/// URL as given. A bare word that is neither a name there nor an existing directory is an
+/// error listing the names.
+pub fn resolve(remote: &Path) -> Result<PathBuf> {
+    let spec = remote.to_string_lossy();
+    let bare = !spec.contains('/') && !spec.contains("://") && !remote.exists();
+    let config = Path::new(CONFIG_FILE);
+    let names = match std::fs::read_to_string(config) {
+        Ok(text) => {
+            remote_names(&text).with_context(|| format!("{CONFIG_FILE}: expected [remotes] name = \"DIR or URL\""))?
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Vec::new(),
+        Err(e) => return Err(e).with_context(|| format!("reading {CONFIG_FILE}")),
+    };
+    if let Some((_, target)) = names.iter().find(|(name, _)| *name == spec) {
+        return Ok(PathBuf::from(target));
+    }
+    if bare {
+        let known: Vec<&str> = names.iter().map(|(n, _)| n.as_str()).collect();
+        bail!(
+            "--remote {spec}: no such directory, and no remote of that name in ./{CONFIG_FILE} ({})",
+            if known.is_empty() { "it names none".to_string() } else { format!("it names {}", known.join(", ")) }
+        );
+    }
+    Ok(remote.to_path_buf())
+}
+
+/// The `[remotes]` table: name -> directory or URL.
+fn remote_names(text: &str) -> Result<Vec<(String, String)>> {
+    let table: toml::Table = text.parse()?;
+    let Some(remotes) = table.get("remotes") else { return Ok(Vec::new()) };
+    let remotes = remotes.as_table().context("[remotes] must be a table")?;
+    remotes
+        .iter()
+        .map(|(name, value)| {
+            let target = value.as_str().with_context(|| format!("[remotes] {name} must be a string"))?;
+            Ok((name.clone(), target.to_string()))
+        })
+        .collect()
+}
+
 pub fn push(global: &Global, args: &TransferArgs) -> Result<u8> {
     let TransferArgs { remote, profiles, dataset, json } = args;
+    let remote = &resolve(remote)?;
     if remote.to_string_lossy().contains("://") {
         bail!("{}: HTTP remotes are read-only; push to the directory the web server publishes", remote.display());
     }
@@ -68,6 +114,7 @@ pub fn push(global: &Global, args: &TransferArgs) -> Result<u8> {
 
 pub fn pull(global: &Global, args: &TransferArgs) -> Result<u8> {
     let TransferArgs { remote, profiles, dataset, json } = args;
+    let remote = &resolve(remote)?;
     let source = open_remote(remote)?;
     let store = open_store(global)?;
     let clock = Instant::now();
@@ -84,7 +131,7 @@ pub fn pull(global: &Global, args: &TransferArgs) -> Result<u8> {
 
 /// For `reproduce --remote`: fetches the instances a plan would compute that the remote has.
 pub fn pull_planned(store: &Store, remote: &Path, keys: &[Digest]) -> Result<Transfer> {
-    Ok(engine::pull(store, open_remote(remote)?.as_remote(), keys)?)
+    Ok(engine::pull(store, open_remote(&resolve(remote)?)?.as_remote(), keys)?)
 }
 
 /// Where instances can be pulled from: a store's directory, or a store published on a web
