@@ -11,19 +11,17 @@ fn main() {
         .find(|a| !a.starts_with("--"))
         .map(PathBuf::from)
         .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../.."));
-    for family in code_version::FAMILIES {
-        match code_version::version(&root, family) {
-            Ok(v) => {
-                println!("{:<10} {}", family.name, v.digest);
-                if parts {
-                    for (part, value) in &v.parts {
-                        println!("    {part}  {value}");
-                    }
-                }
-            }
-            Err(e) => {
-                eprintln!("{}: {e}", family.name);
-                std::process::exit(1);
+    let versions = code_version::lock::Workspace::read(&root)
+        .and_then(|workspace| code_version::versions(&workspace, code_version::FAMILIES));
+    let versions = versions.unwrap_or_else(|e| {
+        eprintln!("{}: {e}", root.display());
+        std::process::exit(1);
+    });
+    for (family, v) in code_version::FAMILIES.iter().zip(versions) {
+        println!("{:<10} {}", family.name, v.digest);
+        if parts {
+            for (part, value) in &v.parts {
+                println!("    {part}  {value}");
             }
         }
     }

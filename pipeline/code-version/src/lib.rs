@@ -113,10 +113,14 @@ pub enum Error {
     Missing(String),
 }
 
-/// Computes `family`'s version over the workspace at `root` (the folder of `Cargo.lock`).
-pub fn version(root: &Path, family: &Family) -> Result<Version, Error> {
-    let root = &normalize(root);
-    let workspace = lock::Workspace::read(root)?;
+/// Every family's version, in order, over one reading of the workspace
+/// ([`lock::Workspace::read`] of the folder of `Cargo.lock`).
+pub fn versions(workspace: &lock::Workspace, families: &[Family]) -> Result<Vec<Version>, Error> {
+    families.iter().map(|family| version(workspace, family)).collect()
+}
+
+fn version(workspace: &lock::Workspace, family: &Family) -> Result<Version, Error> {
+    let root = &workspace.root;
     let mut parts = BTreeMap::new();
     let mut files = vec![root.join("Cargo.lock"), root.join("Cargo.toml")];
 

@@ -18,6 +18,37 @@ pub struct Member {
     pub build_settings_digest: String,
 }
 
+impl Member {
+    /// The member in `dir`, with its package name.
+    fn read(dir: PathBuf, shared: &toml::Table) -> Result<(String, Member), Error> {
+        let manifest = dir.join("Cargo.toml");
+        let doc = parse_toml(&manifest)?;
+        let name = doc
+            .get("package")
+            .and_then(|p| p.get("name"))
+            .and_then(Value::as_str)
+            .ok_or_else(|| Error::Parse { path: manifest.clone(), message: "no package.name".into() })?
+            .to_string();
+        let mut settings = toml::Table::new();
+        let mut dependencies = BTreeSet::new();
+        for section in ["dependencies", "build-dependencies"] {
+            let Some(table) = doc.get(section).and_then(Value::as_table) else { continue };
+            let mut resolved = toml::Table::new();
+            for (key, entry) in table {
+                let entry = resolve_workspace_entry(key, entry, shared);
+                dependencies.insert(entry.get("package").and_then(Value::as_str).unwrap_or(key).to_string());
+                resolved.insert(key.clone(), entry);
+            }
+            settings.insert(section.to_string(), Value::Table(resolved));
+        }
+        if let Some(features) = doc.get("features") {
+            settings.insert("features".into(), features.clone());
+        }
+        let build_settings_digest = crate::short_digest(canonical(&Value::Table(settings)).as_bytes());
+        Ok((name, Member { dir, manifest, dependencies, build_settings_digest }))
+    }
+}
+
 /// One `[[package]]` of `Cargo.lock`.
 struct Locked {
     name: String,
@@ -28,74 +59,32 @@ struct Locked {
 }
 
 pub struct Workspace {
+    /// The folder of `Cargo.lock`, normalized; parts are named relative to it.
+    pub root: PathBuf,
     members: BTreeMap<String, Member>,
     packages: Vec<Locked>,
 }
 
 impl Workspace {
     pub fn read(root: &Path) -> Result<Workspace, Error> {
-        let root_manifest = root.join("Cargo.toml");
-        let top = parse_toml(&root_manifest)?;
-        let shared = top
-            .get("workspace")
-            .and_then(|w| w.get("dependencies"))
-            .and_then(Value::as_table)
-            .cloned()
-            .unwrap_or_default();
+        let root = crate::normalize(root);
+        let top = parse_toml(&root.join("Cargo.toml"))?;
+        let workspace = top.get("workspace");
+        let shared =
+            workspace.and_then(|w| w.get("dependencies")).and_then(Value::as_table).cloned().unwrap_or_default();
+        let listed = workspace.and_then(|w| w.get("members")).and_then(Value::as_array).cloned().unwrap_or_default();
         let mut members = BTreeMap::new();
-        let listed =
-            top.get("workspace").and_then(|w| w.get("members")).and_then(Value::as_array).cloned().unwrap_or_default();
         for dir in listed.iter().filter_map(Value::as_str) {
-            let dir = root.join(dir);
-            let manifest = dir.join("Cargo.toml");
-            let doc = parse_toml(&manifest)?;
-            let name = doc
-                .get("package")
-                .and_then(|p| p.get("name"))
-                .and_then(Value::as_str)
-                .ok_or_else(|| Error::Parse { path: manifest.clone(), message: "no package.name".into() })?
-                .to_string();
-            let mut settings = toml::Table::new();
-            let mut dependencies = BTreeSet::new();
-            for section in ["dependencies", "build-dependencies"] {
-                let Some(table) = doc.get(section).and_then(Value::as_table) else { continue };
-                let mut resolved = toml::Table::new();
-                for (key, entry) in table {
-                    let entry = resolve_workspace_entry(key, entry, &shared);
-                    let package = entry.get("package").and_then(Value::as_str).unwrap_or(key).to_string();
-                    dependencies.insert(package);
-                    resolved.insert(key.clone(), entry);
-                }
-                settings.insert(section.to_string(), Value::Table(resolved));
-            }
-            if let Some(features) = doc.get("features") {
-                settings.insert("features".into(), features.clone());
-            }
-            let build_settings_digest = crate::short_digest(canonical(&Value::Table(settings)).as_bytes());
-            members.insert(name, Member { dir, manifest, dependencies, build_settings_digest });
+            let (name, member) = Member::read(root.join(dir), &shared)?;
+            members.insert(name, member);
         }
-        let lock_path = root.join("Cargo.lock");
-        let lock = parse_toml(&lock_path)?;
-        let packages = lock
-            .get("package")
-            .and_then(Value::as_array)
-            .ok_or_else(|| Error::Parse { path: lock_path.clone(), message: "no [[package]] entries".into() })?
-            .iter()
-            .map(|p| {
-                let field = |k: &str| p.get(k).and_then(Value::as_str).unwrap_or_default().to_string();
-                Locked {
-                    name: field("name"),
-                    version: field("version"),
-                    dependencies: p
-                        .get("dependencies")
-                        .and_then(Value::as_array)
-                        .map(|d| d.iter().filter_map(Value::as_str).map(String::from).collect())
-                        .unwrap_or_default(),
-                    in_workspace: p.get("source").is_none(),
-                }
-            })
-            .collect();
-        Ok(Workspace { members, packages })
+        let packages = read_lock(&root.join("Cargo.lock"))?;
+        Ok(Workspace { root, members, packages })
+    }
+
+    /// The locked versions of the packages named `name` (a crate may be locked at several).
+    pub fn locked_versions<'a>(&'a self, name: &'a str) -> impl Iterator<Item = &'a str> {
+        self.packages.iter().filter(move |p| p.name == name).map(|p| p.version.as_str())
     }
 
     pub fn member(&self, name: &str) -> Result<&Member, Error> {
@@ -176,6 +165,30 @@ impl Workspace {
             (Some(_), Some(_)) => Err(Error::Missing(format!("Cargo.lock reference {reference:?} is ambiguous"))),
         }
     }
+}
+
+fn read_lock(path: &Path) -> Result<Vec<Locked>, Error> {
+    let lock = parse_toml(path)?;
+    let packages = lock
+        .get("package")
+        .and_then(Value::as_array)
+        .ok_or_else(|| Error::Parse { path: path.to_path_buf(), message: "no [[package]] entries".into() })?;
+    Ok(packages
+        .iter()
+        .map(|p| {
+            let field = |k: &str| p.get(k).and_then(Value::as_str).unwrap_or_default().to_string();
+            Locked {
+                name: field("name"),
+                version: field("version"),
+                dependencies: p
+                    .get("dependencies")
+                    .and_then(Value::as_array)
+                    .map(|d| d.iter().filter_map(Value::as_str).map(String::from).collect())
+                    .unwrap_or_default(),
+                in_workspace: p.get("source").is_none(),
+            }
+        })
+        .collect())
 }
 
 fn parse_toml(path: &Path) -> Result<Value, Error> {

@@ -49,7 +49,17 @@ fn copy_dir(from: &Path, to: &Path) {
 }
 
 fn versions(root: &Path) -> BTreeMap<&'static str, Version> {
-    FAMILIES.iter().map(|f| (f.name, code_version::version(root, f).unwrap())).collect()
+    let workspace = code_version::lock::Workspace::read(root).unwrap();
+    let versions = code_version::versions(&workspace, FAMILIES).unwrap();
+    FAMILIES.iter().map(|f| f.name).zip(versions).collect()
+}
+
+/// The families whose version `edits` changes, on a fresh copy of the workspace.
+fn changed_by(edits: impl FnOnce(&Path)) -> Vec<&'static str> {
+    let tree = copy_of_workspace();
+    let before = versions(tree.path());
+    edits(tree.path());
+    changed(&before, &versions(tree.path()))
 }
 
 /// The families whose digest differs between two trees.
@@ -67,15 +77,15 @@ fn edit(root: &Path, file: &str, f: impl FnOnce(String) -> String) {
 
 #[test]
 fn comments_doc_comments_formatting_and_test_code_change_no_version() {
-    let tree = copy_of_workspace();
-    let before = versions(tree.path());
-    edit(tree.path(), "pipeline/agent/src/sac.rs", |t| {
-        let t = t.replacen("pub struct Sac", "/// A new doc line.\n  // and a comment\npub   struct\n  Sac", 1);
-        t + "\n// trailing comment\n\n#[cfg(test)]\nmod more_tests {\n    #[test]\n    fn t() { assert_eq!(1 + 1, 2); }\n}\n"
+    let changed = changed_by(|root| {
+        edit(root, "pipeline/agent/src/sac.rs", |t| {
+            let t = t.replacen("pub struct Sac", "/// A new doc line.\n  // and a comment\npub   struct\n  Sac", 1);
+            t + "\n// trailing comment\n\n#[cfg(test)]\nmod more_tests {\n    #[test]\n    fn t() { assert_eq!(1 + 1, 2); }\n}\n"
+        });
+        edit(root, "pipeline/eeg/src/filter.rs", |t| format!("//! Another module doc line.\n{t}"));
+        edit(root, "pipeline/report/src/stats.rs", |t| t + "\n#[test]\nfn a_stray_test() {}\n");
     });
-    edit(tree.path(), "pipeline/eeg/src/filter.rs", |t| format!("//! Another module doc line.\n{t}"));
-    edit(tree.path(), "pipeline/report/src/stats.rs", |t| t + "\n#[test]\nfn a_stray_test() {}\n");
-    assert_eq!(changed(&before, &versions(tree.path())), Vec::<&str>::new());
+    assert_eq!(changed, Vec::<&str>::new());
 }
 
 #[test]
@@ -97,30 +107,26 @@ fn a_one_token_change_in_the_agent_changes_the_rollout_version_only() {
 
 #[test]
 fn a_module_no_stage_runs_is_in_no_version() {
-    let tree = copy_of_workspace();
-    let before = versions(tree.path());
-    edit(tree.path(), "pipeline/robot/src/record.rs", |t| t + "\nconst _EDITED: u8 = 1;\n");
-    edit(tree.path(), "pipeline/eeg/src/edf.rs", |t| t + "\nconst _EDITED: u8 = 1;\n");
-    edit(tree.path(), "pipeline/report/src/fixture.rs", |t| t + "\nconst _EDITED: u8 = 1;\n");
-    assert_eq!(changed(&before, &versions(tree.path())), Vec::<&str>::new());
+    let changed = changed_by(|root| {
+        edit(root, "pipeline/robot/src/record.rs", |t| t + "\nconst _EDITED: u8 = 1;\n");
+        edit(root, "pipeline/eeg/src/edf.rs", |t| t + "\nconst _EDITED: u8 = 1;\n");
+        edit(root, "pipeline/report/src/fixture.rs", |t| t + "\nconst _EDITED: u8 = 1;\n");
+    });
+    assert_eq!(changed, Vec::<&str>::new());
 }
 
 #[test]
 fn a_shared_crate_changes_every_family_that_reaches_it() {
-    let tree = copy_of_workspace();
-    let before = versions(tree.path());
-    edit(tree.path(), "pipeline/eeg/src/preprocess.rs", |t| t + "\nconst _EDITED: u8 = 1;\n");
     // The decoder calls the eeg crate (reading epochs), so it is in its version too.
-    assert_eq!(changed(&before, &versions(tree.path())), vec!["DATASET", "DECODER", "PREPROCESS"]);
+    let changed = changed_by(|root| edit(root, "pipeline/eeg/src/preprocess.rs", |t| t + "\nconst _EDITED: u8 = 1;\n"));
+    assert_eq!(changed, vec!["DATASET", "DECODER", "PREPROCESS"]);
 }
 
 #[test]
 fn an_embedded_file_counts_byte_for_byte() {
-    let tree = copy_of_workspace();
-    let before = versions(tree.path());
     // Whitespace in a JSON Schema still changes the bytes every rollout log embeds.
-    edit(tree.path(), "schemas/mcap/rl.Step.json", |t| t + " ");
-    assert_eq!(changed(&before, &versions(tree.path())), vec!["METRICS", "REPORT", "ROLLOUT"]);
+    let changed = changed_by(|root| edit(root, "schemas/mcap/rl.Step.json", |t| t + " "));
+    assert_eq!(changed, vec!["METRICS", "REPORT", "ROLLOUT"]);
 }
 
 /// Sets the locked version of `name` (a package with one version in the lock file).
@@ -150,18 +156,16 @@ fn a_dependency_bump_changes_the_families_that_link_it() {
 
 #[test]
 fn a_dev_dependency_is_in_no_version() {
-    let tree = copy_of_workspace();
-    let before = versions(tree.path());
-    bump(tree.path(), "insta");
-    assert_eq!(changed(&before, &versions(tree.path())), Vec::<&str>::new());
+    let changed = changed_by(|root| bump(root, "insta"));
+    assert_eq!(changed, Vec::<&str>::new());
 }
 
 #[test]
 fn a_feature_of_a_crate_changes_its_families() {
-    let tree = copy_of_workspace();
-    let before = versions(tree.path());
-    edit(tree.path(), "pipeline/robot/Cargo.toml", |t| t + "\n[features]\nextra = []\n");
-    assert_eq!(changed(&before, &versions(tree.path())), vec!["ROLLOUT"]);
+    let changed = changed_by(|root| {
+        edit(root, "pipeline/robot/Cargo.toml", |t| t + "\n[features]\nextra = []\n");
+    });
+    assert_eq!(changed, vec!["ROLLOUT"]);
 }
 
 #[test]

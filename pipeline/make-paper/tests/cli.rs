@@ -175,6 +175,19 @@ fn dag_draws_the_stages_of_a_profile_with_their_counts() {
     assert!(sb.ok(&["dag", "--profile", "smoke"]).contains("rollout -->|\"rollout (7)\"| metrics"));
 }
 
+/// `reproduce --remote` into an empty store pulls every smoke instance and computes none.
+fn reproduce_pulls_every_instance(remote: &str) {
+    let sb = Sandbox::new();
+    let out = sb.run(&["reproduce", "--profile", "smoke", "--remote", remote, "--reports", "r"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success()
+            && err.contains(&format!("pulled {n} of {n} instances to run", n = smoke_instances()))
+            && err.contains(&format!("done: 0 ran, {n} cached", n = smoke_instances())),
+        "{err}"
+    );
+}
+
 #[test]
 fn push_and_pull_through_a_directory_remote_move_each_instance_once_and_refuse_a_crafted_one() {
     let sb = Sandbox::new();
@@ -207,15 +220,7 @@ fn push_and_pull_through_a_directory_remote_move_each_instance_once_and_refuse_a
     assert!(String::from_utf8_lossy(&out.stderr).contains(&format!("done: 0 ran, {n} cached", n = smoke_instances())));
 
     // reproduce --remote pulls what it would compute
-    let third = Sandbox::new();
-    let out = third.run(&["reproduce", "--profile", "smoke", "--remote", remote_arg, "--reports", "r"]);
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        out.status.success()
-            && err.contains(&format!("pulled {n} of {n} instances to run", n = smoke_instances()))
-            && err.contains(&format!("done: 0 ran, {n} cached", n = smoke_instances())),
-        "{err}"
-    );
+    reproduce_pulls_every_instance(remote_arg);
 
     // a corrupt object on the remote is refused by name, and nothing of it is committed
     let decoder = manifest_of(&sb, "decoder[s02]");
@@ -291,15 +296,7 @@ fn a_store_published_on_a_web_server_is_pulled_checked_and_reproduced_from() {
     let out = other.run(&["push", "--remote", &remote]);
     assert!(out.status.code() == Some(2) && String::from_utf8_lossy(&out.stderr).contains("read-only"));
 
-    let third = Sandbox::new();
-    let out = third.run(&["reproduce", "--profile", "smoke", "--remote", &remote, "--reports", "r"]);
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        out.status.success()
-            && err.contains(&format!("pulled {n} of {n} instances to run", n = smoke_instances()))
-            && err.contains(&format!("done: 0 ran, {n} cached", n = smoke_instances())),
-        "{err}"
-    );
+    reproduce_pulls_every_instance(&remote);
 
     let key = manifest_of(&sb, "decoder[s02]")["key"].as_str().unwrap().to_string();
     flip_one_byte(&published.join("objects").join(&key).join("out/weights.safetensors"));

@@ -500,17 +500,19 @@ fn execute(
     jobs: Option<usize>,
     cluster: &ClusterArgs,
 ) -> Result<(engine::RunReport, usize)> {
-    let mut opts = RunOptions {
+    // Only the local executor stops on a signal: a Slurm submission leaves its jobs running.
+    let stop = match cluster.executor {
+        Executor::Local => crate::interrupt::install(global.quiet)?,
+        Executor::Slurm => Arc::default(),
+    };
+    let opts = RunOptions {
         jobs: jobs.unwrap_or_else(|| RunOptions::default().jobs).max(1),
         progress: !global.quiet,
         crate_versions: crate_versions(),
-        stop: Arc::default(),
+        stop,
     };
     let report = match cluster.executor {
-        Executor::Local => {
-            opts.stop = crate::interrupt::install(global.quiet)?;
-            engine::run_local(graph, plan, &s.store, &opts)?
-        }
+        Executor::Local => engine::run_local(graph, plan, &s.store, &opts)?,
         Executor::Slurm => {
             let slurm = slurm_options(global, selection, cluster)?;
             let quiet = global.quiet;
