@@ -57,12 +57,14 @@ pub type CurvePoint = (f64, f64, Option<(f64, f64)>);
 #[derive(Debug, Clone, PartialEq)]
 pub struct Band {
     pub name: String,
+    /// The condition whose runs the band pools.
+    pub key: CondKey,
     pub color: RGBColor,
     pub runs: usize,
     pub points: Vec<CurvePoint>,
 }
 
-fn band(name: String, color: RGBColor, runs: &[&RunView]) -> Band {
+fn band(name: String, key: CondKey, color: RGBColor, runs: &[&RunView]) -> Band {
     let mut at: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
     for r in runs {
         for &(t, y) in &r.curve {
@@ -70,7 +72,7 @@ fn band(name: String, color: RGBColor, runs: &[&RunView]) -> Band {
         }
     }
     let points = at.into_iter().filter_map(|(t, ys)| point(t as f64, &ys)).collect();
-    Band { name, color, runs: runs.len(), points }
+    Band { name, key, color, runs: runs.len(), points }
 }
 
 /// What the band of a curve over `n` runs is, for its legend entry.
@@ -105,6 +107,7 @@ fn color_of(key: CondKey, alphas: &[CondKey]) -> RGBColor {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Panel {
     pub title: String,
+    pub subject: String,
     pub bands: Vec<Band>,
 }
 
@@ -129,7 +132,8 @@ impl Figures {
         let fig2 = groups
             .iter()
             .map(|(k, rs)| {
-                band(format!("{} (n = {}, {})", k.legend(), rs.len(), band_kind(rs.len())), color_of(*k, &alphas), rs)
+                let name = format!("{} (n = {}, {})", k.legend(), rs.len(), band_kind(rs.len()));
+                band(name, *k, color_of(*k, &alphas), rs)
             })
             .collect();
         let key = CondKey::alpha(fig3_alpha);
@@ -176,10 +180,10 @@ fn panels(
             };
             let mut bands = Vec::new();
             if !sparse.is_empty() {
-                bands.push(band(format!("sparse (n = {})", sparse.len()), SPARSE_COLOR, &sparse));
+                bands.push(band(format!("sparse (n = {})", sparse.len()), CondKey::Sparse, SPARSE_COLOR, &sparse));
             }
-            bands.push(band(format!("{} (n = {})", key.legend(), rs.len()), color_of(key, alphas), &rs));
-            Panel { title, bands }
+            bands.push(band(format!("{} (n = {})", key.legend(), rs.len()), key, color_of(key, alphas), &rs));
+            Panel { title, subject, bands }
         })
         .collect()
 }

@@ -6,7 +6,8 @@
 //! - `report` ([`build`]): every run's metrics and every decoder's held-out scores to Table I
 //!   (Markdown, LaTeX, CSV), Fig. 2, Fig. 3, the decoder figure, the learning-speed table, the
 //!   statistics by run with a verdict per claim of the paper (`claims.csv`) and REPORT.md,
-//!   which sets our numbers beside the paper's. Missing runs shrink the report and are named
+//!   which sets our numbers beside the paper's, and REPORT.html, the same text as one
+//!   self-contained page with the figures interactive ([`html`]). Missing runs shrink the report and are named
 //!   in it; they never stop it.
 //!
 //! All outputs are deterministic: the same inputs give byte-identical files.
@@ -18,6 +19,7 @@ pub mod data;
 mod error;
 pub mod figures;
 pub mod fixture;
+pub mod html;
 pub mod log;
 mod markdown;
 pub mod metrics;
@@ -135,7 +137,10 @@ pub fn build(inputs: &ReportInputs, out: &Path) -> Result<ReportOutputs, ReportE
         claims: &claims,
         decoders: &decoders,
     };
-    w.text("REPORT.md", &markdown::report(inputs, &parts))?;
+    let report = markdown::report(inputs, &parts);
+    w.text("REPORT.md", &report)?;
+    let title = format!("make-paper report: profile {}", inputs.provenance.profile);
+    w.text("REPORT.html", &html::page(&title, &report, &figs, &runs))?;
     Ok(ReportOutputs {
         dir: out.to_path_buf(),
         files: w.files,

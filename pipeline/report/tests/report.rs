@@ -167,6 +167,7 @@ fn same_inputs_give_byte_identical_outputs() {
         "comparisons.csv",
         "claims.csv",
         "REPORT.md",
+        "REPORT.html",
     ] {
         assert!(a.files.iter().any(|f| f == name), "{name} not written");
         let x = std::fs::read(a.dir.join(name)).unwrap();
