@@ -28,7 +28,7 @@ pub use graph::{Graph, InstanceSpec, KeyParts, Node, NodeId, identity_of};
 pub use hash::{Digest, canonical_json, hash_file};
 pub use manifest::Manifest;
 pub use plan::{Change, Decision, PlanItem, compare, compare_parts, plan};
-pub use remote::{DirRemote, Remote, Transfer, pull, push};
+pub use remote::{DirRemote, Remote, Transfer, WritableRemote, pull, push};
 pub use replay::{DifferingFile, FileDifference, ReplayResult, replay};
 pub use select::{MIN_KEY_PREFIX, glob_match, select};
 pub use slurm::{SlurmOptions, run_slurm};

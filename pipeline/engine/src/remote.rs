@@ -1,5 +1,6 @@
-//! Remotes: a second store, on a shared or mounted filesystem, that committed instances are
-//! pushed to and pulled from by key (content-addressed, so pushing twice sends nothing new).
+//! Remotes: a second store that committed instances are pushed to and pulled from by key
+//! (content-addressed, so pushing twice sends nothing new). [`DirRemote`] is one on a shared or
+//! mounted filesystem; the CLI adds object storage and web servers through the same traits.
 //!
 //! A remote is untrusted input. Before anything is written locally, a pulled manifest must be
 //! the manifest of the key asked for (its recorded key parts hash to that key), its stage and
@@ -111,26 +112,35 @@ impl DirRemote {
     }
 }
 
-/// Copies each of `keys` that the remote lacks from `store` to `remote`, refusing an instance
-/// whose local files no longer match its manifest (they were just rehashed, so the copy is a
-/// plain one).
-pub fn push(store: &Store, remote: &DirRemote, keys: &[Digest]) -> Result<Transfer> {
-    let mut moved = Transfer::default();
-    let target = &remote.store;
-    for key in keys {
-        if !store.is_committed(key) {
-            moved.absent += 1;
-            continue;
-        }
-        if target.is_committed(key) {
-            moved.already_there += 1;
-            continue;
-        }
-        if let Some(problem) = store.verify_instance(key).into_iter().next() {
-            return Err(EngineError::CorruptTransfer { what: format!("not pushed: local {problem}") });
-        }
-        let manifest = store.manifest(key)?;
+/// A remote that takes instances (`push`). An instance is there once its manifest is: a
+/// remote that cannot rename atomically (object storage) stores the outputs and the log first
+/// and the manifest last, so a push cut short leaves only files no manifest names, and the next
+/// push sends the instance again.
+pub trait WritableRemote {
+    /// For messages: the path or URL.
+    fn describe(&self) -> String;
+    /// Whether the remote has the instance (its manifest).
+    fn has(&self, key: &Digest) -> Result<bool>;
+    /// Copies committed instance `key` of `store`, whose files were just verified, to the remote.
+    fn put(&self, store: &Store, key: &Digest, manifest: &Manifest) -> Result<()>;
+}
+
+impl WritableRemote for DirRemote {
+    fn describe(&self) -> String {
+        self.store.root().display().to_string()
+    }
+
+    fn has(&self, key: &Digest) -> Result<bool> {
+        Ok(self.store.is_committed(key))
+    }
+
+    /// Under the remote store's instance lock, through its staging directory and atomic commit.
+    fn put(&self, store: &Store, key: &Digest, manifest: &Manifest) -> Result<()> {
+        let target = &self.store;
         let _lock = target.lock_instance(key)?;
+        if target.is_committed(key) {
+            return Ok(());
+        }
         let staging = target.begin(key)?;
         for output in &manifest.outputs {
             let (source, copy) = (store.out_dir(key).join(&output.path), staging.out_dir().join(&output.path));
@@ -143,7 +153,28 @@ pub fn push(store: &Store, remote: &DirRemote, keys: &[Digest]) -> Result<Transf
         if log.is_file() {
             fs::copy(&log, staging.log_path()).at(&log)?;
         }
-        target.commit(&staging, &manifest)?;
+        target.commit(&staging, manifest)
+    }
+}
+
+/// Copies each of `keys` that the remote lacks from `store` to `remote`, refusing an instance
+/// whose local files no longer match its manifest.
+pub fn push(store: &Store, remote: &dyn WritableRemote, keys: &[Digest]) -> Result<Transfer> {
+    let mut moved = Transfer::default();
+    for key in keys {
+        if !store.is_committed(key) {
+            moved.absent += 1;
+            continue;
+        }
+        if remote.has(key)? {
+            moved.already_there += 1;
+            continue;
+        }
+        if let Some(problem) = store.verify_instance(key).into_iter().next() {
+            return Err(EngineError::CorruptTransfer { what: format!("not pushed: local {problem}") });
+        }
+        let manifest = store.manifest(key)?;
+        remote.put(store, key, &manifest)?;
         moved.instances += 1;
         moved.files += manifest.outputs.len();
         moved.bytes += manifest.outputs.iter().map(|o| o.size).sum::<u64>();

@@ -31,7 +31,14 @@ impl Sandbox {
     }
 
     fn run(&self, args: &[&str]) -> Output {
-        Command::new(BIN).args(args).arg("--store").arg(self.store()).current_dir(self.dir.path()).output().unwrap()
+        self.run_env(args, &[])
+    }
+
+    /// `run` with these environment variables set.
+    fn run_env(&self, args: &[&str], env: &[(&str, &str)]) -> Output {
+        let mut command = Command::new(BIN);
+        command.args(args).arg("--store").arg(self.store()).current_dir(self.dir.path());
+        command.envs(env.iter().copied()).output().unwrap()
     }
 
     fn ok(&self, args: &[&str]) -> String {
@@ -176,9 +183,9 @@ fn dag_draws_the_stages_of_a_profile_with_their_counts() {
 }
 
 /// `reproduce --remote` into an empty store pulls every smoke instance and computes none.
-fn reproduce_pulls_every_instance(remote: &str) {
+fn reproduce_pulls_every_instance(remote: &str, env: &[(&str, &str)]) {
     let sb = Sandbox::new();
-    let out = sb.run(&["reproduce", "--profile", "smoke", "--remote", remote, "--reports", "r"]);
+    let out = sb.run_env(&["reproduce", "--profile", "smoke", "--remote", remote, "--reports", "r"], env);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
         out.status.success()
@@ -220,7 +227,7 @@ fn push_and_pull_through_a_directory_remote_move_each_instance_once_and_refuse_a
     assert!(String::from_utf8_lossy(&out.stderr).contains(&format!("done: 0 ran, {n} cached", n = smoke_instances())));
 
     // reproduce --remote pulls what it would compute
-    reproduce_pulls_every_instance(remote_arg);
+    reproduce_pulls_every_instance(remote_arg, &[]);
 
     // a corrupt object on the remote is refused by name, and nothing of it is committed
     let decoder = manifest_of(&sb, "decoder[s02]");
@@ -276,6 +283,27 @@ fn http_server() -> Option<(PathBuf, String)> {
     }
 }
 
+/// The same store over HTTPS (`.ci/http-up.sh` serves it there too, its certificate from a
+/// throwaway authority): pulled when SSL_CERT_FILE names the authority, refused without it.
+fn pulled_over_https(published: &Sandbox, name: &str) {
+    let (Ok(url), Ok(ca)) = (std::env::var("MAKE_PAPER_TEST_HTTPS_URL"), std::env::var("MAKE_PAPER_TEST_CA")) else {
+        assert!(std::env::var_os("CI").is_none(), "no HTTPS server in CI: .ci/http-up.sh writes DIR/https-url");
+        eprintln!("skipped: HTTPS (set MAKE_PAPER_TEST_HTTPS_URL=$(cat DIR/https-url) MAKE_PAPER_TEST_CA=DIR/ca.pem)");
+        return;
+    };
+    let remote = format!("{url}/{name}");
+    let sb = Sandbox::new();
+    let out = sb.run_env(&["pull", "--remote", &remote, "--profile", "smoke"], &[("SSL_CERT_FILE", &ca)]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(output_digests(&sb.store()), output_digests(&published.store()));
+    let untrusted = Sandbox::new();
+    let out =
+        untrusted.run_env(&["pull", "--remote", &remote, "--profile", "smoke"], &[("SSL_CERT_FILE", "/dev/null")]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.code() == Some(2) && err.contains(&url), "an unknown authority is refused: {err}");
+    assert!(!untrusted.store().join("objects").exists() || output_digests(&untrusted.store()).is_empty());
+}
+
 #[test]
 fn a_store_published_on_a_web_server_is_pulled_checked_and_reproduced_from() {
     let Some((root, url)) = http_server() else { return };
@@ -296,7 +324,8 @@ fn a_store_published_on_a_web_server_is_pulled_checked_and_reproduced_from() {
     let out = other.run(&["push", "--remote", &remote]);
     assert!(out.status.code() == Some(2) && String::from_utf8_lossy(&out.stderr).contains("read-only"));
 
-    reproduce_pulls_every_instance(&remote);
+    reproduce_pulls_every_instance(&remote, &[]);
+    pulled_over_https(&sb, &name);
 
     let key = manifest_of(&sb, "decoder[s02]")["key"].as_str().unwrap().to_string();
     flip_one_byte(&published.join("objects").join(&key).join("out/weights.safetensors"));
@@ -310,6 +339,116 @@ fn a_store_published_on_a_web_server_is_pulled_checked_and_reproduced_from() {
     );
     assert!(!fresh.store().join("objects").join(&key).exists());
     std::fs::remove_dir_all(&published).unwrap();
+}
+
+/// The S3-compatible server `.ci/run` starts (`.ci/s3-up.sh`, bucket `make-paper-test`): its
+/// endpoint. Without one: a failure in CI, a note elsewhere.
+fn s3_endpoint() -> Option<String> {
+    let endpoint = std::env::var("MAKE_PAPER_TEST_S3_ENDPOINT").ok();
+    if endpoint.is_none() {
+        assert!(std::env::var_os("CI").is_none(), "no S3 server in CI: .ci/run must start one (.ci/s3-up.sh)");
+        eprintln!(
+            "skipped: no S3 server. Start one with `endpoint=$(.ci/s3-up.sh DIR)`, set MAKE_PAPER_TEST_S3_ENDPOINT"
+        );
+    }
+    endpoint
+}
+
+/// A secret no output, log, manifest or message may ever show.
+const S3_SECRET: &str = "never-written-Kq81ZxT7";
+
+#[test]
+fn push_and_pull_through_an_s3_bucket_move_each_instance_once_check_every_file_and_never_show_the_secret() {
+    let Some(endpoint) = s3_endpoint() else { return };
+    let env = [
+        ("AWS_ACCESS_KEY_ID", "make-paper-test"),
+        ("AWS_SECRET_ACCESS_KEY", S3_SECRET),
+        ("AWS_REGION", "us-east-1"),
+        ("AWS_ENDPOINT_URL", endpoint.as_str()),
+        ("AWS_ALLOW_HTTP", "true"),
+    ];
+    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos();
+    let prefix = format!("run-{}-{nanos}", std::process::id());
+    let remote = format!("s3://make-paper-test/{prefix}");
+    let n = smoke_instances() as u64;
+    let mut said = String::new();
+    let mut json = |sb: &Sandbox, args: &[&str]| -> serde_json::Value {
+        let out = sb.run_env(args, &env);
+        said.push_str(&String::from_utf8_lossy(&out.stdout));
+        said.push_str(&String::from_utf8_lossy(&out.stderr));
+        assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+
+    let sb = Sandbox::new();
+    sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
+    assert_eq!(json(&sb, &["push", "--remote", &remote, "--json"])["instances"].as_u64(), Some(n));
+    let again = json(&sb, &["push", "--remote", &remote, "--json"]);
+    assert_eq!((again["instances"].as_u64(), again["already_there"].as_u64()), (Some(0), Some(n)), "nothing new");
+
+    // Into an empty store: the bucket lists its instances, each file checked on the way in.
+    let other = Sandbox::new();
+    assert_eq!(json(&other, &["pull", "--remote", &remote, "--json"])["instances"].as_u64(), Some(n));
+    assert_eq!(output_digests(&other.store()), output_digests(&sb.store()));
+    assert!(other.ok(&["verify"]).contains(&format!("verified {n} instances")));
+    reproduce_pulls_every_instance(&remote, &env);
+
+    // A corrupt object in the bucket is refused by name, and nothing of it is committed.
+    let key = manifest_of(&sb, "decoder[s02]")["key"].as_str().unwrap().to_string();
+    let corrupt = sb.dir.path().join("corrupt.bin");
+    std::fs::copy(sb.store().join("objects").join(&key).join("out/weights.safetensors"), &corrupt).unwrap();
+    flip_one_byte(&corrupt);
+    let object = format!("{endpoint}/make-paper-test/{prefix}/objects/{key}/out/weights.safetensors");
+    let mut put = Command::new("curl");
+    let headers = ["-H", "Expect:", "-H", "Content-Type: application/octet-stream"];
+    let signed = ["--aws-sigv4", "aws:amz:us-east-1:s3", "--user", "make-paper-test:other-secret"];
+    put.args(["-s", "-f", "--max-time", "60"])
+        .args(headers)
+        .args(signed)
+        .args(["-X", "PUT", "--data-binary"])
+        .arg(format!("@{}", corrupt.display()))
+        .arg(&object);
+    assert!(put.status().unwrap().success(), "PUT {object}");
+    let fresh = Sandbox::new();
+    let out = fresh.run_env(&["pull", "--remote", &remote], &env);
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    assert!(
+        out.status.code() == Some(2) && err.contains("remote decoder[s02] weights.safetensors is corrupt"),
+        "{err}"
+    );
+    assert!(!fresh.store().join("objects").join(&key).exists());
+    said.push_str(&err);
+
+    // Without credentials: a clear error naming the variables, before any request.
+    let out = Sandbox::new().run_env(&["pull", "--remote", &remote], &[("AWS_ENDPOINT_URL", endpoint.as_str())]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.code() == Some(2) && err.contains("AWS_ACCESS_KEY_ID"), "{err}");
+
+    // The secret is nowhere: not in what was said, not in any file of either store.
+    assert!(!said.contains(S3_SECRET), "the secret was printed");
+    for store in [sb.store(), other.store(), fresh.store()] {
+        for file in files_under(&store) {
+            let bytes = std::fs::read(&file).unwrap();
+            assert!(
+                !bytes.windows(S3_SECRET.len()).any(|w| w == S3_SECRET.as_bytes()),
+                "{} holds the secret",
+                file.display()
+            );
+        }
+    }
+}
+
+/// Every regular file under `dir`.
+fn files_under(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let mut todo = vec![dir.to_path_buf()];
+    while let Some(d) = todo.pop() {
+        for entry in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+            let path = entry.path();
+            if path.is_dir() { todo.push(path) } else { out.push(path) }
+        }
+    }
+    out
 }
 
 #[test]

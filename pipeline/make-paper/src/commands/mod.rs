@@ -5,6 +5,7 @@ pub mod bench;
 pub mod diff;
 pub mod eeg;
 pub mod gc;
+mod object_remote;
 pub mod profiles;
 pub mod remote;
 pub mod replay;

@@ -3,21 +3,20 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use std::io::Read;
-
 use anyhow::{Context, Result, bail};
-use engine::remote::MAX_MANIFEST_BYTES;
-use engine::{Digest, DirRemote, EngineError, Remote, Store, Transfer};
+use engine::{Digest, DirRemote, Remote, Store, Transfer, WritableRemote};
 
+use super::object_remote::ObjectRemote;
 use super::{existing_store, keys_reached, open_store};
 use crate::{Global, exit, render};
 
 /// What `push` and `pull` take.
 #[derive(clap::Args)]
 pub struct TransferArgs {
-    /// The remote store: a directory (created by `push` if missing), for `pull` also the
-    /// http:// URL of a web server publishing one, or a name from the [remotes] table of
-    /// ./.make-paper.toml (`lab = "/shared/store"`).
+    /// The remote store: a directory (created by `push` if missing), an S3 bucket
+    /// (`s3://bucket/prefix`, credentials from the AWS_* environment variables), for `pull`
+    /// also the http:// or https:// URL of a web server publishing one, or a name from the
+    /// [remotes] table of ./.make-paper.toml (`lab = "/shared/store"`).
     #[arg(long, value_name = "NAME|DIR|URL")]
     pub remote: PathBuf,
     /// Only what these profiles reach (repeatable; default: every instance the source holds).
@@ -97,8 +96,9 @@ fn remote_names(text: &str) -> Result<Vec<(String, String)>> {
 pub fn push(global: &Global, args: &TransferArgs) -> Result<u8> {
     let TransferArgs { remote, profiles, dataset, json } = args;
     let remote = &resolve(remote)?;
-    if remote.to_string_lossy().contains("://") {
-        bail!("{}: HTTP remotes are read-only; push to the directory the web server publishes", remote.display());
+    let spec = remote.to_string_lossy();
+    if ObjectRemote::handles(&spec) && !ObjectRemote::is_writable(&spec) {
+        bail!("{spec}: a web server's store is read-only; push to the directory it publishes, or to an s3:// remote");
     }
     let store = existing_store(global)?;
     let clock = Instant::now();
@@ -107,8 +107,12 @@ pub fn push(global: &Global, args: &TransferArgs) -> Result<u8> {
     } else {
         keys_reached(profiles, dataset.as_deref(), &store)?.into_iter().collect()
     };
-    let target = DirRemote::create(remote).with_context(|| format!("the remote {}", remote.display()))?;
-    let moved = engine::push(&store, &target, &keys)?;
+    let target: Box<dyn WritableRemote> = if ObjectRemote::handles(&spec) {
+        Box::new(ObjectRemote::open(&spec)?)
+    } else {
+        Box::new(DirRemote::create(remote).with_context(|| format!("the remote {}", remote.display()))?)
+    };
+    let moved = engine::push(&store, target.as_ref(), &keys)?;
     print("pushed", remote, &moved, clock.elapsed().as_secs_f64(), *json)
 }
 
@@ -121,9 +125,10 @@ pub fn pull(global: &Global, args: &TransferArgs) -> Result<u8> {
     let keys: Vec<Digest> = match (profiles.is_empty(), &source) {
         (false, _) => keys_reached(profiles, dataset.as_deref(), &store)?.into_iter().collect(),
         (true, Source::Dir(dir)) => dir.keys()?,
-        (true, Source::Http(_)) => {
-            bail!("an HTTP remote cannot list what it holds: pass --profile NAME to pull what a profile reaches")
-        }
+        (true, Source::Object(object)) => match object.keys()? {
+            Some(keys) => keys,
+            None => bail!("a web server cannot list what it holds: pass --profile NAME to pull what a profile reaches"),
+        },
     };
     let moved = engine::pull(&store, source.as_remote(), &keys)?;
     print("pulled", remote, &moved, clock.elapsed().as_secs_f64(), *json)
@@ -134,89 +139,28 @@ pub fn pull_planned(store: &Store, remote: &Path, keys: &[Digest]) -> Result<Tra
     Ok(engine::pull(store, open_remote(&resolve(remote)?)?.as_remote(), keys)?)
 }
 
-/// Where instances can be pulled from: a store's directory, or a store published on a web
-/// server (`http://host/path`, the URL of the directory that holds `objects/`).
+/// Where instances can be pulled from: a store's directory, or a store in an S3 bucket or
+/// published on a web server ([`ObjectRemote`]).
 enum Source {
     Dir(DirRemote),
-    Http(HttpRemote),
+    Object(ObjectRemote),
 }
 
 impl Source {
     fn as_remote(&self) -> &dyn Remote {
         match self {
             Source::Dir(dir) => dir,
-            Source::Http(http) => http,
+            Source::Object(object) => object,
         }
     }
 }
 
 fn open_remote(remote: &Path) -> Result<Source> {
-    let text = remote.to_string_lossy();
-    if text.starts_with("https://") {
-        bail!(
-            "{text}: HTTPS remotes are not supported by this build (it has no TLS stack); serve the store over http:// or mount it"
-        );
-    }
-    if text.starts_with("http://") {
-        return Ok(Source::Http(HttpRemote {
-            base: text.trim_end_matches('/').to_string(),
-            agent: ureq::AgentBuilder::new().timeout_connect(std::time::Duration::from_secs(10)).build(),
-        }));
+    let spec = remote.to_string_lossy();
+    if ObjectRemote::handles(&spec) {
+        return Ok(Source::Object(ObjectRemote::open(&spec)?));
     }
     Ok(Source::Dir(
         DirRemote::open(remote).with_context(|| format!("the remote {} (a make-paper store)", remote.display()))?,
     ))
-}
-
-/// A store published read-only on a web server: `GET BASE/objects/<key>/manifest.json`, and the
-/// files beside it. Nothing it sends is trusted (`engine::pull` checks it all).
-struct HttpRemote {
-    base: String,
-    agent: ureq::Agent,
-}
-
-impl HttpRemote {
-    /// `Ok(None)` for a 404: the remote does not have it.
-    fn get(&self, path: &str) -> engine::Result<Option<ureq::Response>> {
-        let url = format!("{}/{path}", self.base);
-        match self.agent.get(&url).call() {
-            Ok(response) => Ok(Some(response)),
-            Err(ureq::Error::Status(404, _)) => Ok(None),
-            Err(ureq::Error::Status(code, _)) => Err(EngineError::Remote { what: format!("GET {url}: HTTP {code}") }),
-            Err(e) => Err(EngineError::Remote { what: format!("GET {url}: {e}") }),
-        }
-    }
-}
-
-impl Remote for HttpRemote {
-    fn describe(&self) -> String {
-        self.base.clone()
-    }
-
-    fn manifest(&self, key: &Digest) -> engine::Result<Option<Vec<u8>>> {
-        let Some(response) = self.get(&format!("objects/{}/manifest.json", key.to_hex()))? else { return Ok(None) };
-        let mut bytes = Vec::new();
-        response
-            .into_reader()
-            .take(MAX_MANIFEST_BYTES + 1)
-            .read_to_end(&mut bytes)
-            .map_err(|e| EngineError::Remote { what: format!("{}: reading the manifest of {key}: {e}", self.base) })?;
-        Ok(Some(bytes))
-    }
-
-    fn output(&self, key: &Digest, path: &str) -> engine::Result<Box<dyn Read + '_>> {
-        match self.get(&format!("objects/{}/out/{path}", key.to_hex()))? {
-            Some(response) => Ok(Box::new(response.into_reader())),
-            None => Err(EngineError::CorruptTransfer {
-                what: format!("remote {} instance {key}: {path} is missing (HTTP 404)", self.base),
-            }),
-        }
-    }
-
-    fn log(&self, key: &Digest) -> Option<Vec<u8>> {
-        let response = self.get(&format!("objects/{}/log.txt", key.to_hex())).ok()??;
-        let mut bytes = Vec::new();
-        response.into_reader().take(MAX_MANIFEST_BYTES).read_to_end(&mut bytes).ok()?;
-        Some(bytes)
-    }
 }

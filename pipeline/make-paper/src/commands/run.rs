@@ -278,11 +278,11 @@ pub struct OutputArgs {
     /// seconds, cached, failed with its error and log, skipped) and where the report went.
     #[arg(long)]
     pub json: bool,
-    /// A remote store (a directory, the http:// URL of a published one, or a name from
-    /// ./.make-paper.toml's [remotes]; see `push`/`pull`):
+    /// A remote store (a directory, an s3://bucket/prefix, the http:// or https:// URL of a
+    /// published one, or a name from ./.make-paper.toml's [remotes]; see `push`/`pull`):
     /// an instance this run would compute is pulled from it instead when it has the key,
     /// checked like `pull` checks.
-    #[arg(long, value_name = "DIR|URL")]
+    #[arg(long, value_name = "NAME|DIR|URL")]
     pub remote: Option<PathBuf>,
 }
 
