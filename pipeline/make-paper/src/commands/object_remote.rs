@@ -58,6 +58,29 @@ fn retry() -> RetryConfig {
     RetryConfig { max_retries: 2, retry_timeout: Duration::from_secs(30), ..RetryConfig::default() }
 }
 
+/// The bucket of `url` (`s3://bucket/...`), configured from the AWS_* environment variables.
+fn s3_store(url: &str) -> anyhow::Result<Arc<dyn ObjectStore>> {
+    let anonymous = std::env::var("AWS_SKIP_SIGNATURE").as_deref() == Ok("true");
+    if !anonymous && !CREDENTIALS.iter().any(|v| std::env::var_os(v).is_some()) {
+        anyhow::bail!(
+            "{url}: no S3 credentials: set AWS_ACCESS_KEY_ID and AWS_SECRET_ACCESS_KEY (and AWS_ENDPOINT_URL for a server \
+             that is not AWS), or AWS_SKIP_SIGNATURE=true for a public bucket"
+        );
+    }
+    let builder = CLIENT_SETTINGS
+        .iter()
+        .fold(AmazonS3Builder::from_env(), |b, (key, value)| b.with_config(AmazonS3ConfigKey::Client(*key), *value));
+    let s3 = builder.with_url(url).with_retry(retry()).build().map_err(|e| anyhow::anyhow!("{url}: {e}"))?;
+    Ok(Arc::new(s3))
+}
+
+/// A web server publishing a store at `url` (http:// or https://), read with GET only.
+fn web_store(url: &str) -> anyhow::Result<Arc<dyn ObjectStore>> {
+    let builder = CLIENT_SETTINGS.iter().fold(HttpBuilder::new(), |b, (key, value)| b.with_config(*key, *value));
+    let http = builder.with_url(url).with_config(ClientConfigKey::AllowHttp, "true").with_retry(retry()).build();
+    Ok(Arc::new(http.map_err(|e| anyhow::anyhow!("{url}: {e}"))?))
+}
+
 impl ObjectRemote {
     /// Whether `spec` names a remote of this kind.
     pub fn handles(spec: &str) -> bool {
@@ -72,27 +95,12 @@ impl ObjectRemote {
     pub fn open(spec: &str) -> anyhow::Result<ObjectRemote> {
         let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
         let url = spec.trim_end_matches('/').to_string();
-        let (store, prefix): (Arc<dyn ObjectStore>, String) = if let Some(rest) = url.strip_prefix("s3://") {
-            if !CREDENTIALS.iter().any(|v| std::env::var_os(v).is_some())
-                && std::env::var("AWS_SKIP_SIGNATURE").as_deref() != Ok("true")
-            {
-                anyhow::bail!(
-                    "{url}: no S3 credentials: set AWS_ACCESS_KEY_ID and AWS_SECRET_ACCESS_KEY (and AWS_ENDPOINT_URL for a server \
-                     that is not AWS), or AWS_SKIP_SIGNATURE=true for a public bucket"
-                );
+        let (store, prefix) = match url.strip_prefix("s3://") {
+            Some(bucket_and_prefix) => {
+                let prefix = bucket_and_prefix.split_once('/').map_or("", |(_, p)| p).to_string();
+                (s3_store(&url)?, prefix)
             }
-            let prefix = rest.split_once('/').map_or("", |(_, p)| p).to_string();
-            let builder = CLIENT_SETTINGS.iter().fold(AmazonS3Builder::from_env(), |b, (key, value)| {
-                b.with_config(AmazonS3ConfigKey::Client(*key), *value)
-            });
-            let s3 = builder.with_url(&url).with_retry(retry()).build();
-            (Arc::new(s3.map_err(|e| anyhow::anyhow!("{url}: {e}"))?), prefix)
-        } else {
-            let builder =
-                CLIENT_SETTINGS.iter().fold(HttpBuilder::new(), |b, (key, value)| b.with_config(*key, *value));
-            let http =
-                builder.with_url(&url).with_config(ClientConfigKey::AllowHttp, "true").with_retry(retry()).build();
-            (Arc::new(http.map_err(|e| anyhow::anyhow!("{url}: {e}"))?), String::new())
+            None => (web_store(&url)?, String::new()),
         };
         Ok(ObjectRemote { writable: Self::is_writable(&url), url, store, prefix, runtime })
     }
