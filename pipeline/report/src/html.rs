@@ -118,17 +118,19 @@ fn chart_data(figs: &Figures, runs: &[RunView]) -> ChartData {
                 curves: p.bands.iter().map(curve).collect(),
             })
             .collect(),
-        runs: runs
-            .iter()
-            .map(|r| RunCurve {
-                label: r.label(),
-                condition: r.key.legend(),
-                subject: r.info.run.subject.clone().filter(|_| r.key != CondKey::Sparse),
-                seed: r.info.run.seed,
-                points: r.curve.iter().map(|&(t, y)| [t, y]).collect(),
-            })
-            .collect(),
+        runs: runs.into_iter().map(run_curve).collect(),
         decoders: figs.decoders.iter().map(decoder).collect(),
+    }
+}
+
+/// A sparse run reads no decoder, so it has no subject.
+fn run_curve(r: &RunView) -> RunCurve {
+    RunCurve {
+        label: r.label(),
+        condition: r.key.legend(),
+        subject: r.info.run.subject.clone().filter(|_| r.key != CondKey::Sparse),
+        seed: r.info.run.seed,
+        points: r.curve.iter().map(|&(t, y)| [t, y]).collect(),
     }
 }
 
@@ -164,6 +166,8 @@ fn body(markdown: &str) -> String {
         match event {
             Event::End(TagEnd::Image) if in_chart => in_chart = false,
             _ if in_chart => {}
+            // Text that looks like HTML (a profile's description, say) is shown, never run.
+            Event::Html(text) | Event::InlineHtml(text) => events.push(Event::Text(text)),
             other => events.push(other),
         }
     }
@@ -172,9 +176,10 @@ fn body(markdown: &str) -> String {
     html
 }
 
-/// JSON that cannot end the `<script>` element it sits in.
+/// JSON that cannot end the `<script>` element it sits in: `<` only occurs inside its strings,
+/// where `\u003c` is the same character.
 fn script_safe(json: &str) -> String {
-    json.replace("</", "<\\/").replace("<!--", "<\\!--")
+    json.replace('<', "\\u003c")
 }
 
 fn escape(text: &str) -> String {

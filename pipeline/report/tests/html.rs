@@ -184,3 +184,21 @@ fn colour_count(path: &Path, rgb: [u8; 3]) -> (usize, usize) {
         (hits + usize::from(p[..3] == rgb), non_white + usize::from(p[..3] != [255, 255, 255]))
     })
 }
+
+#[test]
+fn text_that_looks_like_html_is_shown_not_run_in_the_text_or_the_chart_data() {
+    let dir = tempfile::tempdir().unwrap();
+    let hostile = "</script><script>alert(1)</script><!--";
+    let mut inputs = common::inputs(common::hand_metrics(dir.path()), vec![]);
+    inputs.provenance.profile_description = format!("a profile {hostile}");
+    inputs.decoders[0].subject = format!("s03{hostile}");
+    let out = dir.path().join("report");
+    report::build(&inputs, &out).unwrap();
+    let html = std::fs::read_to_string(out.join("REPORT.html")).unwrap();
+    assert_eq!(html.matches("<script").count(), 2, "no script but the page's own");
+    assert!(html.contains("a profile &lt;/script&gt;&lt;script&gt;alert(1)&lt;/script&gt;&lt;!--"), "shown as text");
+    let start = html.find("id=\"chart-data\">").unwrap() + "id=\"chart-data\">".len();
+    let data: serde_json::Value =
+        serde_json::from_str(&html[start..start + html[start..].find("</script>").unwrap()]).unwrap();
+    assert!(data["decoders"].as_array().unwrap().iter().any(|d| d["subject"] == format!("s03{hostile}")));
+}
