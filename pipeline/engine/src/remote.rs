@@ -116,9 +116,7 @@ impl DirRemote {
 /// remote that cannot rename atomically (object storage) stores the outputs and the log first
 /// and the manifest last, so a push cut short leaves only files no manifest names, and the next
 /// push sends the instance again.
-pub trait WritableRemote {
-    /// For messages: the path or URL.
-    fn describe(&self) -> String;
+pub trait WritableRemote: Remote {
     /// Whether the remote has the instance (its manifest).
     fn has(&self, key: &Digest) -> Result<bool>;
     /// Copies committed instance `key` of `store`, whose files were just verified, to the remote.
@@ -126,10 +124,6 @@ pub trait WritableRemote {
 }
 
 impl WritableRemote for DirRemote {
-    fn describe(&self) -> String {
-        self.store.root().display().to_string()
-    }
-
     fn has(&self, key: &Digest) -> Result<bool> {
         Ok(self.store.is_committed(key))
     }

@@ -92,6 +92,37 @@
 
   const visible = (s) => !state.hidden.has(s.group) && (s.kind === 'mean' || state.runs);
 
+  // What every chart has: y grid lines with their values, the plot frame, the title and the
+  // rotated y-axis label. `box` is the view box's size and margins, `sy` maps a y value into it.
+  function axes(svg, box, sy, yd, title, yLabel) {
+    const { W, H, m } = box;
+    for (const t of ticks(yd[0], yd[1], 5)) {
+      svgEl('line', { class: 'grid', x1: m.l, x2: W - m.r, y1: sy(t), y2: sy(t) }, svg);
+      svgEl('text', { class: 'axis', x: m.l - 6, y: sy(t) + 4, 'text-anchor': 'end' }, svg).textContent = fmtNum(t);
+    }
+    svgEl('rect', { class: 'frame', x: m.l, y: m.t, width: W - m.l - m.r, height: H - m.t - m.b }, svg);
+    svgEl('text', { class: 'title', x: m.l, y: 18 }, svg).textContent = title;
+    const label = svgEl('text', { class: 'axis', 'text-anchor': 'middle' }, svg);
+    label.setAttribute('transform', `translate(14 ${(m.t + H - m.b) / 2}) rotate(-90)`);
+    label.textContent = yLabel;
+  }
+
+  // The view-box coordinates of a screen position over `svg`.
+  function toView(svg, box, clientX, clientY) {
+    const r = svg.getBoundingClientRect();
+    return [((clientX - r.left) * box.W) / r.width, ((clientY - r.top) * box.H) / r.height];
+  }
+
+  // A real mousemove at view-box coordinates (vx, vy) of `svg`; the tooltip's text after it, or
+  // null when none showed.
+  function moveAt(svg, box, vx, vy) {
+    const r = svg.getBoundingClientRect();
+    const clientX = r.left + (vx * r.width) / box.W;
+    const clientY = r.top + (vy * r.height) / box.H;
+    svg.dispatchEvent(new MouseEvent('mousemove', { clientX, clientY, bubbles: true }));
+    return tooltip.hidden ? null : tooltip.textContent;
+  }
+
   // A line chart that redraws itself from `state`. Each series: { group (the condition), kind
   // ('mean' or 'run'), color, points [[x, y]], band [[x, low, high]], tip(point) -> text }.
   // `domain()` gives the axes at draw time, so a chart can share its y-axis with others.
@@ -99,6 +130,7 @@
     const W = opts.width;
     const H = opts.height;
     const m = { l: 60, r: 14, t: 28, b: 42 };
+    const box = { W, H, m };
     const svg = svgEl('svg', { viewBox: `0 0 ${W} ${H}`, role: 'img', 'aria-label': opts.title }, parent);
     const series = opts.series.map((s) => ({
       ...s,
@@ -114,22 +146,14 @@
       const [xd, yd] = opts.domain(series.filter(visible));
       sx = (x) => m.l + ((x - xd[0]) / (xd[1] - xd[0])) * (W - m.l - m.r);
       sy = (y) => H - m.b - ((y - yd[0]) / (yd[1] - yd[0])) * (H - m.t - m.b);
-      for (const t of ticks(yd[0], yd[1], 5)) {
-        svgEl('line', { class: 'grid', x1: m.l, x2: W - m.r, y1: sy(t), y2: sy(t) }, svg);
-        svgEl('text', { class: 'axis', x: m.l - 6, y: sy(t) + 4, 'text-anchor': 'end' }, svg).textContent = fmtNum(t);
-      }
+      axes(svg, box, sy, yd, opts.title, opts.yLabel);
       for (const t of ticks(xd[0], xd[1], 6)) {
         svgEl('line', { class: 'grid', x1: sx(t), x2: sx(t), y1: m.t, y2: H - m.b }, svg);
         svgEl('text', { class: 'axis', x: sx(t), y: H - m.b + 15, 'text-anchor': 'middle' }, svg).textContent =
           fmtSteps(t);
       }
-      svgEl('rect', { class: 'frame', x: m.l, y: m.t, width: W - m.l - m.r, height: H - m.t - m.b }, svg);
-      svgEl('text', { class: 'title', x: m.l, y: 18 }, svg).textContent = opts.title;
       svgEl('text', { class: 'axis', x: (m.l + W - m.r) / 2, y: H - 8, 'text-anchor': 'middle' }, svg).textContent =
         opts.xLabel;
-      const yLabel = svgEl('text', { class: 'axis', 'text-anchor': 'middle' }, svg);
-      yLabel.setAttribute('transform', `translate(14 ${(m.t + H - m.b) / 2}) rotate(-90)`);
-      yLabel.textContent = opts.yLabel;
       for (const s of series.filter(visible)) {
         const g = svgEl('g', { 'data-group': s.group, 'data-kind': s.kind }, svg);
         if (s.band.length > 1) {
@@ -146,11 +170,10 @@
     }
 
     // The visible point nearest to (vx, vy) in view coordinates, within 30 units.
-    function nearest(vx, vy, kind) {
+    function nearest(vx, vy) {
       let best = null;
       let bestDistance = 30 * 30;
       for (const s of series.filter(visible)) {
-        if (kind && s.kind !== kind) continue;
         for (const p of s.points) {
           const d = (sx(p[0]) - vx) ** 2 + (sy(p[1]) - vy) ** 2;
           if (d < bestDistance) [best, bestDistance] = [{ s, p }, d];
@@ -159,11 +182,9 @@
       return best;
     }
 
-    function hover(clientX, clientY, pageX, pageY, kind) {
-      const r = svg.getBoundingClientRect();
-      const vx = ((clientX - r.left) * W) / r.width;
-      const vy = ((clientY - r.top) * H) / r.height;
-      const hit = nearest(vx, vy, kind);
+    function hover(clientX, clientY, pageX, pageY) {
+      const [vx, vy] = toView(svg, box, clientX, clientY);
+      const hit = nearest(vx, vy);
       if (!hit) {
         marker.remove();
         hideTip();
@@ -187,17 +208,13 @@
       redraw: draw,
       // How many series are drawn now.
       visibleCount: () => series.filter(visible).length,
-      // Hovers the middle point of the last visible series of `kind` (drawn on top; a real mousemove at its
-      // place on screen) and returns the tooltip's text, or null when nothing showed.
+      // Hovers the middle point of the last visible series of `kind` (drawn on top) and returns
+      // the tooltip's text, or null when nothing showed.
       probe: (kind) => {
         const s = series.filter(visible).findLast((x) => x.kind === kind && x.points.length > 0);
         if (!s) return null;
         const p = s.points[Math.floor(s.points.length / 2)];
-        const r = svg.getBoundingClientRect();
-        const clientX = r.left + (sx(p[0]) * r.width) / W;
-        const clientY = r.top + (sy(p[1]) * r.height) / H;
-        svg.dispatchEvent(new MouseEvent('mousemove', { clientX, clientY, bubbles: true }));
-        return tooltip.hidden ? null : tooltip.textContent;
+        return moveAt(svg, box, sx(p[0]), sy(p[1]));
       },
     };
   }
@@ -330,6 +347,7 @@
     const W = Math.max(640, 70 * decoders.length + 200);
     const H = 360;
     const m = { l: 60, r: 150, t: 28, b: 42 };
+    const box = { W, H, m };
     const svg = svgEl('svg', { viewBox: `0 0 ${W} ${H}`, role: 'img', 'aria-label': 'decoders' }, container);
     const slot = (W - m.l - m.r) / decoders.length;
     const sy = (y) => H - m.b - y * (H - m.t - m.b);
@@ -337,10 +355,8 @@
       ['balanced accuracy', 'balanced_accuracy', '#1f77b4'],
       ['AUC', 'auc', '#ff7f0e'],
     ];
-    for (const t of ticks(0, 1, 5)) {
-      svgEl('line', { class: 'grid', x1: m.l, x2: W - m.r, y1: sy(t), y2: sy(t) }, svg);
-      svgEl('text', { class: 'axis', x: m.l - 6, y: sy(t) + 4, 'text-anchor': 'end' }, svg).textContent = fmtNum(t);
-    }
+    const title = 'Decoders: held-out scores per subject (hover a subject; dashed: chance)';
+    axes(svg, box, sy, [0, 1], title, 'held-out score');
     svgEl('line', { x1: m.l, x2: W - m.r, y1: sy(0.5), y2: sy(0.5), stroke: '#555', 'stroke-dasharray': '5 4' }, svg);
     decoders.forEach((d, i) => {
       const x = m.l + i * slot;
@@ -354,12 +370,6 @@
       svgEl('text', { class: 'axis', x: x + slot / 2, y: H - m.b + 15, 'text-anchor': 'middle' }, svg).textContent =
         d.subject;
     });
-    svgEl('rect', { class: 'frame', x: m.l, y: m.t, width: W - m.l - m.r, height: H - m.t - m.b }, svg);
-    svgEl('text', { class: 'title', x: m.l, y: 18 }, svg).textContent =
-      'Decoders: held-out scores per subject (hover a subject; dashed: chance)';
-    const yLabel = svgEl('text', { class: 'axis', 'text-anchor': 'middle' }, svg);
-    yLabel.setAttribute('transform', `translate(14 ${(m.t + H - m.b) / 2}) rotate(-90)`);
-    yLabel.textContent = 'held-out score';
     bars.forEach(([name, , color], j) => {
       svgEl('rect', { x: W - m.r + 12, y: m.t + 8 + j * 20, width: 14, height: 10, fill: color }, svg);
       svgEl('text', { class: 'axis', x: W - m.r + 32, y: m.t + 17 + j * 20 }, svg).textContent = name;
@@ -367,25 +377,17 @@
     const tip = (d) =>
       `subject ${d.subject}\nbalanced accuracy ${fmtNum(d.balanced_accuracy)} · AUC ${fmtNum(d.auc)}\n` +
       `TPR ${fmtNum(d.tpr)} · TNR ${fmtNum(d.tnr)}\n${d.epochs} epochs, ${d.error_epochs} error`;
-    function hover(clientX, pageX, pageY) {
-      const r = svg.getBoundingClientRect();
-      const i = Math.floor((((clientX - r.left) * W) / r.width - m.l) / slot);
+    function hover(clientX, clientY, pageX, pageY) {
+      const i = Math.floor((toView(svg, box, clientX, clientY)[0] - m.l) / slot);
       if (i < 0 || i >= decoders.length) hideTip();
       else showTip(tip(decoders[i]), pageX, pageY);
     }
-    svg.addEventListener('mousemove', (ev) => hover(ev.clientX, ev.pageX, ev.pageY));
+    svg.addEventListener('mousemove', (ev) => hover(ev.clientX, ev.clientY, ev.pageX, ev.pageY));
     svg.addEventListener('mouseleave', hideTip);
     charts.push({
       id: 'decoders',
       redraw: () => {},
-      visibleCount: () => decoders.length,
-      probe: () => {
-        const r = svg.getBoundingClientRect();
-        const clientX = r.left + ((m.l + slot / 2) * r.width) / W;
-        const clientY = r.top + (sy(0.25) * r.height) / H;
-        svg.dispatchEvent(new MouseEvent('mousemove', { clientX, clientY, bubbles: true }));
-        return tooltip.hidden ? null : tooltip.textContent;
-      },
+      probe: () => moveAt(svg, box, m.l + slot / 2, sy(0.25)),
     });
   }
 

@@ -41,18 +41,19 @@ fn table_rows(html: &str, header: &str) -> Vec<Vec<String>> {
 /// Table I's cells as the page must show them, from `table1.csv`: (method, success, path
 /// efficiency, collisions), each `mean ± SD` to two decimals.
 fn table1_from_csv(out: &Path) -> Vec<[String; 4]> {
-    let text = std::fs::read_to_string(out.join("table1.csv")).unwrap();
-    let cell = |m: &str, s: &str| -> String {
-        if m.is_empty() {
-            return "—".to_string();
-        }
-        format!("{:.2} ± {:.2}", m.parse::<f64>().unwrap(), s.parse::<f64>().unwrap())
-    };
-    text.lines()
-        .skip(1)
-        .map(|line| {
-            let f: Vec<&str> = line.split(',').collect();
-            [f[0].to_string(), cell(f[6], f[7]), cell(f[8], f[9]), cell(f[10], f[11])]
+    let rows = report::csv::parse(&std::fs::read_to_string(out.join("table1.csv")).unwrap());
+    rows.iter()
+        .map(|row| {
+            let get = |column: &str| row.iter().find(|(c, _)| c == column).map(|(_, v)| v.as_str()).unwrap();
+            let cell = |metric: &str| match get(&format!("{metric}_mean")) {
+                "" => "—".to_string(),
+                mean => format!(
+                    "{:.2} ± {:.2}",
+                    mean.parse::<f64>().unwrap(),
+                    get(&format!("{metric}_std")).parse::<f64>().unwrap()
+                ),
+            };
+            [get("method").to_string(), cell("success"), cell("path_efficiency"), cell("collisions")]
         })
         .collect()
 }

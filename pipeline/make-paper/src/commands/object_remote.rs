@@ -41,7 +41,6 @@ pub struct ObjectRemote {
     /// Where `objects/` is inside the bucket (empty for an HTTP remote, whose URL is the base).
     prefix: String,
     runtime: Runtime,
-    writable: bool,
 }
 
 fn remote_error(what: String) -> EngineError {
@@ -53,6 +52,9 @@ fn remote_error(what: String) -> EngineError {
 /// remote, such as `AWS_ALLOW_HTTP`, stay.)
 const CLIENT_SETTINGS: [(ClientConfigKey, &str); 2] =
     [(ClientConfigKey::ConnectTimeout, "10 seconds"), (ClientConfigKey::Timeout, "300 seconds")];
+
+/// Bytes read from a local file per upload call (each becomes one buffer, not copied again).
+const UPLOAD_CHUNK: usize = 8 << 20;
 
 fn retry() -> RetryConfig {
     RetryConfig { max_retries: 2, retry_timeout: Duration::from_secs(30), ..RetryConfig::default() }
@@ -102,7 +104,7 @@ impl ObjectRemote {
             }
             None => (web_store(&url)?, String::new()),
         };
-        Ok(ObjectRemote { writable: Self::is_writable(&url), url, store, prefix, runtime })
+        Ok(ObjectRemote { url, store, prefix, runtime })
     }
 
     fn path(&self, key: &Digest, file: &str) -> ObjectPath {
@@ -137,7 +139,7 @@ impl ObjectRemote {
 
     /// Every key the remote holds (an HTTP server cannot list: `None`).
     pub fn keys(&self) -> anyhow::Result<Option<Vec<Digest>>> {
-        if !self.writable {
+        if !Self::is_writable(&self.url) {
             return Ok(None);
         }
         let objects = ObjectPath::from(format!("{}/objects", self.prefix));
@@ -155,15 +157,19 @@ impl ObjectRemote {
     fn upload(&self, local: &std::path::Path, path: ObjectPath) -> engine::Result<()> {
         let failed = |e: String| remote_error(format!("{}: PUT {path}: {e}", self.url));
         let mut file = std::fs::File::open(local).map_err(|e| failed(format!("{}: {e}", local.display())))?;
+        let size = file.metadata().map_err(|e| failed(format!("{}: {e}", local.display())))?.len();
         self.runtime.block_on(async {
             let mut writer = BufWriter::new(Arc::clone(&self.store), path.clone());
-            let mut chunk = vec![0u8; 8 << 20];
             loop {
-                let n = file.read(&mut chunk).map_err(|e| failed(format!("{}: {e}", local.display())))?;
+                let mut chunk = Vec::with_capacity(UPLOAD_CHUNK.min(size as usize) + 1);
+                let n = (&mut file)
+                    .take(UPLOAD_CHUNK as u64)
+                    .read_to_end(&mut chunk)
+                    .map_err(|e| failed(format!("{}: {e}", local.display())))?;
                 if n == 0 {
                     break;
                 }
-                writer.put(Bytes::copy_from_slice(&chunk[..n])).await.map_err(|e| failed(e.to_string()))?;
+                writer.put(Bytes::from(chunk)).await.map_err(|e| failed(e.to_string()))?;
             }
             writer.shutdown().await.map_err(|e| failed(e.to_string()))
         })
@@ -218,10 +224,6 @@ impl Remote for ObjectRemote {
 }
 
 impl WritableRemote for ObjectRemote {
-    fn describe(&self) -> String {
-        self.url.clone()
-    }
-
     fn has(&self, key: &Digest) -> engine::Result<bool> {
         let path = self.path(key, "manifest.json");
         match self.runtime.block_on(self.store.head(&path)) {
