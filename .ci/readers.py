@@ -28,6 +28,7 @@ TABLES = {
     ("metrics", "curve.parquet"): "metrics_curve.arrow.json",
     ("metrics", "episodes.parquet"): "metrics_episodes.arrow.json",
     ("metrics", "final.parquet"): "metrics_final.arrow.json",
+    ("metrics", "train.parquet"): "metrics_train.arrow.json",
 }
 
 SIMPLE_TYPES = {

@@ -38,7 +38,7 @@ fn update(c: &mut Criterion) {
         let (s, a, s2) = (uniform(&mut rng, obs), uniform(&mut rng, act), uniform(&mut rng, obs));
         let name = if threads == 1 { String::new() } else { format!("_threads{threads}") };
         g.bench_function(format!("h256x256_b256_obs{obs}_act{act}{name}"), |b| {
-            b.iter(|| sac.observe(&s, &a, -1.0, &s2, false).unwrap().unwrap())
+            b.iter(|| sac.observe(&s, &a, -1.0, &s2, false).unwrap().pop().unwrap())
         });
     }
     g.finish();

@@ -3,7 +3,8 @@
 //! gradient, Adam, Polyak).
 //!
 //! Element-wise kernels are compiled twice, plain and with AVX2 + FMA, and picked at run time
-//! (`simd!`): without the feature the loops are SSE2 at best. They use only IEEE-exact
+//! (`simd::avx2_dispatch!`; `MAKE_PAPER_SIMD` forces a lower path, see the `simd` crate):
+//! without the feature the loops are SSE2 at best. They use only IEEE-exact
 //! operations (add, mul, div, sqrt, compare) with no contraction into fused multiply-adds, so
 //! both versions give the same bits; sums run in a fixed order (over rows, in row order,
 //! one column per lane), so results never depend on the vector width.
@@ -15,42 +16,6 @@
 //! and loads through masked-load and `_mm_load_ss` intrinsics only.
 
 use gemm::Parallelism;
-
-/// Defines `$name` that runs `$imp` inlined into an AVX2 + FMA `target_feature` function
-/// when the CPU has them (the loops then use 256-bit vectors).
-macro_rules! simd {
-    ($(#[$m:meta])* $vis:vis fn $name:ident($($a:ident: $t:ty),* $(,)?) => $imp:ident) => {
-        $(#[$m])*
-        #[allow(clippy::too_many_arguments)]
-        $vis fn $name($($a: $t),*) {
-            #[cfg(target_arch = "x86_64")]
-            {
-                #[allow(clippy::too_many_arguments)]
-                #[target_feature(enable = "avx2,fma")]
-                unsafe fn fast($($a: $t),*) {
-                    $imp($($a),*)
-                }
-                if has_avx2() {
-                    // SAFETY: the CPU has the enabled features (checked just above).
-                    unsafe { fast($($a),*) };
-                    return;
-                }
-            }
-            $imp($($a),*)
-        }
-    };
-}
-
-fn has_avx2() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
-}
 
 /// `gemm`'s setting for `threads` (0 and 1: single-threaded).
 pub(crate) fn parallelism(threads: usize) -> Parallelism {
@@ -109,7 +74,7 @@ pub(crate) fn matmul(
         return;
     }
     #[cfg(target_arch = "x86_64")]
-    if m >= 16 && n >= 16 && k > 0 && (a.cs == 1 || a.rs == 1) && has_avx512() {
+    if m >= 16 && n >= 16 && k > 0 && (a.cs == 1 || a.rs == 1) && simd::avx512() {
         let threads = match par {
             Parallelism::Rayon(t) => t,
             Parallelism::None => 1,
@@ -177,17 +142,6 @@ fn gemm_crate(par: Parallelism, (m, n, k): (usize, usize, usize), dst: &mut [f32
             false,
             par,
         )
-    }
-}
-
-fn has_avx512() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::is_x86_feature_detected!("avx512f")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
     }
 }
 
@@ -486,7 +440,7 @@ fn bias_act_impl(z: &mut [f32], bias: &[f32], relu: bool) {
     }
 }
 
-simd! {
+simd::avx2_dispatch! {
     /// `z[r, j] = act(z[r, j] + bias[j])` with `act` ReLU or the identity. ReLU maps NaN
     /// and -0 to +0 (as `x > 0 ? x : 0`).
     pub(crate) fn bias_act(z: &mut [f32], bias: &[f32], relu: bool) => bias_act_impl
@@ -502,7 +456,7 @@ fn relu_mask_impl(g: &mut [f32], h: &[f32]) {
     }
 }
 
-simd! {
+simd::avx2_dispatch! {
     /// ReLU backward from the layer's output: `g = h > 0 ? g : 0` (PyTorch's convention,
     /// gradient 0 at exactly 0).
     pub(crate) fn relu_mask(g: &mut [f32], h: &[f32]) => relu_mask_impl
@@ -522,7 +476,7 @@ fn col_sums_impl(g: &[f32], out: &mut [f32]) {
     }
 }
 
-simd! {
+simd::avx2_dispatch! {
     /// `out[j] = sum_r g[r, j]` (the bias gradient), summed over rows in row order.
     pub(crate) fn col_sums(g: &[f32], out: &mut [f32]) => col_sums_impl
 }
@@ -557,7 +511,7 @@ fn adam_impl(p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], s: AdamScal
     }
 }
 
-simd! {
+simd::avx2_dispatch! {
     /// One fused in-place Adam step over a flat parameter vector: one pass updates the first
     /// and second moments and the parameters, with PyTorch's formula and operation order.
     pub(crate) fn adam(p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], s: AdamScalars) => adam_impl
@@ -572,7 +526,7 @@ fn polyak_impl(target: &mut [f32], online: &[f32], tau: f32) {
     }
 }
 
-simd! {
+simd::avx2_dispatch! {
     /// `target = (1 - tau) target + tau online`, element-wise in place.
     pub(crate) fn polyak(target: &mut [f32], online: &[f32], tau: f32) => polyak_impl
 }
@@ -601,6 +555,85 @@ mod timing {
             }
             let s = t.elapsed().as_secs_f64() / reps as f64;
             println!("{name}: {:.3} ms, {:.1} GFLOP/s", s * 1e3, 2.0 * (b * n * n) as f64 / s / 1e9);
+        }
+    }
+}
+
+/// The AVX-512 product against `gemm`, the product every other path uses: both within the
+/// rounding bound of an f32 dot product (`k` ulps of the sum of magnitudes) of the exact sum,
+/// for each operand layout, both epilogues, odd edges and a depth of two blocks (`KC` = 512).
+#[cfg(test)]
+mod paths {
+    use super::*;
+
+    #[cfg(target_arch = "x86_64")]
+    fn values(n: usize, seed: u32) -> Vec<f32> {
+        let mut s = seed.wrapping_mul(2_654_435_761).wrapping_add(1);
+        (0..n)
+            .map(|_| {
+                s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                (s >> 8) as f32 / (1u32 << 24) as f32 * 2.0 - 1.0
+            })
+            .collect()
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    fn at(m: Mat<'_>, i: usize, j: usize) -> f64 {
+        f64::from(m.data[i * m.rs + j * m.cs])
+    }
+
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn the_avx512_product_agrees_with_gemm_to_rounding() {
+        if simd::detected() < simd::Level::Avx512 {
+            eprintln!("skipped: this CPU has no AVX-512");
+            return;
+        }
+        for (m, n, k) in [(16, 16, 1), (37, 45, 600), (256, 256, 256), (17, 33, 7)] {
+            let (xa, xb, bias, h) = (values(m * k, 1), values(k * n, 2), values(n, 3), values(m * n, 4));
+            let layouts = [
+                (Mat::rows(&xa, k), Mat::rows(&xb, n)),
+                (Mat::trans(&xa, m), Mat::rows(&xb, n)),
+                (Mat::rows(&xa, k), Mat::trans(&xb, k)),
+            ];
+            for (a, b) in layouts {
+                let thens = [Then::Store, Then::BiasAct { bias: &bias, relu: true }, Then::ReluMask(&h)];
+                for then in thens {
+                    let mut ours = vec![0f32; m * n];
+                    avx512::matmul((m, n, k), &mut ours, a, b, then, 1);
+                    let mut theirs = vec![0f32; m * n];
+                    gemm_crate(Parallelism::None, (m, n, k), &mut theirs, a, b);
+                    match then {
+                        Then::Store => {}
+                        Then::BiasAct { bias, relu } => bias_act(&mut theirs, bias, relu),
+                        Then::ReluMask(h) => relu_mask(&mut theirs, h),
+                    }
+                    for i in 0..m {
+                        for j in 0..n {
+                            let exact: f64 = (0..k).map(|kk| at(a, i, kk) * at(b, kk, j)).sum();
+                            let size: f64 = (0..k).map(|kk| (at(a, i, kk) * at(b, kk, j)).abs()).sum();
+                            let exact = match then {
+                                Then::Store => exact,
+                                Then::BiasAct { bias, .. } => (exact + f64::from(bias[j])).max(0.0),
+                                Then::ReluMask(h) => {
+                                    if h[i * n + j] > 0.0 {
+                                        exact
+                                    } else {
+                                        0.0
+                                    }
+                                }
+                            };
+                            let bound = (k as f64 + 2.0) * f64::from(f32::EPSILON) * (size + 1.0);
+                            let (o, t) = (f64::from(ours[i * n + j]), f64::from(theirs[i * n + j]));
+                            assert!(
+                                (o - exact).abs() <= bound,
+                                "({m}, {n}, {k}) [{i}, {j}]: AVX-512 {o}, exact {exact}"
+                            );
+                            assert!((t - exact).abs() <= bound, "({m}, {n}, {k}) [{i}, {j}]: gemm {t}, exact {exact}");
+                        }
+                    }
+                }
+            }
         }
     }
 }

@@ -1,6 +1,6 @@
 //! The rollout's MCAP log: one file per run, zstd chunks, JSON messages of the `rollout-log`
 //! crate's types (schemas in `schemas/mcap/`: `rl.Run`, `rl.Step`, `rl.Episode`,
-//! `rl.Evaluation`), plus Foxglove channels (`/eval/tf`, `/eval/scene`) for the evaluation
+//! `rl.Evaluation`, `rl.Train`), plus Foxglove channels (`/eval/tf`, `/eval/scene`) for the evaluation
 //! episodes that are rendered.
 //!
 //! Log time runs on the training clock: timestep `t` is at `t x control period`. A rendered
@@ -18,7 +18,7 @@ use crate::AgentError;
 
 pub use rollout_log::{
     Condition, EPISODE_TOPIC, EVAL_SCENE_TOPIC, EVAL_TF_TOPIC, EVAL_TOPIC, EpisodeMessage, EpisodeScore, EvalMessage,
-    RUN_TOPIC, RunMessage, STEP_TOPIC, StepMessage,
+    RUN_TOPIC, RunMessage, STEP_TOPIC, StepMessage, TRAIN_TOPIC, TrainMessage,
 };
 
 /// Every schema this log writes, by schema name (for tests that validate messages).
@@ -27,6 +27,7 @@ pub const SCHEMAS: &[(&str, &str)] = &[
     ("rl.Step", rollout_log::STEP_SCHEMA),
     ("rl.Episode", rollout_log::EPISODE_SCHEMA),
     ("rl.Evaluation", rollout_log::EVAL_SCHEMA),
+    ("rl.Train", rollout_log::TRAIN_SCHEMA),
     ("foxglove.FrameTransforms", foxglove::FRAME_TRANSFORMS_SCHEMA),
     ("foxglove.SceneUpdate", foxglove::SCENE_UPDATE_SCHEMA),
 ];
@@ -36,6 +37,7 @@ struct Channels {
     step: u16,
     episode: u16,
     eval: u16,
+    train: u16,
     tf: u16,
     scene: u16,
 }
@@ -67,12 +69,14 @@ impl RolloutLog {
         let mut add = |name: &str, schema: &str, topic: &str| {
             foxglove::add_json_channel(&mut w, name, schema, topic).map_err(|e| log_err(path, e))
         };
-        let [run, step, episode, eval] = rollout_log::RL_CHANNELS.map(|(name, topic, schema)| add(name, schema, topic));
+        let [run, step, episode, eval, train] =
+            rollout_log::RL_CHANNELS.map(|(name, topic, schema)| add(name, schema, topic));
         let ch = Channels {
             run: run?,
             step: step?,
             episode: episode?,
             eval: eval?,
+            train: train?,
             tf: add("foxglove.FrameTransforms", foxglove::FRAME_TRANSFORMS_SCHEMA, EVAL_TF_TOPIC)?,
             scene: add("foxglove.SceneUpdate", foxglove::SCENE_UPDATE_SCHEMA, EVAL_SCENE_TOPIC)?,
         };
@@ -109,6 +113,10 @@ impl RolloutLog {
 
     pub fn eval(&mut self, msg: &EvalMessage) -> Result<(), AgentError> {
         self.write_msg(self.ch.eval, self.time_of(msg.timestep), msg)
+    }
+
+    pub fn train(&mut self, msg: &TrainMessage) -> Result<(), AgentError> {
+        self.write_msg(self.ch.train, self.time_of(msg.timestep), msg)
     }
 
     /// One Foxglove frame of a rendered evaluation episode, `t_ns` on the log clock.
@@ -149,6 +157,7 @@ impl RolloutLog {
             (STEP_TOPIC, ch.step),
             (EPISODE_TOPIC, ch.episode),
             (EVAL_TOPIC, ch.eval),
+            (TRAIN_TOPIC, ch.train),
             (EVAL_TF_TOPIC, ch.tf),
             (EVAL_SCENE_TOPIC, ch.scene),
         ]

@@ -15,10 +15,10 @@ use robot::foxglove;
 use serde::{Deserialize, Serialize};
 
 use crate::feedback::{FeedbackBank, FeedbackSampler, shaping};
-use crate::log::{EpisodeMessage, EpisodeScore, EvalMessage, RolloutLog, RunMessage, StepMessage};
+use crate::log::{EpisodeMessage, EpisodeScore, EvalMessage, RolloutLog, RunMessage, StepMessage, TrainMessage};
 pub use crate::resume::Resume;
 use crate::resume::{Checkpointer, Position, Restored};
-use crate::{AgentError, Sac, SacConfig};
+use crate::{AgentError, Sac, SacConfig, UpdateStats};
 
 /// Evaluation starts are drawn from this base seed, the same for every run.
 const EVAL_SEED_BASE: u64 = 0x5EED_E7A1;
@@ -179,6 +179,55 @@ pub enum RunEvent {
 
 type Feedback = Option<(f64, FeedbackSampler)>;
 
+/// Sums of the gradient steps' statistics over one training episode, for its `/rl/train`
+/// message. Empty at every episode's end, so a checkpoint (taken only there) needs none of it.
+#[derive(Default)]
+struct TrainSums {
+    updates: u64,
+    actor_loss: f64,
+    critic_loss: f64,
+    entropy_coef: f64,
+    entropy: f64,
+    mean_q: f64,
+}
+
+impl TrainSums {
+    fn add(&mut self, s: &UpdateStats) {
+        self.updates += 1;
+        self.actor_loss += f64::from(s.actor_loss);
+        self.critic_loss += f64::from(s.critic_loss);
+        self.entropy_coef += f64::from(s.alpha);
+        self.entropy += f64::from(s.entropy);
+        self.mean_q += f64::from(s.mean_q);
+    }
+
+    /// The episode's message; leaves the sums empty for the next episode.
+    fn take(
+        &mut self,
+        episode: u64,
+        timestep: u64,
+        total_updates: u64,
+        env_return: f64,
+        total_return: f64,
+    ) -> TrainMessage {
+        let s = std::mem::take(self);
+        let mean = |sum: f64| (s.updates > 0).then(|| sum / s.updates as f64);
+        TrainMessage {
+            timestep,
+            episode: episode as u32,
+            updates: s.updates,
+            total_updates,
+            actor_loss: mean(s.actor_loss),
+            critic_loss: mean(s.critic_loss),
+            entropy_coef: mean(s.entropy_coef),
+            entropy: mean(s.entropy),
+            mean_q: mean(s.mean_q),
+            env_return,
+            feedback_return: total_return - env_return,
+        }
+    }
+}
+
 /// Trains one run and writes its log to `out` (an MCAP file). With `resume`, it checkpoints
 /// into `resume.dir` (see [`crate::resume`]) and, if a checkpoint is there, continues from
 /// it; the log is then byte-identical to that of a run without checkpoints.
@@ -252,6 +301,7 @@ pub fn run(
     let mut obs = env.reset(episode_seed(id.seed, episode as usize));
     let mut pending: VecDeque<Pending> = VecDeque::new();
     let (mut env_return, mut total_return) = (0.0f64, 0.0f64);
+    let mut train = TrainSums::default();
     let mut final_eval = None;
     for t in at.timestep + 1..=total {
         let agent_action = sac.explore(&obs);
@@ -293,12 +343,15 @@ pub fn run(
         let keep = if ended { 0 } else { cfg.feedback_delay };
         while pending.len() > keep {
             let p = pending.pop_front().expect("pending is longer than keep");
-            sac.observe(&p.obs, &p.action, p.r_env + p.r_hf, &p.next_obs, p.terminal)?;
+            for stats in sac.observe(&p.obs, &p.action, p.r_env + p.r_hf, &p.next_obs, p.terminal)? {
+                train.add(&stats);
+            }
         }
         obs = step.obs;
         if ended {
             let m = env.episode_metrics();
             log.episode(&EpisodeMessage::new(episode as u32, t, score(&m, env_return), total_return))?;
+            log.train(&train.take(episode, t, sac.updates(), env_return, total_return))?;
             episode += 1;
             obs = env.reset(episode_seed(id.seed, episode as usize));
             env_return = 0.0;

@@ -47,6 +47,8 @@ pub struct UpdateStats {
     pub alpha: f32,
     /// `-mean(log pi)` of the batch's sampled actions.
     pub entropy: f32,
+    /// `mean((Q_1 + Q_2) / 2)` of the batch's replayed actions, before the critic step.
+    pub mean_q: f32,
 }
 
 /// A Soft Actor-Critic agent: networks, optimisers, replay buffer, generator and counters.
@@ -282,7 +284,8 @@ impl Sac {
 
     /// Stores the transition (`terminal = true` only for a real termination, not a
     /// time-limit truncation) and runs the updates that are due; returns the statistics of
-    /// the last update run, if any.
+    /// every update run, in order (none in the warm-up; more than one when
+    /// `updates_per_step` > 1).
     pub fn observe(
         &mut self,
         obs: &[f32],
@@ -290,20 +293,20 @@ impl Sac {
         reward: f32,
         next_obs: &[f32],
         terminal: bool,
-    ) -> Result<Option<UpdateStats>, AgentError> {
+    ) -> Result<Vec<UpdateStats>, AgentError> {
         self.check_transition(obs, action, reward, next_obs)?;
         self.replay.push(obs, action, reward, next_obs, terminal);
         self.steps += 1;
         let due = self.updates_due();
-        let mut last = None;
+        let mut ran = Vec::new();
         let pool = self.pool.clone();
         while self.updates < due {
-            last = Some(match &pool {
+            ran.push(match &pool {
                 Some(p) => p.install(|| self.update())?,
                 None => self.update()?,
             });
         }
-        Ok(last)
+        Ok(ran)
     }
 
     /// Updates scheduled after `steps` transitions: none up to `warmup_steps`, then
@@ -413,11 +416,11 @@ impl Sac {
         let alpha = self.policy_forward()?;
         let entropy = self.alpha_step()?;
         self.targets(alpha)?;
-        let critic_loss = self.critic_step()?;
+        let (critic_loss, mean_q) = self.critic_step()?;
         let actor_loss = self.actor_step(alpha)?;
         polyak_update(&self.critic_target, &self.critic, self.cfg.tau)?;
         self.updates += 1;
-        Ok(UpdateStats { critic_loss, actor_loss, alpha, entropy })
+        Ok(UpdateStats { critic_loss, actor_loss, alpha, entropy, mean_q })
     }
 
     fn gather_batch(&mut self) {
@@ -486,18 +489,19 @@ impl Sac {
         Ok(())
     }
 
-    /// The critics' loss, gradient and Adam step; returns the loss.
-    fn critic_step(&mut self) -> Result<f32, AgentError> {
+    /// The critics' loss, gradient and Adam step; returns the loss and the mean Q.
+    fn critic_step(&mut self) -> Result<(f32, f32), AgentError> {
         let (b, o, a) = (self.work.idx.len(), self.obs_dim, self.act_dim);
         let w = &mut self.work;
         Self::fill_critic_input(&mut w.crit_in, &w.actor_in[..b * o], &w.action, o, a);
         self.critics_forward(false)?;
         let (w, net, par) = (&mut self.work, &self.critic_net, self.threads);
         let np = net.n_params();
-        let mut loss = 0f64;
+        let (mut loss, mut q_sum) = (0f64, 0f64);
         read(&self.critic, |p| -> Result<(), AgentError> {
             for q in 0..2 {
                 let out = w.q_acts[q].output();
+                q_sum += out[..b].iter().map(|&v| v as f64).sum::<f64>();
                 let mut sq = 0f64;
                 for ((dq, &q), &y) in w.dq.iter_mut().zip(&out[..b]).zip(&w.y) {
                     let d = q - y;
@@ -512,7 +516,7 @@ impl Sac {
             Ok(())
         })??;
         self.critic_opt.step(&self.critic, &self.work.critic_grad)?;
-        Ok(loss as f32)
+        Ok((loss as f32, (q_sum / (2 * b) as f64) as f32))
     }
 
     /// The actor's loss through the updated critics, its gradient and Adam step.

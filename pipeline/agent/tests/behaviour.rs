@@ -13,7 +13,7 @@ fn feed(sac: &mut Sac, steps: usize) -> usize {
     for i in 0..steps {
         let obs = [(i as f32 * 0.1).sin(), 0.5, -0.2];
         let a = sac.explore(&obs);
-        ran += sac.observe(&obs, &a, -1.0, &[0.1, 0.2, 0.3], i % 7 == 0).unwrap().is_some() as usize;
+        ran += sac.observe(&obs, &a, -1.0, &[0.1, 0.2, 0.3], i % 7 == 0).unwrap().len();
     }
     ran
 }
@@ -25,7 +25,7 @@ fn warm_up_is_uniform_and_has_no_updates() {
     for _ in 0..400 {
         let a = sac.explore(&[0.0; 3]);
         all.extend_from_slice(&a);
-        assert_eq!(sac.observe(&[0.0; 3], &a, 0.0, &[0.0; 3], false).unwrap(), None);
+        assert_eq!(sac.observe(&[0.0; 3], &a, 0.0, &[0.0; 3], false).unwrap(), []);
     }
     assert_eq!(sac.updates(), 0);
     let mean = all.iter().sum::<f32>() / all.len() as f32;
@@ -117,7 +117,7 @@ fn deterministic_policy_leaves_the_generator_alone() {
 #[test]
 fn bad_input_is_an_error_not_a_panic() {
     let mut sac = Sac::new(3, 2, small(), 0).unwrap();
-    let bad = |r: Result<Option<agent::UpdateStats>, AgentError>| matches!(r, Err(AgentError::Input(_)));
+    let bad = |r: Result<Vec<agent::UpdateStats>, AgentError>| matches!(r, Err(AgentError::Input(_)));
     assert!(bad(sac.observe(&[0.0; 2], &[0.0; 2], 0.0, &[0.0; 3], false)));
     assert!(bad(sac.observe(&[0.0; 3], &[0.0; 3], 0.0, &[0.0; 3], false)));
     assert!(bad(sac.observe(&[0.0; 3], &[0.0; 2], 0.0, &[0.0; 4], false)));

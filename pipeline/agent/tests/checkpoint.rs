@@ -22,11 +22,11 @@ fn config() -> SacConfig {
 #[derive(Debug, PartialEq)]
 struct Trace {
     actions: Vec<u32>,
-    stats: Vec<[u32; 4]>,
+    stats: Vec<[u32; 5]>,
 }
 
-fn bits(s: UpdateStats) -> [u32; 4] {
-    [s.critic_loss.to_bits(), s.actor_loss.to_bits(), s.alpha.to_bits(), s.entropy.to_bits()]
+fn bits(s: UpdateStats) -> [u32; 5] {
+    [s.critic_loss.to_bits(), s.actor_loss.to_bits(), s.alpha.to_bits(), s.entropy.to_bits(), s.mean_q.to_bits()]
 }
 
 /// Runs `steps` Pendulum steps, resetting at the time limit; `state` carries the
@@ -37,7 +37,7 @@ fn run(sac: &mut Sac, state: &mut (Pendulum, [f32; 3], u64), steps: usize, trace
         let a = sac.explore(&obs[..]);
         let det = sac.act_deterministic(&obs[..]);
         let (next, r, truncated) = env.step(a[0]);
-        if let Some(s) = sac.observe(&obs[..], &a, r, &next, false).unwrap() {
+        for s in sac.observe(&obs[..], &a, r, &next, false).unwrap() {
             trace.stats.push(bits(s));
         }
         trace.actions.push(a[0].to_bits());

@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use agent::SacConfig;
 use agent::feedback::FeedbackBank;
-use agent::log::{EVAL_TOPIC, RUN_TOPIC, SCHEMAS, STEP_TOPIC};
+use agent::log::{EPISODE_TOPIC, EVAL_TOPIC, RUN_TOPIC, SCHEMAS, STEP_TOPIC, TRAIN_TOPIC};
 use agent::rollout::{Condition, Controller, Resume, RolloutConfig, RunEvent, RunIdentity, run};
 
 fn tiny() -> RolloutConfig {
@@ -81,6 +81,36 @@ fn every_message_matches_its_schema_and_the_run_is_complete() {
     assert!(!m["/eval/tf"].is_empty() && !m["/eval/scene"].is_empty());
     assert_eq!(summary.steps, 120);
     assert_eq!(summary.updates, 120 - 40);
+}
+
+#[test]
+fn every_training_episode_has_its_training_scalars() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.mcap");
+    let summary = run(&tiny(), &rlihf(0.3), Some(&bank()), &path, None, &mut go).unwrap();
+    let m = messages(&path);
+    let (episodes, train) = (&m[EPISODE_TOPIC], &m[TRAIN_TOPIC]);
+    assert_eq!(train.len(), episodes.len());
+    let mut updates = 0;
+    for (e, t) in episodes.iter().zip(train) {
+        assert_eq!((&t["episode"], &t["timestep"]), (&e["episode"], &e["timestep"]), "{t}");
+        let feedback = e["total_return"].as_f64().unwrap() - e["env_return"].as_f64().unwrap();
+        assert!((t["feedback_return"].as_f64().unwrap() - feedback).abs() < 1e-9, "{t} vs {e}");
+        assert_eq!(t["env_return"], e["env_return"]);
+        updates += t["updates"].as_u64().unwrap();
+        assert_eq!(t["total_updates"].as_u64().unwrap(), updates, "{t}");
+        let scalars = ["actor_loss", "critic_loss", "entropy_coef", "entropy", "mean_q"];
+        if t["updates"] == 0 {
+            assert!(scalars.iter().all(|k| t[k].is_null()), "a warm-up episode has no losses: {t}");
+        } else {
+            assert!(scalars.iter().all(|k| t[k].as_f64().is_some_and(f64::is_finite)), "{t}");
+            assert!(t["entropy_coef"].as_f64().unwrap() > 0.0 && t["critic_loss"].as_f64().unwrap() >= 0.0, "{t}");
+        }
+    }
+    // The first episode (25 steps) ends inside the 40-step warm-up; the last ones train.
+    assert!(train[0]["actor_loss"].is_null() && !train[train.len() - 1]["actor_loss"].is_null());
+    // Updates run in the final, unfinished episode too, so at most all of them are counted.
+    assert!(updates > 0 && updates <= summary.updates, "{updates} of {}", summary.updates);
 }
 
 #[test]

@@ -37,7 +37,7 @@ fn agent_with_data(dir: &std::path::Path) -> (Sac, Vec<Transition>) {
     let mut data = Vec::new();
     for i in 0..12 {
         let t = (rng.vec(OBS, 1.5), rng.vec(ACT, 1.0), rng.sym() as f32, rng.vec(OBS, 1.5), i % 3 == 2);
-        assert_eq!(sac.observe(&t.0, &t.1, t.2, &t.3, t.4).unwrap(), None);
+        assert_eq!(sac.observe(&t.0, &t.1, t.2, &t.3, t.4).unwrap(), []);
         data.push(t);
     }
     sac.save(&dir.join("start.safetensors")).unwrap();
@@ -142,6 +142,7 @@ fn three_updates_match_the_f64_reference() {
         );
         assert!(close(ours.alpha as f64, theirs.alpha, 1e-6), "alpha {} vs {}", ours.alpha, theirs.alpha);
         assert!(close(ours.entropy as f64, theirs.entropy, 1e-4), "entropy {} vs {}", ours.entropy, theirs.entropy);
+        assert!(close(ours.mean_q as f64, theirs.mean_q, 1e-4), "mean Q {} vs {}", ours.mean_q, theirs.mean_q);
     }
     assert_eq!(sac.updates(), 3);
     sac.save(&dir.path().join("end.safetensors")).unwrap();

@@ -65,7 +65,7 @@ pub const FAMILIES: &[Family] = &[
     Family {
         name: "DECODER",
         crates: &["decoder"],
-        not_run: &["eeg::brainvision", "eeg::edf"],
+        not_run: &["decoder::bench", "eeg::brainvision", "eeg::edf"],
         adapter: "pipeline/make-paper/src/stages/decoder.rs",
         adapter_dependencies: &["serde", "serde_json"],
     },

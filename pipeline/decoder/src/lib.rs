@@ -71,6 +71,7 @@
 //! written with sorted names and a single metadata entry (a hash map of several would be
 //! written in random order).
 
+pub mod bench;
 pub mod metrics;
 pub mod model;
 pub mod ops;
@@ -255,8 +256,8 @@ impl LosoOutput {
 /// allocates and frees several 7 MB activations and gradients, and by default each one is a
 /// new mapping whose pages fault in zeroed (a quarter of a step's time). Sets
 /// `M_MMAP_THRESHOLD` to 256 MiB and `M_TRIM_THRESHOLD` to 512 MiB, process-wide; it changes
-/// speed and peak resident memory only, never results. [`train_fold`] calls it; a no-op
-/// outside linux-gnu.
+/// speed and peak resident memory only, never results. A process-wide setting, so binaries
+/// call it (make-paper's `main`, the benchmark), never the library; a no-op outside linux-gnu.
 pub fn tune_allocator() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     {
@@ -283,7 +284,6 @@ pub fn train_fold(
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<LosoOutput, DecoderError> {
     p.validate()?;
-    tune_allocator();
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(p.threads)
         .build()

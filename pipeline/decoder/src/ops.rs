@@ -20,7 +20,8 @@
 //! reduction over samples (weight gradients, batch statistics) is done as one partial per
 //! sample (or per channel) added in sample order, so results are bit-identical run to run
 //! and independent of the number of rayon threads. Kernels use `f32::mul_add` everywhere
-//! and are compiled twice, with and without AVX2+FMA (selected at run time): `mul_add` is a
+//! and are compiled twice, with and without AVX2+FMA (selected at run time by the `simd` crate,
+//! which `MAKE_PAPER_SIMD` can lower): `mul_add` is a
 //! fused operation on both paths, so they give the same bits; on the plain path it is merely
 //! slower (a libm call).
 
@@ -56,53 +57,6 @@ fn tensor(v: Vec<f32>, dims: &[usize]) -> Result<Tensor> {
     Tensor::from_vec(v, dims, &candle_core::Device::Cpu)
 }
 
-fn has_avx512() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        has_fma() && std::is_x86_feature_detected!("avx512f")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
-}
-
-fn has_fma() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
-}
-
-/// Defines `$name`, which runs `$imp` compiled with AVX2+FMA when the CPU has them: inlined
-/// into a `target_feature` function, `mul_add` becomes one `vfmadd` and the fixed-size lane
-/// arrays become vector registers.
-macro_rules! dispatch {
-    (fn $name:ident<const $c:ident: usize>($($a:ident: $t:ty),* $(,)?) => $imp:ident) => {
-        #[allow(clippy::too_many_arguments)]
-        fn $name<const $c: usize>($($a: $t),*) {
-            #[cfg(target_arch = "x86_64")]
-            {
-                #[allow(clippy::too_many_arguments)]
-                #[target_feature(enable = "avx2,fma")]
-                unsafe fn fast<const $c: usize>($($a: $t),*) {
-                    $imp::<$c>($($a),*)
-                }
-                if has_fma() {
-                    // SAFETY: the CPU supports the enabled features (checked just above).
-                    unsafe { fast::<$c>($($a),*) };
-                    return;
-                }
-            }
-            $imp::<$c>($($a),*)
-        }
-    };
-}
-
 // ----------------------------------------------------------------------------------------
 // row kernels
 
@@ -115,7 +69,7 @@ fn corr_row<const K: usize>(xpad: &[f32], w: &[f32], out: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     {
         let k = if K > 0 { K } else { w.len() };
-        if k > 0 && w.len() >= k && xpad.len() + 1 >= out.len() + k && has_fma() {
+        if k > 0 && w.len() >= k && xpad.len() + 1 >= out.len() + k && simd::avx2() {
             // SAFETY: the features are present and the lengths were checked just above.
             unsafe { avx::corr_row(xpad, &w[..k], out) };
             return;
@@ -172,7 +126,7 @@ fn corr_row_scalar<const K: usize>(xpad: &[f32], w: &[f32], out: &mut [f32]) {
 fn corr_wgrad_row<const K: usize>(g: &[f32], xpad: &[f32], dw: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     {
-        if K > 0 && dw.len() >= K && xpad.len() + 1 >= g.len() + K && has_fma() {
+        if K > 0 && dw.len() >= K && xpad.len() + 1 >= g.len() + K && simd::avx2() {
             // SAFETY: the features are present and the lengths were checked just above.
             unsafe {
                 match K {
@@ -357,7 +311,7 @@ mod avx {
     /// Caller: as `corr_row2`, with AVX2 + FMA present.
     pub unsafe fn corr_row2_any(xpad: &[f32], wa: &[f32], wb: &[f32], oa: &mut [f32], ob: &mut [f32]) {
         unsafe {
-            if oa.len() >= 64 && super::has_avx512() {
+            if oa.len() >= 64 && simd::avx512() {
                 corr_row2_512(xpad, wa, wb, oa, ob)
             } else {
                 corr_row2(xpad, wa, wb, oa, ob)
@@ -374,7 +328,7 @@ mod avx {
         dwb: &mut [f32],
     ) {
         unsafe {
-            if K.is_multiple_of(64) && super::has_avx512() {
+            if K.is_multiple_of(64) && simd::avx512() {
                 wgrad_row2_512::<K>(ga, gb, xpad, dwa, dwb)
             } else {
                 wgrad_row2::<K>(ga, gb, xpad, dwa, dwb)
@@ -567,7 +521,7 @@ fn tc_fwd_sample_impl<const K: usize>(x: &[f32], w: &[f32], out: &mut [f32], d: 
             let mut o = o0;
             // Two filters at a time share the loads of the input row (same sums per output).
             #[cfg(target_arch = "x86_64")]
-            if K > 0 && t >= 32 && has_fma() {
+            if K > 0 && t >= 32 && simd::avx2() {
                 while o + 2 <= o1 {
                     let (a, b) = out.split_at_mut((o + 1) * d.h * t);
                     let ra = &mut a[(o * d.h + hi) * t..][..t];
@@ -584,7 +538,7 @@ fn tc_fwd_sample_impl<const K: usize>(x: &[f32], w: &[f32], out: &mut [f32], d: 
         }
     }
 }
-dispatch!(fn tc_fwd_sample<const K: usize>(x: &[f32], w: &[f32], out: &mut [f32], d: TcDims) => tc_fwd_sample_impl);
+simd::avx2_dispatch!(fn tc_fwd_sample<const K: usize>(x: &[f32], w: &[f32], out: &mut [f32], d: TcDims) => tc_fwd_sample_impl);
 
 #[inline(always)]
 fn tc_wgrad_sample_impl<const K: usize>(x: &[f32], g: &[f32], dw: &mut [f32], d: TcDims) {
@@ -597,7 +551,7 @@ fn tc_wgrad_sample_impl<const K: usize>(x: &[f32], g: &[f32], dw: &mut [f32], d:
             let mut o = o0;
             // Two filters at a time share the loads of the input row (same sums per tap).
             #[cfg(target_arch = "x86_64")]
-            if (K == 64 || K == 32) && has_fma() {
+            if (K == 64 || K == 32) && simd::avx2() {
                 while o + 2 <= o1 {
                     let (a, b) = dw.split_at_mut((o + 1) * k);
                     // SAFETY: features checked; xpad is t + K - 1 long, g rows t long, dw rows K long.
@@ -620,7 +574,7 @@ fn tc_wgrad_sample_impl<const K: usize>(x: &[f32], g: &[f32], dw: &mut [f32], d:
         }
     }
 }
-dispatch!(fn tc_wgrad_sample<const K: usize>(x: &[f32], g: &[f32], dw: &mut [f32], d: TcDims) => tc_wgrad_sample_impl);
+simd::avx2_dispatch!(fn tc_wgrad_sample<const K: usize>(x: &[f32], g: &[f32], dw: &mut [f32], d: TcDims) => tc_wgrad_sample_impl);
 
 /// Input gradient: a correlation of the output gradient (padded by `K - 1 - pad_left` on the
 /// left) with the flipped kernel, summed over the filters of the group.
@@ -639,7 +593,7 @@ fn tc_xgrad_sample_impl<const K: usize>(g: &[f32], wflip: &[f32], dx: &mut [f32]
         }
     }
 }
-dispatch!(fn tc_xgrad_sample<const K: usize>(g: &[f32], wflip: &[f32], dx: &mut [f32], d: TcDims) => tc_xgrad_sample_impl);
+simd::avx2_dispatch!(fn tc_xgrad_sample<const K: usize>(g: &[f32], wflip: &[f32], dx: &mut [f32], d: TcDims) => tc_xgrad_sample_impl);
 
 /// Calls `$f::<K>` with `K` fixed for the kernel lengths EEGNet uses.
 macro_rules! by_k {
@@ -767,7 +721,7 @@ fn cm_fwd_sample_impl<const U: usize>(x: &[f32], w: &[f32], out: &mut [f32], d: 
         }
     }
 }
-dispatch!(fn cm_fwd_sample<const U: usize>(x: &[f32], w: &[f32], out: &mut [f32], d: CmDims) => cm_fwd_sample_impl);
+simd::avx2_dispatch!(fn cm_fwd_sample<const U: usize>(x: &[f32], w: &[f32], out: &mut [f32], d: CmDims) => cm_fwd_sample_impl);
 
 #[inline(always)]
 fn cm_bwd_sample_impl<const U: usize>(x: &[f32], g: &[f32], w: &[f32], dw: &mut [f32], dx: &mut [f32], d: CmDims) {
@@ -790,7 +744,7 @@ fn cm_bwd_sample_impl<const U: usize>(x: &[f32], g: &[f32], w: &[f32], dw: &mut 
         }
     }
 }
-dispatch!(fn cm_bwd_sample<const U: usize>(x: &[f32], g: &[f32], w: &[f32], dw: &mut [f32], dx: &mut [f32], d: CmDims) => cm_bwd_sample_impl);
+simd::avx2_dispatch!(fn cm_bwd_sample<const U: usize>(x: &[f32], g: &[f32], w: &[f32], dw: &mut [f32], dx: &mut [f32], d: CmDims) => cm_bwd_sample_impl);
 
 impl ChannelMix {
     /// Applies the op (with its backward) to `x` (N, G, H, T) and `w` (O, H).
@@ -954,7 +908,7 @@ fn channel_moments_impl<const U: usize>(x: &[f32], n: usize, per: usize, c: usiz
     }
     *out = [mean, q / count];
 }
-dispatch!(fn channel_moments<const U: usize>(x: &[f32], n: usize, per: usize, c: usize, hw: usize, out: &mut [f64; 2]) => channel_moments_impl);
+simd::avx2_dispatch!(fn channel_moments<const U: usize>(x: &[f32], n: usize, per: usize, c: usize, hw: usize, out: &mut [f64; 2]) => channel_moments_impl);
 
 /// Backward sums of channel `c`: `(sum g, sum g (x - mean))`.
 #[inline(always)]
@@ -977,7 +931,7 @@ fn channel_bwd_sums_impl<const U: usize>(
     }
     *out = [s1, s2];
 }
-dispatch!(fn channel_bwd_sums<const U: usize>(x: &[f32], g: &[f32], n: usize, per: usize, c: usize, hw: usize, mean: f64, out: &mut [f64; 2]) => channel_bwd_sums_impl);
+simd::avx2_dispatch!(fn channel_bwd_sums<const U: usize>(x: &[f32], g: &[f32], n: usize, per: usize, c: usize, hw: usize, mean: f64, out: &mut [f64; 2]) => channel_bwd_sums_impl);
 
 /// One sample: `y = a_c x + b_c` per channel.
 #[inline(always)]
@@ -989,7 +943,7 @@ fn affine_sample_impl<const U: usize>(xs: &[f32], ys: &mut [f32], a: &[f32], b: 
         }
     }
 }
-dispatch!(fn affine_sample<const U: usize>(xs: &[f32], ys: &mut [f32], a: &[f32], b: &[f32], hw: usize) => affine_sample_impl);
+simd::avx2_dispatch!(fn affine_sample<const U: usize>(xs: &[f32], ys: &mut [f32], a: &[f32], b: &[f32], hw: usize) => affine_sample_impl);
 
 /// One sample of the input gradient: `dx = ga_c g + (c1_c x + c0_c)`.
 #[inline(always)]
@@ -1011,7 +965,7 @@ fn bn_dx_sample_impl<const U: usize>(
         }
     }
 }
-dispatch!(fn bn_dx_sample<const U: usize>(xs: &[f32], gs: &[f32], o: &mut [f32], ga: &[f32], c1: &[f32], c0: &[f32], hw: usize) => bn_dx_sample_impl);
+simd::avx2_dispatch!(fn bn_dx_sample<const U: usize>(xs: &[f32], gs: &[f32], o: &mut [f32], ga: &[f32], c1: &[f32], c0: &[f32], hw: usize) => bn_dx_sample_impl);
 
 /// `y = a * x + b` per channel block.
 fn affine_per_channel(x: &[f32], a: &[f32], b: &[f32], f: usize, hw: usize) -> Vec<f32> {

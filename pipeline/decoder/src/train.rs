@@ -16,7 +16,7 @@ const STREAM_INIT: u64 = 1;
 const STREAM_SPLIT: u64 = 2;
 const STREAM_TRAIN: u64 = 3;
 
-fn rng(seed: u64, stream: u64) -> ChaCha8Rng {
+pub(crate) fn rng(seed: u64, stream: u64) -> ChaCha8Rng {
     let mut r = ChaCha8Rng::seed_from_u64(seed);
     r.set_stream(stream);
     r
@@ -82,10 +82,10 @@ impl Adam {
 }
 
 /// The pooled training epochs of the other subjects.
-struct Pool {
-    data: Vec<f32>,
-    labels: Vec<u8>,
-    per: usize,
+pub(crate) struct Pool {
+    pub data: Vec<f32>,
+    pub labels: Vec<u8>,
+    pub per: usize,
 }
 
 impl Pool {
@@ -178,7 +178,7 @@ pub fn train_step(
 /// One pass over the training split (shuffled), then the validation forward: (train loss,
 /// seconds of the optimisation, validation p_error, validation loss).
 #[allow(clippy::too_many_arguments)]
-fn run_epoch(
+pub(crate) fn run_epoch(
     net: &mut EegNet,
     adam: &mut Adam,
     order: &mut [usize],

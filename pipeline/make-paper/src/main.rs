@@ -278,7 +278,12 @@ fn main() -> ExitCode {
     if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
         unsafe { std::env::set_var("CANDLE_NUM_THREADS", "1") };
     }
+    decoder::tune_allocator();
     let cli = Cli::parse();
+    if let Err(e) = simd::from_env() {
+        eprintln!("error: {e}");
+        return ExitCode::from(exit::ERROR);
+    }
     let result = match cli.command {
         Command::Reproduce { selection, jobs, cluster, output, only } => {
             commands::run::reproduce(&cli.global, &selection, jobs, &cluster, &output, &only)

@@ -582,6 +582,30 @@ fn inspect_shows_lineage_and_json_manifest() {
     let by_path: serde_json::Value =
         serde_json::from_str(&sb.ok(&["inspect", path.to_str().unwrap(), "--json"])).unwrap();
     assert_eq!(by_path["manifest"]["key"], key.as_str());
+    assert!(json["last_training"].is_null() && !text.contains("  training "), "not a training stage: {text}");
+}
+
+#[test]
+fn inspect_prints_a_runs_last_training_scalars() {
+    let sb = Sandbox::new();
+    sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
+    let text = sb.ok(&["inspect", "rollout[sparse/seed1]", "--profile", "smoke"]);
+    assert!(text.contains("  training  (the last finished training episode)"), "{text}");
+    for name in ["actor_loss", "critic_loss", "entropy_coef", "mean_q", "feedback_return"] {
+        assert!(text.lines().any(|l| l.trim_start().starts_with(name)), "{name} missing:\n{text}");
+    }
+    let last = |identity: &str| -> serde_json::Value {
+        let json: serde_json::Value =
+            serde_json::from_str(&sb.ok(&["inspect", identity, "--profile", "smoke", "--json"])).unwrap();
+        json["last_training"].clone()
+    };
+    let (rollout, metrics) = (last("rollout[sparse/seed1]"), last("metrics[sparse/seed1]"));
+    assert!(rollout["critic_loss"].as_f64().is_some_and(f64::is_finite), "{rollout}");
+    // The metrics table's last row is the log's last message, plus the run's identity.
+    for field in ["timestep", "episode", "updates", "actor_loss", "critic_loss", "entropy_coef", "mean_q"] {
+        assert_eq!(metrics[field], rollout[field], "{field}: {metrics} vs {rollout}");
+    }
+    assert_eq!(metrics["condition"], "sparse");
 }
 
 fn flip_one_byte(path: &Path) {

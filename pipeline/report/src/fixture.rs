@@ -13,25 +13,21 @@ use serde_json::json;
 use crate::ReportError;
 use crate::log::{
     Condition, EPISODE_TOPIC, EVAL_TOPIC, EpisodeMessage, EpisodeScore, EvalMessage, RUN_TOPIC, RunMessage, STEP_TOPIC,
+    TRAIN_TOPIC, TrainMessage,
 };
 
-const RUN_SCHEMA: &str = include_str!("../../../schemas/mcap/rl.Run.json");
-const STEP_SCHEMA: &str = include_str!("../../../schemas/mcap/rl.Step.json");
-const EPISODE_SCHEMA: &str = include_str!("../../../schemas/mcap/rl.Episode.json");
-const EVAL_SCHEMA: &str = include_str!("../../../schemas/mcap/rl.Evaluation.json");
 const TF_SCHEMA: &str = include_str!("../../../schemas/mcap/foxglove.FrameTransforms.json");
 
 /// Control period of the environment (20 Hz), for log times.
 pub const STEP_NS: u64 = 50_000_000;
 
+/// `(schema name, schema)` of a topic: the `/rl/*` ones from `rollout_log`, any other a
+/// Foxglove transform channel.
 fn schema_of(topic: &str) -> (&'static str, &'static str) {
-    match topic {
-        RUN_TOPIC => ("rl.Run", RUN_SCHEMA),
-        STEP_TOPIC => ("rl.Step", STEP_SCHEMA),
-        EPISODE_TOPIC => ("rl.Episode", EPISODE_SCHEMA),
-        EVAL_TOPIC => ("rl.Evaluation", EVAL_SCHEMA),
-        _ => ("foxglove.FrameTransforms", TF_SCHEMA),
-    }
+    rollout_log::RL_CHANNELS
+        .iter()
+        .find(|(_, t, _)| *t == topic)
+        .map_or(("foxglove.FrameTransforms", TF_SCHEMA), |(name, _, schema)| (*name, *schema))
 }
 
 /// An MCAP file being written; channels are registered on first use.
@@ -111,6 +107,28 @@ pub struct FixtureRun {
     pub steps: u64,
 }
 
+/// The synthetic `/rl/train` message [`write_run`] writes after training episode `e`: the
+/// first episode is the warm-up (no gradient steps), each later one takes one per step, and
+/// the losses fall with the episode number.
+pub fn train_message(e: &EpisodeMessage) -> TrainMessage {
+    let updates = if e.episode == 0 { 0 } else { u64::from(e.length) };
+    let k = f64::from(e.episode);
+    let trained = |v: f64| (updates > 0).then_some(v);
+    TrainMessage {
+        timestep: e.timestep,
+        episode: e.episode,
+        updates,
+        total_updates: u64::from(e.length) * u64::from(e.episode),
+        actor_loss: trained(-k),
+        critic_loss: trained(1.0 / (1.0 + k)),
+        entropy_coef: trained(0.5f64.powf(k)),
+        entropy: trained(1.0 - 0.1 * k),
+        mean_q: trained(k),
+        env_return: e.env_return,
+        feedback_return: e.total_return - e.env_return,
+    }
+}
+
 /// A `/rl/run` message with small settings.
 pub fn run_message(
     condition: Condition,
@@ -158,7 +176,8 @@ fn step_json(run: &RunMessage, t: u64) -> serde_json::Value {
     })
 }
 
-/// Writes `fixture` to `path` in log-time order, with one `/tf` message the reader must skip.
+/// Writes `fixture` to `path` in log-time order, each episode followed by its
+/// [`train_message`], with one `/tf` message the reader must skip.
 pub fn write_run(path: &Path, fixture: &FixtureRun) -> Result<(), ReportError> {
     let mut w = FixtureWriter::create(path)?;
     w.json(RUN_TOPIC, 0, &fixture.run)?;
@@ -171,7 +190,10 @@ pub fn write_run(path: &Path, fixture: &FixtureRun) -> Result<(), ReportError> {
     for (t, kind, i) in events {
         match kind {
             0 => w.json(STEP_TOPIC, t * STEP_NS, &step_json(&fixture.run, t))?,
-            1 => w.json(EPISODE_TOPIC, t * STEP_NS, &fixture.episodes[i])?,
+            1 => {
+                w.json(EPISODE_TOPIC, t * STEP_NS, &fixture.episodes[i])?;
+                w.json(TRAIN_TOPIC, t * STEP_NS, &train_message(&fixture.episodes[i]))?;
+            }
             _ => w.json(EVAL_TOPIC, t * STEP_NS, &fixture.evaluations[i])?,
         }
     }

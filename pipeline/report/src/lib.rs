@@ -1,8 +1,9 @@
 //! Metrics tables, Table I, the figures and REPORT.md.
 //!
 //! Two stages of make-paper live here:
-//! - `metrics[run]` ([`metrics::from_mcap`], [`metrics::RunMetrics::write`]): one rollout's
-//!   MCAP log to Parquet tables, so the report never has to reread the (large) logs;
+//! - `metrics[run]` ([`metrics::from_log`], [`metrics::RunMetrics::write`],
+//!   [`tensorboard::events`]): one rollout's MCAP log to Parquet tables, so the report never
+//!   has to reread the (large) logs, and to a TensorBoard event file of its training scalars;
 //! - `report` ([`build`]): every run's metrics and every decoder's held-out scores to Table I
 //!   (Markdown, LaTeX, CSV), Fig. 2, Fig. 3, the decoder figure, the learning-speed table, the
 //!   statistics by run with a verdict per claim of the paper (`claims.csv`) and REPORT.md,
@@ -28,6 +29,7 @@ pub mod schema;
 pub mod speed;
 pub mod stats;
 pub mod table1;
+pub mod tensorboard;
 
 use std::path::{Path, PathBuf};
 

@@ -14,6 +14,7 @@ use crate::ReportError;
 use rollout_log::StepMessage;
 pub use rollout_log::{
     Condition, EPISODE_TOPIC, EVAL_TOPIC, EpisodeMessage, EpisodeScore, EvalMessage, RUN_TOPIC, RunMessage, STEP_TOPIC,
+    TRAIN_TOPIC, TrainMessage,
 };
 
 /// What the `/rl/step` channel says about the feedback a run got: how often the decoder was
@@ -78,6 +79,8 @@ pub struct RunLog {
     pub run: RunMessage,
     pub episodes: Vec<EpisodeMessage>,
     pub evaluations: Vec<EvalMessage>,
+    /// `/rl/train`, one per training episode (empty in a log written before the channel).
+    pub train: Vec<TrainMessage>,
     pub steps: StepSummary,
 }
 
@@ -86,6 +89,7 @@ struct Collected {
     runs: Vec<RunMessage>,
     episodes: Vec<EpisodeMessage>,
     evaluations: Vec<EvalMessage>,
+    train: Vec<TrainMessage>,
     steps: StepAccumulator,
 }
 
@@ -94,7 +98,7 @@ pub fn read_log(path: &Path) -> Result<RunLog, ReportError> {
     let bytes = std::fs::read(path).map_err(|e| ReportError::io(path, e))?;
     let stream = mcap::MessageStream::new(&bytes).map_err(|source| ReportError::Mcap { path: path.into(), source })?;
     let mut c = Collected::default();
-    let mut counts = [0usize; 4];
+    let mut counts = [0usize; TOPICS.len()];
     for message in stream {
         let message = message.map_err(|source| ReportError::Mcap { path: path.into(), source })?;
         let Some(slot) = topic_slot(&message.channel.topic) else { continue };
@@ -112,7 +116,7 @@ pub fn read_log(path: &Path) -> Result<RunLog, ReportError> {
     finish(c, path)
 }
 
-const TOPICS: [&str; 4] = [RUN_TOPIC, STEP_TOPIC, EPISODE_TOPIC, EVAL_TOPIC];
+const TOPICS: [&str; 5] = [RUN_TOPIC, STEP_TOPIC, EPISODE_TOPIC, EVAL_TOPIC, TRAIN_TOPIC];
 
 fn topic_slot(topic: &str) -> Option<usize> {
     TOPICS.iter().position(|t| *t == topic)
@@ -132,7 +136,8 @@ fn collect(c: &mut Collected, slot: usize, index: usize, data: &[u8], path: &Pat
         0 => c.runs.push(decode(data, slot, index, path)?),
         1 => c.steps.add(&decode::<StepMessage>(data, slot, index, path)?),
         2 => c.episodes.push(decode(data, slot, index, path)?),
-        _ => c.evaluations.push(decode(data, slot, index, path)?),
+        3 => c.evaluations.push(decode(data, slot, index, path)?),
+        _ => c.train.push(decode(data, slot, index, path)?),
     }
     Ok(())
 }
@@ -162,5 +167,6 @@ fn finish(mut c: Collected, path: &Path) -> Result<RunLog, ReportError> {
     // how chunks were laid out.
     c.episodes.sort_by_key(|e| (e.timestep, e.episode));
     c.evaluations.sort_by_key(|e| (e.timestep, e.is_final));
-    Ok(RunLog { run, episodes: c.episodes, evaluations: c.evaluations, steps: c.steps.finish() })
+    c.train.sort_by_key(|t| (t.timestep, t.episode));
+    Ok(RunLog { run, episodes: c.episodes, evaluations: c.evaluations, train: c.train, steps: c.steps.finish() })
 }

@@ -5,17 +5,20 @@
 //!   returns of the training episodes that ended since the previous evaluation, so the learning
 //!   curve can be drawn from evaluation returns (what Fig. 2 and 3 show) or training returns.
 //! - `final_eval`: the final evaluation's episodes, what Table I pools.
+//! - `train`: one row per training episode (`/rl/train`): losses, entropy coefficient, mean Q
+//!   and the returns by source, what SAC users watch (also as TensorBoard events:
+//!   [`crate::tensorboard`]).
 //!
 //! Every table repeats the run's identity (condition, alpha, subject, seed) so tables of many
 //! runs can simply be concatenated.
 
 use std::path::Path;
 
-use polars::prelude::{Column, DataFrame, IntoColumn, NamedFrom, Series};
+use polars::prelude::{AnyValue, Column, DataFrame, IntoColumn, NamedFrom, Series};
 use serde::{Deserialize, Serialize};
 
 use crate::ReportError;
-use crate::log::{Condition, EpisodeMessage, EvalMessage, RunLog, RunMessage, StepSummary, read_log};
+use crate::log::{Condition, EpisodeMessage, EvalMessage, RunLog, RunMessage, StepSummary, TrainMessage, read_log};
 use crate::parquet_io::{read_table, write_table};
 use crate::schema::Table;
 
@@ -39,13 +42,14 @@ impl RunInfo {
     }
 }
 
-/// One run's metrics: its identity and the three tables (schemas in `schemas/metrics_*`).
+/// One run's metrics: its identity and the four tables (schemas in `schemas/metrics_*`).
 #[derive(Debug, Clone)]
 pub struct RunMetrics {
     pub run: RunInfo,
     pub episodes: DataFrame,
     pub curve: DataFrame,
     pub final_eval: DataFrame,
+    pub train: DataFrame,
 }
 
 /// File name of the run's identity inside a metrics directory.
@@ -53,24 +57,31 @@ pub const RUN_FILE: &str = "run.json";
 
 /// Reads a rollout log and builds its metrics tables.
 pub fn from_mcap(path: &Path) -> Result<RunMetrics, ReportError> {
-    let log = read_log(path)?;
+    from_log(&read_log(path)?, path)
+}
+
+/// The metrics tables of a log read from `source` (named in errors).
+pub fn from_log(log: &RunLog, source: &Path) -> Result<RunMetrics, ReportError> {
     let run = RunInfo { run: log.run.clone(), steps: log.steps.clone() };
-    let p = |e| ReportError::polars(path, e);
+    let p = |e| ReportError::polars(source, e);
     Ok(RunMetrics {
         episodes: episodes_frame(&run.run, &log.episodes).map_err(p)?,
-        curve: curve_frame(&run.run, &curve_rows(&log)).map_err(p)?,
-        final_eval: final_frame(&run.run, final_evaluation(&log)).map_err(p)?,
+        curve: curve_frame(&run.run, &curve_rows(log)).map_err(p)?,
+        final_eval: final_frame(&run.run, final_evaluation(log)).map_err(p)?,
+        train: train_frame(&run.run, &log.train).map_err(p)?,
         run,
     })
 }
 
 impl RunMetrics {
-    /// Writes `episodes.parquet`, `curve.parquet`, `final.parquet` and `run.json` into `dir`.
+    /// Writes `episodes.parquet`, `curve.parquet`, `final.parquet`, `train.parquet` and
+    /// `run.json` into `dir`.
     pub fn write(&self, dir: &Path) -> Result<(), ReportError> {
         std::fs::create_dir_all(dir).map_err(|e| ReportError::io(dir, e))?;
         write_table(&self.episodes, Table::Episodes, &dir.join(Table::Episodes.file_name()))?;
         write_table(&self.curve, Table::Curve, &dir.join(Table::Curve.file_name()))?;
         write_table(&self.final_eval, Table::Final, &dir.join(Table::Final.file_name()))?;
+        write_table(&self.train, Table::Train, &dir.join(Table::Train.file_name()))?;
         let path = dir.join(RUN_FILE);
         let mut json = serde_json::to_string_pretty(&self.run)
             .map_err(|source| ReportError::RunJson { path: path.clone(), source })?;
@@ -89,7 +100,23 @@ pub fn read(dir: &Path) -> Result<RunMetrics, ReportError> {
         episodes: read_table(Table::Episodes, &dir.join(Table::Episodes.file_name()))?,
         curve: read_table(Table::Curve, &dir.join(Table::Curve.file_name()))?,
         final_eval: read_table(Table::Final, &dir.join(Table::Final.file_name()))?,
+        train: read_table(Table::Train, &dir.join(Table::Train.file_name()))?,
     })
+}
+
+/// The last row of a table, column by column, as JSON values (`[]` for an empty table).
+pub fn last_row(table: &DataFrame) -> Vec<(String, serde_json::Value)> {
+    let Some(last) = table.height().checked_sub(1) else { return Vec::new() };
+    let json = |v: AnyValue| match v {
+        AnyValue::Null => serde_json::Value::Null,
+        AnyValue::Boolean(b) => b.into(),
+        AnyValue::String(s) => s.into(),
+        AnyValue::UInt32(x) => x.into(),
+        AnyValue::UInt64(x) => x.into(),
+        AnyValue::Float64(x) => x.into(),
+        other => other.to_string().into(),
+    };
+    table.columns().iter().map(|c| (c.name().to_string(), c.get(last).map(json).unwrap_or_default())).collect()
 }
 
 /// The identity columns every table starts with, repeated `n` times.
@@ -128,6 +155,24 @@ fn episodes_frame(run: &RunMessage, eps: &[EpisodeMessage]) -> polars::error::Po
         col("total_return", eps.iter().map(|e| e.total_return).collect::<Vec<f64>>()),
     ];
     frame(run, eps.len(), rest)
+}
+
+fn train_frame(run: &RunMessage, rows: &[TrainMessage]) -> polars::error::PolarsResult<DataFrame> {
+    let opt = |f: fn(&TrainMessage) -> Option<f64>| rows.iter().map(f).collect::<Vec<Option<f64>>>();
+    let rest = vec![
+        col("episode", rows.iter().map(|t| t.episode).collect::<Vec<u32>>()),
+        col("timestep", rows.iter().map(|t| t.timestep).collect::<Vec<u64>>()),
+        col("updates", rows.iter().map(|t| t.updates).collect::<Vec<u64>>()),
+        col("total_updates", rows.iter().map(|t| t.total_updates).collect::<Vec<u64>>()),
+        col("actor_loss", opt(|t| t.actor_loss)),
+        col("critic_loss", opt(|t| t.critic_loss)),
+        col("entropy_coef", opt(|t| t.entropy_coef)),
+        col("entropy", opt(|t| t.entropy)),
+        col("mean_q", opt(|t| t.mean_q)),
+        col("env_return", rows.iter().map(|t| t.env_return).collect::<Vec<f64>>()),
+        col("feedback_return", rows.iter().map(|t| t.feedback_return).collect::<Vec<f64>>()),
+    ];
+    frame(run, rows.len(), rest)
 }
 
 /// One point of the learning curve.

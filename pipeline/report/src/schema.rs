@@ -20,6 +20,9 @@ pub const CURVE_SCHEMA_JSON: &str = include_str!("../../../schemas/metrics_curve
 /// `schemas/metrics_final.arrow.json`.
 pub const FINAL_SCHEMA_JSON: &str = include_str!("../../../schemas/metrics_final.arrow.json");
 
+/// `schemas/metrics_train.arrow.json`.
+pub const TRAIN_SCHEMA_JSON: &str = include_str!("../../../schemas/metrics_train.arrow.json");
+
 /// Current value of the `report.schema_version` metadata key.
 pub const SCHEMA_VERSION: &str = "1";
 
@@ -48,12 +51,13 @@ pub struct FieldSpec {
     pub description: String,
 }
 
-/// The three metrics tables.
+/// The four metrics tables.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Table {
     Episodes,
     Curve,
     Final,
+    Train,
 }
 
 impl Table {
@@ -63,6 +67,7 @@ impl Table {
             Table::Episodes => EPISODES_SCHEMA_JSON,
             Table::Curve => CURVE_SCHEMA_JSON,
             Table::Final => FINAL_SCHEMA_JSON,
+            Table::Train => TRAIN_SCHEMA_JSON,
         }
     }
 
@@ -72,6 +77,7 @@ impl Table {
             Table::Episodes => "metrics_episodes",
             Table::Curve => "metrics_curve",
             Table::Final => "metrics_final",
+            Table::Train => "metrics_train",
         }
     }
 
@@ -81,6 +87,7 @@ impl Table {
             Table::Episodes => "episodes.parquet",
             Table::Curve => "curve.parquet",
             Table::Final => "final.parquet",
+            Table::Train => "train.parquet",
         }
     }
 

@@ -47,6 +47,31 @@ fn tables_hold_the_log() {
 }
 
 #[test]
+fn the_training_scalars_are_one_row_per_training_episode() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = one_run(dir.path());
+    let f64s = |name: &str| -> Vec<Option<f64>> { m.train.column(name).unwrap().f64().unwrap().iter().collect() };
+    // Episode 0 is the fixture's warm-up: no gradient steps, so no losses.
+    assert_eq!(f64s("actor_loss"), vec![None, Some(-1.0), Some(-2.0)]);
+    assert_eq!(f64s("critic_loss"), vec![None, Some(0.5), Some(1.0 / 3.0)]);
+    let episodes: Vec<Option<u64>> = m.episodes.column("timestep").unwrap().u64().unwrap().iter().collect();
+    let train: Vec<Option<u64>> = m.train.column("timestep").unwrap().u64().unwrap().iter().collect();
+    assert_eq!(train, episodes);
+    let env = |t: &polars::prelude::DataFrame| -> Vec<Option<f64>> {
+        t.column("env_return").unwrap().f64().unwrap().iter().collect()
+    };
+    assert_eq!(env(&m.train), env(&m.episodes));
+    let fb: Vec<f64> = f64s("feedback_return").into_iter().map(Option::unwrap).collect();
+    let total: Vec<f64> = m.episodes.column("total_return").unwrap().f64().unwrap().into_no_null_iter().collect();
+    for ((fb, total), env) in fb.iter().zip(&total).zip(env(&m.episodes)) {
+        assert!((fb - (total - env.unwrap())).abs() < 1e-12);
+    }
+    let last = report::metrics::last_row(&m.train);
+    let get = |k: &str| last.iter().find(|(name, _)| name == k).map(|(_, v)| v.clone()).unwrap();
+    assert_eq!((get("episode"), get("actor_loss"), get("subject")), (2.into(), (-2.0).into(), "s02".into()));
+}
+
+#[test]
 fn final_evaluation_replaces_a_periodic_one_at_the_same_timestep() {
     let dir = tempfile::tempdir().unwrap();
     let mut run = common::hand_runs()[0].clone();
@@ -67,7 +92,13 @@ fn write_then_read_gives_the_same_tables() {
     m.write(&out).unwrap();
     let back = read(&out).unwrap();
     assert_eq!(back.run, m.run);
-    for (a, b) in [(&m.episodes, &back.episodes), (&m.curve, &back.curve), (&m.final_eval, &back.final_eval)] {
+    let tables = [
+        (&m.episodes, &back.episodes),
+        (&m.curve, &back.curve),
+        (&m.final_eval, &back.final_eval),
+        (&m.train, &back.train),
+    ];
+    for (a, b) in tables {
         assert_eq!(a.get_column_names(), b.get_column_names());
         for (x, y) in a.columns().iter().zip(b.columns()) {
             assert_eq!(x.dtype(), y.dtype(), "{}", x.name());
@@ -83,7 +114,7 @@ fn same_mcap_gives_byte_identical_parquet() {
     report::fixture::write_run(&p, &common::hand_runs()[1]).unwrap();
     from_mcap(&p).unwrap().write(&dir.path().join("a")).unwrap();
     from_mcap(&p).unwrap().write(&dir.path().join("b")).unwrap();
-    for f in ["episodes.parquet", "curve.parquet", "final.parquet", "run.json"] {
+    for f in ["episodes.parquet", "curve.parquet", "final.parquet", "train.parquet", "run.json"] {
         let a = std::fs::read(dir.path().join("a").join(f)).unwrap();
         let b = std::fs::read(dir.path().join("b").join(f)).unwrap();
         assert!(!a.is_empty());
@@ -113,6 +144,7 @@ fn written_files_match_the_schema_files() {
         ("episodes.parquet", "metrics_episodes"),
         ("curve.parquet", "metrics_curve"),
         ("final.parquet", "metrics_final"),
+        ("train.parquet", "metrics_train"),
     ] {
         let spec: Value =
             serde_json::from_str(&std::fs::read_to_string(format!("{schemas}/{table}.arrow.json")).unwrap()).unwrap();

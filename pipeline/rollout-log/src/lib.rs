@@ -12,6 +12,7 @@ pub const RUN_TOPIC: &str = "/rl/run";
 pub const STEP_TOPIC: &str = "/rl/step";
 pub const EPISODE_TOPIC: &str = "/rl/episode";
 pub const EVAL_TOPIC: &str = "/rl/eval";
+pub const TRAIN_TOPIC: &str = "/rl/train";
 /// Foxglove frames of the rendered evaluation episodes (`foxglove.FrameTransforms`).
 pub const EVAL_TF_TOPIC: &str = "/eval/tf";
 /// The scene of the rendered evaluation episodes (`foxglove.SceneUpdate`).
@@ -21,13 +22,15 @@ pub const RUN_SCHEMA: &str = include_str!("../../../schemas/mcap/rl.Run.json");
 pub const STEP_SCHEMA: &str = include_str!("../../../schemas/mcap/rl.Step.json");
 pub const EPISODE_SCHEMA: &str = include_str!("../../../schemas/mcap/rl.Episode.json");
 pub const EVAL_SCHEMA: &str = include_str!("../../../schemas/mcap/rl.Evaluation.json");
+pub const TRAIN_SCHEMA: &str = include_str!("../../../schemas/mcap/rl.Train.json");
 
 /// `(schema name, topic, schema)` of the `/rl/*` channels, in the order a log registers them.
-pub const RL_CHANNELS: [(&str, &str, &str); 4] = [
+pub const RL_CHANNELS: [(&str, &str, &str); 5] = [
     ("rl.Run", RUN_TOPIC, RUN_SCHEMA),
     ("rl.Step", STEP_TOPIC, STEP_SCHEMA),
     ("rl.Episode", EPISODE_TOPIC, EPISODE_SCHEMA),
     ("rl.Evaluation", EVAL_TOPIC, EVAL_SCHEMA),
+    ("rl.Train", TRAIN_TOPIC, TRAIN_SCHEMA),
 ];
 
 /// Reward condition of a run.
@@ -153,6 +156,42 @@ impl EvalMessage {
     }
 }
 
+/// `/rl/train` (schema `rl.Train`): the training scalars of one finished training episode,
+/// written right after its `/rl/episode`. The losses, entropy terms and Q are means over the
+/// gradient steps taken during the episode, `None` when it took none (the warm-up).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainMessage {
+    pub timestep: u64,
+    pub episode: u32,
+    pub updates: u64,
+    pub total_updates: u64,
+    pub actor_loss: Option<f64>,
+    pub critic_loss: Option<f64>,
+    pub entropy_coef: Option<f64>,
+    pub entropy: Option<f64>,
+    pub mean_q: Option<f64>,
+    pub env_return: f64,
+    pub feedback_return: f64,
+}
+
+impl TrainMessage {
+    /// The scalars by TensorBoard tag (SB3's names where it has one), the absent ones left out.
+    pub fn scalars(&self) -> Vec<(&'static str, f64)> {
+        let optional = [
+            ("train/actor_loss", self.actor_loss),
+            ("train/critic_loss", self.critic_loss),
+            ("train/ent_coef", self.entropy_coef),
+            ("train/entropy", self.entropy),
+            ("train/mean_q", self.mean_q),
+        ];
+        let mut out: Vec<(&'static str, f64)> = optional.into_iter().filter_map(|(k, v)| Some((k, v?))).collect();
+        out.push(("rollout/ep_env_return", self.env_return));
+        out.push(("rollout/ep_feedback_return", self.feedback_return));
+        out
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -203,11 +242,25 @@ mod tests {
         };
         let episode = EpisodeMessage::new(0, 25, score(true), 2.5);
         let eval = EvalMessage::new(50, false, vec![score(true), score(false)]);
+        let train = TrainMessage {
+            timestep: 25,
+            episode: 0,
+            updates: 0,
+            total_updates: 0,
+            actor_loss: None,
+            critic_loss: None,
+            entropy_coef: None,
+            entropy: None,
+            mean_q: None,
+            env_return: -0.1,
+            feedback_return: 0.3,
+        };
         let values = [
             (RUN_SCHEMA, serde_json::to_value(&run).unwrap()),
             (STEP_SCHEMA, serde_json::to_value(&step).unwrap()),
             (EPISODE_SCHEMA, serde_json::to_value(&episode).unwrap()),
             (EVAL_SCHEMA, serde_json::to_value(&eval).unwrap()),
+            (TRAIN_SCHEMA, serde_json::to_value(&train).unwrap()),
         ];
         for (schema, value) in &values {
             validate(schema, value).unwrap_or_else(|e| panic!("{value} does not match its schema: {e}"));
@@ -216,6 +269,12 @@ mod tests {
         assert_eq!(serde_json::from_value::<StepMessage>(values[1].1.clone()).unwrap(), step);
         assert_eq!(serde_json::from_value::<EpisodeMessage>(values[2].1.clone()).unwrap(), episode);
         assert_eq!(serde_json::from_value::<EvalMessage>(values[3].1.clone()).unwrap(), eval);
+        assert_eq!(serde_json::from_value::<TrainMessage>(values[4].1.clone()).unwrap(), train);
+        let warmup: Vec<&str> = train.scalars().iter().map(|(k, _)| *k).collect();
+        assert_eq!(warmup, ["rollout/ep_env_return", "rollout/ep_feedback_return"]);
+        let trained = TrainMessage { updates: 2, total_updates: 2, mean_q: Some(-0.2), ..train };
+        validate(TRAIN_SCHEMA, &serde_json::to_value(&trained).unwrap()).unwrap();
+        assert_eq!(trained.scalars()[0], ("train/mean_q", -0.2));
         assert_eq!((eval.mean_env_return, eval.success_rate), (0.45, 0.5));
     }
 

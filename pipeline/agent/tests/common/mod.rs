@@ -165,6 +165,7 @@ pub struct RefStats {
     pub actor_loss: f64,
     pub alpha: f64,
     pub entropy: f64,
+    pub mean_q: f64,
 }
 
 impl RefSac {
@@ -215,6 +216,8 @@ impl RefSac {
             0.5 * (mse(&q1) + mse(&q2))
         };
         let c_loss = critic_loss(&self.critic);
+        let q_of = |q| self.q(&self.critic, q, &batch.obs, &batch.act, b).iter().sum::<f64>();
+        let mean_q = (q_of(0) + q_of(1)) / (2 * b) as f64;
         let g_critic = fd_grad(&self.critic, 1e-6, critic_loss);
         let mut critic = self.critic.clone();
         self.opt[1].step(&mut critic, &g_critic, self.lr[1]);
@@ -235,7 +238,7 @@ impl RefSac {
             *t = (1.0 - self.tau) * *t + self.tau * c;
         }
         self.last_grads = [g_actor, g_critic, g_alpha];
-        RefStats { critic_loss: c_loss, actor_loss: a_loss, alpha, entropy: -mean_lp }
+        RefStats { critic_loss: c_loss, actor_loss: a_loss, alpha, entropy: -mean_lp, mean_q }
     }
 }
 

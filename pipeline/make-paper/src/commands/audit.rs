@@ -188,9 +188,14 @@ pub fn inspect(global: &Global, selection: &Selection, target: &str, json: bool,
     let store = existing_store(global)?;
     let manifest = resolve(&store, target, selection, global)?;
     let tree = lineage(&store, &manifest, None);
+    let training = last_training(&store.out_dir(&manifest.key), &manifest.stage)?;
     if json {
-        let value =
-            serde_json::json!({ "manifest": manifest, "path": store.instance_dir(&manifest.key), "lineage": tree });
+        let value = serde_json::json!({
+            "manifest": manifest,
+            "path": store.instance_dir(&manifest.key),
+            "last_training": training.as_ref().map(|t| t.iter().cloned().collect::<serde_json::Map<_, _>>()),
+            "lineage": tree,
+        });
         println!("{}", serde_json::to_string_pretty(&value)?);
         return Ok(exit::OK);
     }
@@ -213,10 +218,34 @@ pub fn inspect(global: &Global, selection: &Selection, target: &str, json: bool,
     for o in &m.outputs {
         out.push_str(&format!("    {:<28} {:>10}  blake3 {}\n", o.path, render::bytes(o.size), o.blake3.short()));
     }
+    if let Some(values) = &training {
+        out.push_str("  training  (the last finished training episode)\n");
+        for (name, value) in values {
+            let value = value.as_str().map_or_else(|| value.to_string(), str::to_string);
+            out.push_str(&format!("    {name:<28} {value}\n"));
+        }
+    }
     out.push_str(&format!("  lineage\n    {} {}\n", m.identity, m.key.short()));
     render_lineage(&tree, "    ", depth, &mut out);
     print!("{out}");
     Ok(exit::OK)
+}
+
+/// The last row of a run's training-scalar table (`train.parquet`): read from a metrics
+/// instance, or built from a rollout's log; `None` for other stages.
+fn last_training(dir: &Path, stage: &str) -> Result<Option<Vec<(String, serde_json::Value)>>> {
+    let train = match stage {
+        crate::stages::rollout::NAME => {
+            let path = dir.join(crate::stages::rollout::LOG_FILE);
+            let log = report::log::read_log(&path).with_context(|| format!("reading {}", path.display()))?;
+            report::metrics::from_log(&log, &path)?.train
+        }
+        crate::stages::metrics::NAME => {
+            report::metrics::read(dir).with_context(|| format!("reading the metrics in {}", dir.display()))?.train
+        }
+        _ => return Ok(None),
+    };
+    Ok(Some(report::metrics::last_row(&train)))
 }
 
 pub fn verify(global: &Global, json: bool, repair: bool) -> Result<u8> {

@@ -98,16 +98,6 @@ struct EnvBench {
 }
 
 #[derive(Serialize)]
-struct EegNetBench {
-    epochs: usize,
-    batch_size: usize,
-    threads: usize,
-    /// Seconds for one pass of training over all epochs.
-    train_epoch_s: f64,
-    inference_epochs_per_s: f64,
-}
-
-#[derive(Serialize)]
 struct HashBench {
     bytes: u64,
     seconds: f64,
@@ -164,7 +154,7 @@ pub fn run(command: BenchCommand) -> Result<u8> {
             }
         }
         BenchCommand::Eegnet { epochs, batch_size, threads, json } => {
-            let result = bench_eegnet(epochs, batch_size, threads)?;
+            let result = decoder::bench::bench_eegnet(epochs, batch_size, threads)?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&result)?);
             } else {
@@ -196,52 +186,4 @@ pub fn run(command: BenchCommand) -> Result<u8> {
         }
     }
     Ok(exit::OK)
-}
-
-/// One training epoch and one inference pass of the published EEGNet on seeded random data,
-/// each batch through `decoder::train::train_step`, as training does.
-fn bench_eegnet(epochs: usize, batch_size: usize, threads: usize) -> Result<EegNetBench> {
-    use candle_core::{Device, Tensor};
-    use decoder::model::{Dropout, EegNet, EegNetConfig};
-    use rand::seq::SliceRandom;
-    use rand::{RngExt, SeedableRng};
-
-    if epochs == 0 || batch_size == 0 || threads == 0 {
-        anyhow::bail!("--epochs, --batch-size and --threads must be >= 1");
-    }
-    decoder::tune_allocator();
-    let (channels, times) = (27, 128);
-    let per = channels * times;
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-    let x: Vec<f32> = (0..epochs * per).map(|_| rng.random_range(-20.0f32..20.0)).collect();
-    let labels: Vec<u8> = (0..epochs).map(|i| (i % 3 == 0) as u8).collect();
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().context("building the thread pool")?;
-    let cfg = EegNetConfig::published(channels, times, 128.0)?;
-    let mut net = EegNet::new(cfg, 1)?;
-    let mut adam = decoder::train::Adam::new(1e-3, &net.vars());
-    let mut order: Vec<usize> = (0..epochs).collect();
-    order.shuffle(&mut rng);
-    let clock = Instant::now();
-    pool.install(|| -> Result<()> {
-        for batch in order.chunks(batch_size) {
-            let xb: Vec<f32> = batch.iter().flat_map(|&i| x[i * per..(i + 1) * per].iter().copied()).collect();
-            let yb: Vec<u8> = batch.iter().map(|&i| labels[i]).collect();
-            let xt = Tensor::from_vec(xb, (batch.len(), 1, channels, times), &Device::Cpu)?;
-            decoder::train::train_step(
-                &mut net,
-                &mut adam,
-                &xt,
-                &yb,
-                &[1.0, 2.0],
-                Dropout { rate: 0.25, rng: &mut rng },
-            )?;
-        }
-        Ok(())
-    })?;
-    let train_epoch_s = clock.elapsed().as_secs_f64();
-    let clock = Instant::now();
-    let p = pool.install(|| net.predict_error_proba(&x, epochs, 256))?;
-    let inference_s = clock.elapsed().as_secs_f64();
-    anyhow::ensure!(p.len() == epochs, "inference returned {} probabilities for {epochs} epochs", p.len());
-    Ok(EegNetBench { epochs, batch_size, threads, train_epoch_s, inference_epochs_per_s: epochs as f64 / inference_s })
 }

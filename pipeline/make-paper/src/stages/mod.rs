@@ -32,25 +32,11 @@ pub(crate) mod versions {
     include!(concat!(env!("OUT_DIR"), "/code_versions.rs"));
 }
 
-/// The instruction-set path that the decoder's and the agent's kernels take on this CPU: each
-/// picks AVX-512, AVX2 + FMA or plain code at run time, and no test proves that the paths give
+/// The instruction-set path that the decoder's and the agent's kernels take (the `simd`
+/// crate: the CPU's best, or lower with `MAKE_PAPER_SIMD`). No test proves that the paths give
 /// the same bits, so an artifact computed on one is not reused on another.
 pub(crate) fn simd_platform() -> &'static str {
-    #[cfg(target_arch = "x86_64")]
-    {
-        let avx2 = std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma");
-        if avx2 && std::is_x86_feature_detected!("avx512f") {
-            "x86_64-avx512"
-        } else if avx2 {
-            "x86_64-avx2"
-        } else {
-            "x86_64-sse2"
-        }
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        std::env::consts::ARCH
-    }
+    simd::level().platform()
 }
 
 /// Turns any displayable error into a stage failure with its context.
