@@ -154,7 +154,13 @@ pub fn run(command: BenchCommand) -> Result<u8> {
             }
         }
         BenchCommand::Eegnet { epochs, batch_size, threads, json } => {
-            let result = decoder::bench::bench_eegnet(epochs, batch_size, threads)?;
+            // The benchmark's parameters are this command's options: name them as such.
+            let result = decoder::bench::bench_eegnet(epochs, batch_size, threads).map_err(|e| match e {
+                decoder::DecoderError::Param { name, message } => {
+                    anyhow::anyhow!("--{} {message}", name.replace('_', "-"))
+                }
+                e => e.into(),
+            })?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&result)?);
             } else {
