@@ -23,12 +23,15 @@ TAGS = {
 }
 
 store = pathlib.Path(sys.argv[1])
-problems, runs, scalars = [], 0, 0
+problems, runs, scalars, older = [], 0, 0, 0
 for instance in sorted((store / "objects").iterdir()):
     manifest = json.loads((instance / "manifest.json").read_text())
     if manifest["stage"] != "metrics":
         continue
     out = instance / "out"
+    if not (out / "train.parquet").exists():
+        older += 1  # written by a make-paper without training scalars
+        continue
     events = EventAccumulator(str(out), size_guidance={"scalars": 0})
     events.Reload()
     table = pq.read_table(out / "train.parquet").to_pydict()
@@ -42,7 +45,8 @@ for instance in sorted((store / "objects").iterdir()):
         if tag not in events.Tags()["scalars"]:
             problems.append(f"{manifest['identity']}: no {tag}")
     runs += 1
-print(f"{runs} runs, {scalars} training scalars read by tensorboard {__import__('tensorboard').__version__}")
+print(f"{runs} runs, {scalars} training scalars read by tensorboard {__import__('tensorboard').__version__}"
+      f" ({older} older metrics instances without them skipped)")
 for p in problems:
     print("MISMATCH " + p)
 sys.exit(1 if problems or runs == 0 else 0)
