@@ -1,7 +1,7 @@
 //! What a stage is: a name, a code version and a run function that writes files into a staging
 //! directory. The engine never looks inside the files.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::fs::File;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -83,7 +83,7 @@ impl CodeVersion {
             match before.parts.get(part) {
                 None => out.push(format!("{part} (new)")),
                 Some(old) if old != now && part.starts_with("dependency ") => {
-                    out.push(format!("{part} {old} -> {now}"))
+                    out.push(format!("{part} {old} -> {now}{}", version_delta(old, now)))
                 }
                 Some(old) if old != now => out.push(part.clone()),
                 Some(_) => {}
@@ -94,6 +94,18 @@ impl CodeVersion {
         }
         out
     }
+}
+
+/// For a dependency locked at several versions, which versions came and went:
+/// ` (+0.10.4)` for `0.12.2 -> 0.10.4 0.12.2`; empty when each side is one version.
+fn version_delta(old: &str, now: &str) -> String {
+    let (old, now): (BTreeSet<&str>, BTreeSet<&str>) = (old.split(' ').collect(), now.split(' ').collect());
+    if old.len() <= 1 && now.len() <= 1 {
+        return String::new();
+    }
+    let added = now.difference(&old).map(|v| format!("+{v}"));
+    let removed = old.difference(&now).map(|v| format!("-{v}"));
+    format!(" ({})", added.chain(removed).collect::<Vec<_>>().join(", "))
 }
 
 fn or_none(s: &str) -> &str {

@@ -682,6 +682,12 @@ fn why_names_the_code_parts_that_changed_and_the_platform_is_keyed() {
         panic!("expected one code change, got {changes:?}")
     };
     assert_eq!(named, &["dependency rand 0.8.5 -> 0.9.0".to_string(), "src/b.rs".to_string()]);
+    // A dependency that gains or loses a second locked version says which.
+    let two = |v: &str| CodeVersion::new(v, 1).with_parts([("dependency block-buffer", v)]);
+    let changes = compare_parts(&parts(two("0.12.2")), &parts(two("0.10.4 0.12.2")));
+    assert!(changes[0].to_string().contains("block-buffer 0.12.2 -> 0.10.4 0.12.2 (+0.10.4)"), "{}", changes[0]);
+    let changes = compare_parts(&parts(two("0.9.0 0.10.4")), &parts(two("0.10.4")));
+    assert!(changes[0].to_string().ends_with("0.9.0 0.10.4 -> 0.10.4 (-0.9.0)"), "{}", changes[0]);
 
     // Parts are what the digest is made of: the same digest with other parts is the same key.
     let same = CodeVersion::new("d1", 1);
