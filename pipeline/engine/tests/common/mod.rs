@@ -41,8 +41,10 @@ impl Stage for Echo {
             text.push_str(&format!("{role}: {}", std::fs::read_to_string(input.file("out.txt"))?));
         }
         if let Some(journal) = &self.journal {
+            // One write of the whole line: `writeln!` may issue the text and the newline as two
+            // writes, and two processes appending at once would then interleave them.
             let mut f = OpenOptions::new().create(true).append(true).open(journal)?;
-            writeln!(f, "{}", ctx.identity())?;
+            f.write_all(format!("{}\n", ctx.identity()).as_bytes())?;
         }
         ctx.log(format!("writing {} bytes", text.len()));
         match self.behaviour {
