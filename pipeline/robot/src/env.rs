@@ -4,7 +4,7 @@ use std::str::FromStr;
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rapier3d::na::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use rapier3d::na::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::RobotError;
@@ -14,6 +14,23 @@ use crate::obs;
 use crate::oracle::{Observed, OracleConfig};
 use crate::path::{self, Box3};
 use crate::scene::{ArmKind, DynamicsConfig, FINGER_MAX, Pair, PhysicsSettings, RobotPose, Scene};
+
+mod dynamic;
+mod kinematic;
+
+/// How an arm moves in one control step: the kinematic arm or the multibody one
+/// ([`ArmKind`]), one implementation each. [`Env`] keeps the state both read (joint angles,
+/// finger opening, grasp) and does the rest of the step (IK, contacts, reward, oracle).
+trait ArmModel {
+    /// Sets up the arm's state after the scene was rebuilt for a new episode.
+    fn reset(&self, env: &mut Env);
+    /// Runs the control step's substeps towards the joint goal `q_goal` with gripper command
+    /// `g` (-1 open .. 1 closed), grasping or releasing the cube; returns the contact pairs
+    /// that blocked the arm.
+    fn actuate(&self, env: &mut Env, q_goal: &[f64; DOF], g: f64) -> Vec<Pair>;
+    /// Where a held cube is when the robot is at `pose` (`None`: nothing held).
+    fn held_pose(&self, env: &Env, pose: &RobotPose) -> Option<Isometry3<f64>>;
+}
 
 /// Which task the episode scores.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -342,11 +359,8 @@ impl Env {
         self.opening_cmd = FINGER_MAX;
         self.grasp = None;
         self.contacts.clear();
-        if self.cfg.arm == ArmKind::Dynamic {
-            self.read_state();
-            self.q_prev = self.q;
-            self.opening_prev = self.opening;
-        }
+        let model = self.model();
+        model.reset(self);
         self.t = 0;
         self.ended = false;
         self.m = empty_metrics();
@@ -403,20 +417,8 @@ impl Env {
         let hand_before = self.robot_pose().frames.tcp;
         let opening_before = self.opening;
         let q_goal = self.joint_goal(&a);
-        let blocked = match self.cfg.arm {
-            ArmKind::Kinematic => {
-                let o_goal = self.finger_goal(a[6]);
-                let blocked = self.simulate(&q_goal, o_goal);
-                self.maybe_attach(a[6]);
-                blocked
-            }
-            ArmKind::Dynamic => {
-                let o_goal = self.finger_goal_dynamic(a[6]);
-                self.simulate_dynamic(&q_goal, o_goal);
-                self.maybe_attach_dynamic(a[6]);
-                Vec::new()
-            }
-        };
+        let model = self.model();
+        let blocked = model.actuate(self, &q_goal, a[6]);
         let onsets = self.update_contacts(blocked);
         let hand_after = self.robot_pose().frames.tcp;
         let success = self.is_success();
@@ -490,168 +492,16 @@ impl Env {
         arm::limit_velocity(&self.q, &q, self.cfg.control_dt)
     }
 
-    /// The finger opening this step aims for: the command maps [-1, 1] to [open, closed],
-    /// limited by the finger speed and stopped by a cube between the jaws. Opening wider
-    /// than the holding width releases a held cube.
-    fn finger_goal(&mut self, g: f64) -> f64 {
-        let wanted = FINGER_MAX * 0.5 * (1.0 - g);
-        let step = self.cfg.finger_speed * self.cfg.control_dt;
-        let mut goal = wanted.clamp(self.opening - step, self.opening + step);
-        if let Some((_, hold)) = self.grasp {
-            if wanted > hold + 0.002 {
-                self.grasp = None;
-                self.scene.set_cube_held(false);
-            } else {
-                return hold;
-            }
+    /// The model of the configured arm.
+    fn model(&self) -> &'static dyn ArmModel {
+        match self.cfg.arm {
+            ArmKind::Kinematic => &kinematic::Kinematic,
+            ArmKind::Dynamic => &dynamic::Dynamic,
         }
-        if let Some(contact) = self.jaw_contact() {
-            goal = goal.max(contact);
-        }
-        goal
-    }
-
-    /// The opening at which the fingers touch a cube lying between the jaws, if one does.
-    /// The cube is between the jaws when its centre is within 1.5 cm of the pads' mid-plane,
-    /// within 1 cm of the jaw centre along the closing axis, and overlaps the pads' length
-    /// by at least 1 cm.
-    fn jaw_contact(&self) -> Option<f64> {
-        let tcp = arm::forward(&self.scene.base, &self.q).tcp;
-        let cube = self.scene.cube_pose();
-        let c = tcp.inverse_transform_point(&Point3::from(cube.translation.vector));
-        if c.x.abs() > 0.015 || c.y.abs() > 0.01 || c.z < -0.055 || c.z > 0.02 {
-            return None;
-        }
-        let axis = cube.rotation.inverse() * (tcp.rotation * Vector3::y());
-        let extent = self.cfg.layout.cube.half_size * (axis.x.abs() + axis.y.abs() + axis.z.abs());
-        let contact = extent + c.y.abs();
-        (self.opening >= contact - 1e-3).then_some(contact)
-    }
-
-    /// The attach rule: a closing command with both fingers on the cube (the opening stopped
-    /// at the jaw contact) grasps it; from then on the cube moves rigidly with the hand.
-    fn maybe_attach(&mut self, g: f64) {
-        if self.grasp.is_some() || g <= 0.0 {
-            return;
-        }
-        let Some(contact) = self.jaw_contact() else { return };
-        let wanted = FINGER_MAX * 0.5 * (1.0 - g);
-        if wanted < contact && self.opening <= contact + 1e-9 {
-            let tcp = arm::forward(&self.scene.base, &self.q).tcp;
-            self.grasp = Some((tcp.inverse() * self.scene.cube_pose(), self.opening));
-            self.scene.set_cube_held(true);
-        }
-    }
-
-    /// Runs the substeps towards the goal configuration; a substep whose pose would
-    /// penetrate the table or an obstacle is not taken and the arm stays where it was
-    /// (obstacles are rigid for the arm). Returns the pairs that blocked it.
-    fn simulate(&mut self, q_goal: &[f64; DOF], o_goal: f64) -> Vec<Pair> {
-        let (q0, o0) = (self.q, self.opening);
-        self.q_prev = q0;
-        self.opening_prev = o0;
-        let start = self.robot_pose();
-        let already = self.scene.touching(&start, self.held_pose(&start).as_ref(), 0.0);
-        let n = self.cfg.substeps;
-        let mut blocked: Vec<Pair> = Vec::new();
-        let mut pose = start;
-        for s in 1..=n {
-            if blocked.is_empty() {
-                let f = s as f64 / n as f64;
-                let q: [f64; DOF] = std::array::from_fn(|i| q0[i] + f * (q_goal[i] - q0[i]));
-                let o = o0 + f * (o_goal - o0);
-                let cand = RobotPose::new(&self.scene.base, &q, o);
-                let held = self.held_pose(&cand);
-                let hits: Vec<Pair> = self
-                    .scene
-                    .touching(&cand, held.as_ref(), 0.0)
-                    .into_iter()
-                    .filter(|p| !already.contains(p))
-                    .collect();
-                if hits.is_empty() {
-                    self.q = q;
-                    self.opening = o;
-                    pose = cand;
-                } else {
-                    blocked = hits;
-                }
-            }
-            self.scene.set_robot_targets(&pose);
-            if let Some(h) = self.held_pose(&pose) {
-                self.scene.set_cube_target(&h);
-            }
-            self.scene.step();
-        }
-        blocked
     }
 
     fn held_pose(&self, pose: &RobotPose) -> Option<Isometry3<f64>> {
-        match self.cfg.arm {
-            ArmKind::Kinematic => self.grasp.map(|(g, _)| pose.frames.tcp * g),
-            ArmKind::Dynamic => self.grasp.map(|_| self.scene.cube_pose()),
-        }
-    }
-
-    /// The dynamic arm's joint angles and mean finger opening, read from the multibody.
-    fn read_state(&mut self) {
-        let (q, o) = self.scene.joint_state();
-        self.q = q;
-        self.opening = 0.5 * (o[0] + o[1]);
-    }
-
-    /// The dynamic arm's finger target: the command maps [-1, 1] to [open, closed], limited
-    /// by the finger speed; the fingers stop where they meet the cube (the motors' force is
-    /// bounded). While held, the target is the holding width; opening wider than it by more
-    /// than 2 mm releases the cube.
-    fn finger_goal_dynamic(&mut self, g: f64) -> f64 {
-        let wanted = FINGER_MAX * 0.5 * (1.0 - g);
-        let step = self.cfg.finger_speed * self.cfg.control_dt;
-        if let Some((_, hold)) = self.grasp {
-            if wanted > hold + 0.002 {
-                self.grasp = None;
-                self.scene.release_cube();
-                self.opening_cmd = hold;
-            } else {
-                return hold;
-            }
-        }
-        wanted.clamp(self.opening_cmd - step, self.opening_cmd + step)
-    }
-
-    /// The attach rule of the dynamic arm: a closing command with both finger pads within
-    /// 1.5 mm of the cube grasps it; the cube is then welded to the hand until the gripper
-    /// opens.
-    fn maybe_attach_dynamic(&mut self, g: f64) {
-        if self.grasp.is_some() || g <= 0.0 {
-            return;
-        }
-        let pose = self.robot_pose();
-        let touch = |f| self.scene.finger_cube_distance(&pose, f) < 1.5e-3;
-        if touch(0) && touch(1) {
-            self.grasp = Some((pose.frames.tcp.inverse() * self.scene.cube_pose(), self.opening));
-            self.scene.weld_cube();
-        }
-    }
-
-    /// Runs the substeps of the dynamic arm: the joint motors' targets ramp from the
-    /// measured configuration to the goal over the control step (with the ramp's velocity
-    /// as their velocity target), the fingers' from their last target to `o_goal`.
-    fn simulate_dynamic(&mut self, q_goal: &[f64; DOF], o_goal: f64) {
-        let (q0, o0) = (self.q, self.opening_cmd);
-        self.q_prev = self.q;
-        self.opening_prev = self.opening;
-        let n = self.cfg.substeps;
-        let dt = self.cfg.control_dt;
-        let qd: [f64; DOF] = std::array::from_fn(|i| (q_goal[i] - q0[i]) / dt);
-        let od = (o_goal - o0) / dt;
-        for s in 1..=n {
-            let f = s as f64 / n as f64;
-            let q: [f64; DOF] = std::array::from_fn(|i| q0[i] + f * (q_goal[i] - q0[i]));
-            self.scene.set_motor_targets(&q, &qd, o0 + f * (o_goal - o0), od);
-            self.scene.step();
-        }
-        self.opening_cmd = o_goal;
-        self.read_state();
+        self.model().held_pose(self, pose)
     }
 
     /// Contact pairs now (within 2 mm, or blocking this step); returns how many of the
