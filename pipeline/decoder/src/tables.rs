@@ -6,7 +6,6 @@ use arrow::array::{
     Array, ArrayRef, BooleanArray, Float32Array, Float64Array, RecordBatch, StringArray, UInt8Array, UInt32Array,
 };
 use arrow::datatypes::Schema;
-use eeg::schema::TableSchema;
 use parquet::arrow::ArrowWriter;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::basic::{Compression, ZstdLevel};
@@ -15,6 +14,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::path::Path;
 use std::sync::Arc;
+use table_schema::TableSchema;
 
 pub const FEEDBACK_BANK_SCHEMA_JSON: &str = include_str!("../../../schemas/feedback_bank.arrow.json");
 pub const DECODER_CURVE_SCHEMA_JSON: &str = include_str!("../../../schemas/decoder_curve.arrow.json");

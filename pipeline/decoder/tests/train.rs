@@ -3,8 +3,8 @@
 mod common;
 
 use decoder::{Confusion, DecoderError, DecoderParams, auc, read_bank, train_fold};
-use eeg::schema::TableSchema;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use table_schema::TableSchema;
 
 fn small_params() -> DecoderParams {
     DecoderParams { batch_size: 16, max_epochs: 3, patience: 2, seed: 7, ..Default::default() }

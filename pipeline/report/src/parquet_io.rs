@@ -24,14 +24,14 @@ use polars_parquet::write::{
 };
 
 use crate::ReportError;
-use crate::schema::{FieldSpec, SCHEMA_VERSION, Table, TableSchema, polars_type};
+use crate::schema::{ColumnType, FieldSpec, SCHEMA_VERSION, Table, TableSchema, arrow_schema, polars_type};
 
 /// Writes `df` as `table` to `path`; the frame must have exactly the schema file's columns.
 pub fn write_table(df: &DataFrame, table: Table, path: &Path) -> Result<(), ReportError> {
     let spec = table.schema()?;
     check_frame(df, &spec, table, path)?;
-    let schema = spec.arrow_schema(true);
-    let declared = spec.arrow_schema(false);
+    let schema = arrow_schema(&spec, true);
+    let declared = arrow_schema(&spec, false);
     let arrays = spec
         .fields
         .iter()
@@ -97,7 +97,7 @@ fn embedded_arrow_schema(schema: &ArrowSchema, documented: &[(&str, &str)]) -> K
 /// One column as the Arrow array the schema file names.
 fn to_arrow(df: &DataFrame, f: &FieldSpec) -> polars::error::PolarsResult<Box<dyn Array>> {
     let col = df.column(&f.name)?;
-    if f.ty == "Utf8" {
+    if f.column_type() == Ok(ColumnType::Utf8) {
         let ca = col.str()?;
         return Ok(Utf8Array::<i64>::from_iter(ca.iter()).boxed());
     }
@@ -119,7 +119,11 @@ fn check_frame(df: &DataFrame, spec: &TableSchema, table: Table, path: &Path) ->
 }
 
 fn check_column(col: &Column, f: &FieldSpec) -> Result<(), String> {
-    let want = polars_type(&f.ty).ok_or_else(|| format!("{}: unknown type {}", f.name, f.ty))?;
+    let want = f
+        .column_type()
+        .ok()
+        .and_then(|t| polars_type(&t))
+        .ok_or_else(|| format!("{}: unknown type {}", f.name, f.ty))?;
     if col.dtype() != &want {
         return Err(format!("column {}: dtype {}, expected {want}", f.name, col.dtype()));
     }

@@ -4,12 +4,13 @@
 //! metadata keys). The writer builds the Parquet file's Arrow schema from these files, so what
 //! lands on disk is what the files say, and a test reads a written file back with arrow-rs.
 //!
-//! Type vocabulary: `Utf8`, `Boolean`, `UInt32`, `UInt64`, `Float64`.
+//! The files are parsed by the `table-schema` crate, like every table's; here their column
+//! types become polars' and polars-arrow's. The metrics tables use `Utf8`, `Boolean`,
+//! `UInt32`, `UInt64` and `Float64`.
 
 use polars::prelude::{ArrowField, ArrowSchema, DataType};
 use polars_arrow::datatypes::ArrowDataType;
-use serde::Deserialize;
-use std::collections::BTreeMap;
+pub use table_schema::{ColumnType, FieldSpec, TableSchema};
 
 use crate::ReportError;
 
@@ -25,31 +26,6 @@ pub const TRAIN_SCHEMA_JSON: &str = include_str!("../../../schemas/metrics_train
 
 /// Current value of the `report.schema_version` metadata key.
 pub const SCHEMA_VERSION: &str = "1";
-
-/// One table's schema file.
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct TableSchema {
-    pub table: String,
-    #[serde(default)]
-    pub description: String,
-    pub fields: Vec<FieldSpec>,
-    /// Metadata key -> description of its value.
-    #[serde(default)]
-    pub metadata: BTreeMap<String, String>,
-}
-
-/// One column of a table.
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct FieldSpec {
-    pub name: String,
-    #[serde(rename = "type")]
-    pub ty: String,
-    pub nullable: bool,
-    #[serde(default)]
-    pub description: String,
-}
 
 /// The four metrics tables.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -93,54 +69,45 @@ impl Table {
 
     /// The parsed schema file.
     pub fn schema(self) -> Result<TableSchema, ReportError> {
-        let schema: TableSchema = serde_json::from_str(self.json())
-            .map_err(|e| ReportError::Schema { table: self.name().into(), what: e.to_string() })?;
-        for f in &schema.fields {
-            polars_type(&f.ty).ok_or_else(|| ReportError::Schema {
-                table: self.name().into(),
-                what: format!("field {}: unknown type {:?}", f.name, f.ty),
-            })?;
-        }
-        Ok(schema)
+        TableSchema::parse(self.json()).map_err(|what| ReportError::Schema { table: self.name().into(), what })
     }
 }
 
-/// The polars dtype a column of this Arrow type string has in memory.
-pub fn polars_type(ty: &str) -> Option<DataType> {
+/// The polars dtype a column of this type has in memory; `None` for the types no metrics
+/// table uses.
+pub fn polars_type(ty: &ColumnType) -> Option<DataType> {
     Some(match ty {
-        "Utf8" => DataType::String,
-        "Boolean" => DataType::Boolean,
-        "UInt32" => DataType::UInt32,
-        "UInt64" => DataType::UInt64,
-        "Float64" => DataType::Float64,
+        ColumnType::Utf8 => DataType::String,
+        ColumnType::Boolean => DataType::Boolean,
+        ColumnType::UInt32 => DataType::UInt32,
+        ColumnType::UInt64 => DataType::UInt64,
+        ColumnType::Float64 => DataType::Float64,
         _ => return None,
     })
 }
 
-/// The Arrow type of this type string; `Utf8` becomes `LargeUtf8` with `large_strings`.
-fn arrow_type(ty: &str, large_strings: bool) -> Option<ArrowDataType> {
+/// The polars-arrow type of this type; `Utf8` becomes `LargeUtf8` with `large_strings`.
+fn arrow_type(ty: &ColumnType, large_strings: bool) -> Option<ArrowDataType> {
     Some(match ty {
-        "Utf8" if large_strings => ArrowDataType::LargeUtf8,
-        "Utf8" => ArrowDataType::Utf8,
-        "Boolean" => ArrowDataType::Boolean,
-        "UInt32" => ArrowDataType::UInt32,
-        "UInt64" => ArrowDataType::UInt64,
-        "Float64" => ArrowDataType::Float64,
+        ColumnType::Utf8 if large_strings => ArrowDataType::LargeUtf8,
+        ColumnType::Utf8 => ArrowDataType::Utf8,
+        ColumnType::Boolean => ArrowDataType::Boolean,
+        ColumnType::UInt32 => ArrowDataType::UInt32,
+        ColumnType::UInt64 => ArrowDataType::UInt64,
+        ColumnType::Float64 => ArrowDataType::Float64,
         _ => return None,
     })
 }
 
-impl TableSchema {
-    /// The schema file's Arrow schema (polars-arrow types). With `large_strings`, `Utf8`
-    /// columns are `LargeUtf8`: the same Parquet column (BYTE_ARRAY, String), but the type
-    /// polars-parquet can encode.
-    pub fn arrow_schema(&self, large_strings: bool) -> ArrowSchema {
-        self.fields
-            .iter()
-            .map(|f| {
-                let dtype = arrow_type(&f.ty, large_strings).unwrap_or(ArrowDataType::Null);
-                (f.name.as_str().into(), ArrowField::new(f.name.as_str().into(), dtype, f.nullable))
-            })
-            .collect()
-    }
+/// A schema file's Arrow schema (polars-arrow types). With `large_strings`, `Utf8` columns
+/// are `LargeUtf8`: the same Parquet column (BYTE_ARRAY, String), but the type polars-parquet
+/// can encode.
+pub fn arrow_schema(spec: &TableSchema, large_strings: bool) -> ArrowSchema {
+    spec.fields
+        .iter()
+        .map(|f| {
+            let dtype = f.column_type().ok().and_then(|t| arrow_type(&t, large_strings)).unwrap_or(ArrowDataType::Null);
+            (f.name.as_str().into(), ArrowField::new(f.name.as_str().into(), dtype, f.nullable))
+        })
+        .collect()
 }
