@@ -1,11 +1,8 @@
-//! Writing rollout logs in the agent's MCAP layout, for tests here and downstream: JSON
-//! channels with the JSON Schemas of `schemas/mcap/`, zstd chunks, like the agent's recorder.
-//! Not used by the pipeline itself.
+//! Writing rollout logs for tests here and downstream, with the agent's writer
+//! ([`rollout_log::LogWriter`]) and the JSON Schemas of `schemas/mcap/`. Not used by the
+//! pipeline itself.
 
-use std::collections::BTreeMap;
-use std::fs::File;
-use std::io::BufWriter;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use serde::Serialize;
 use serde_json::json;
@@ -30,37 +27,16 @@ fn schema_of(topic: &str) -> (&'static str, &'static str) {
         .map_or(("foxglove.FrameTransforms", TF_SCHEMA), |(name, _, schema)| (*name, *schema))
 }
 
-/// An MCAP file being written; channels are registered on first use.
+/// A rollout log being written for a test; a channel is registered the first time its
+/// topic is written.
 pub struct FixtureWriter {
-    path: PathBuf,
-    w: mcap::Writer<BufWriter<File>>,
-    channels: BTreeMap<String, u16>,
-    sequence: u32,
+    w: rollout_log::LogWriter,
 }
 
 impl FixtureWriter {
     /// Creates `path`.
     pub fn create(path: &Path) -> Result<Self, ReportError> {
-        let file = File::create(path).map_err(|e| ReportError::io(path, e))?;
-        let w = mcap::WriteOptions::new()
-            .compression(Some(mcap::Compression::Zstd))
-            .profile("")
-            .create(BufWriter::new(file))
-            .map_err(|source| ReportError::Mcap { path: path.into(), source })?;
-        Ok(FixtureWriter { path: path.into(), w, channels: BTreeMap::new(), sequence: 0 })
-    }
-
-    fn channel(&mut self, topic: &str, encoding: &str) -> Result<u16, ReportError> {
-        if let Some(id) = self.channels.get(topic) {
-            return Ok(*id);
-        }
-        let (name, schema) = schema_of(topic);
-        let path = self.path.clone();
-        let e = |source| ReportError::Mcap { path: path.clone(), source };
-        let sid = self.w.add_schema(name, "jsonschema", schema.as_bytes()).map_err(e)?;
-        let id = self.w.add_channel(sid, topic, encoding, &BTreeMap::new()).map_err(e)?;
-        self.channels.insert(topic.to_string(), id);
-        Ok(id)
+        Ok(FixtureWriter { w: rollout_log::LogWriter::create(path, 0).map_err(invalid)? })
     }
 
     /// Writes raw bytes on `topic` (JSON-encoded channel) at `t_ns`.
@@ -76,25 +52,27 @@ impl FixtureWriter {
         t_ns: u64,
         data: &[u8],
     ) -> Result<(), ReportError> {
-        let channel_id = self.channel(topic, encoding)?;
-        self.sequence += 1;
-        let header =
-            mcap::records::MessageHeader { channel_id, sequence: self.sequence, log_time: t_ns, publish_time: t_ns };
-        let path = self.path.clone();
-        self.w.write_to_known_channel(&header, data).map_err(|source| ReportError::Mcap { path, source })
+        if !self.w.has_channel(topic) {
+            let (name, schema) = schema_of(topic);
+            self.w.add_channel(name, schema, topic, encoding).map_err(invalid)?;
+        }
+        self.w.write(topic, t_ns, data).map_err(invalid)
     }
 
     /// Writes `value` as JSON on `topic` at `t_ns`.
     pub fn json(&mut self, topic: &str, t_ns: u64, value: &impl Serialize) -> Result<(), ReportError> {
-        let data = serde_json::to_vec(value).map_err(|e| ReportError::invalid(&self.path, e.to_string()))?;
+        let data = serde_json::to_vec(value).map_err(|e| ReportError::invalid("fixture", e.to_string()))?;
         self.raw(topic, t_ns, &data)
     }
 
     /// Writes the summary and closes the file.
-    pub fn finish(mut self) -> Result<(), ReportError> {
-        let path = self.path.clone();
-        self.w.finish().map(|_| ()).map_err(|source| ReportError::Mcap { path, source })
+    pub fn finish(self) -> Result<(), ReportError> {
+        self.w.finish().map_err(invalid)
     }
+}
+
+fn invalid(e: rollout_log::WriteError) -> ReportError {
+    ReportError::invalid(e.path, e.reason)
 }
 
 /// The content of one rollout log.

@@ -8,6 +8,9 @@
 
 use serde::{Deserialize, Serialize};
 
+mod writer;
+pub use writer::{LogWriter, WriteError};
+
 pub const RUN_TOPIC: &str = "/rl/run";
 pub const STEP_TOPIC: &str = "/rl/step";
 pub const EPISODE_TOPIC: &str = "/rl/episode";
