@@ -90,9 +90,17 @@ pub fn rows(p: &Profile, source: &DatasetSource, n_subjects: usize) -> Vec<repor
 }
 
 fn sparse_reward(env: &robot::EnvConfig) -> String {
-    let stages = if env.grasp_reward > 0.0 || env.lift_reward > 0.0 {
+    let carry = if env.carry_reward > 0.0 {
         format!(
-            " (staged: +{} per step holding the cube, +{} holding it above the obstacles; a step earns its highest stage)",
+            ", plus up to +{} more as it nears the goal (a dense carry stage: linear in the distance left)",
+            env.carry_reward
+        )
+    } else {
+        String::new()
+    };
+    let stages = if env.grasp_reward > 0.0 || env.lift_reward > 0.0 || env.carry_reward > 0.0 {
+        format!(
+            " (staged: +{} per step holding the cube, +{} holding it above the obstacles{carry}; a step earns its highest stage)",
             env.grasp_reward, env.lift_reward
         )
     } else {

@@ -90,6 +90,13 @@ pub struct EnvConfig {
     /// it over the obstacles: its underside half of `path_clearance` above their top (the
     /// reference route carries it a little higher, `path_clearance` for its centre).
     pub lift_reward: f32,
+    /// Lift-place only: a dense carry stage, after robosuite PickPlace's hover stage. A step
+    /// that ends with the cube held above the obstacles earns up to this much on top of
+    /// `lift_reward`, `carry_reward * max(0, 1 - d / D)`, with d the cube centre's horizontal
+    /// distance to the goal centre and D that of the cube's start centre: the one gradient
+    /// toward the goal (0: the stages stay sparse). robosuite's `1 - tanh(10 d)` is flat
+    /// beyond about 15 cm, shorter than the carry of the lift scenes.
+    pub carry_reward: f32,
     /// Success ends the episode. When false (the default, robosuite's Lift), the episode runs
     /// to the horizon and every step that ends in the success state earns `success_reward`;
     /// the episode counts as a success if it reached that state at all. A learner with a
@@ -135,6 +142,7 @@ impl Default for EnvConfig {
             success_reward: 1.0,
             grasp_reward: 0.0,
             lift_reward: 0.0,
+            carry_reward: 0.0,
             end_on_success: false,
             collision_penalty: -0.1,
             oracle: OracleConfig::default(),
@@ -168,7 +176,11 @@ impl EnvConfig {
                 self.success_reward, self.collision_penalty
             )));
         }
-        for (name, v) in [("grasp_reward", self.grasp_reward), ("lift_reward", self.lift_reward)] {
+        for (name, v) in [
+            ("grasp_reward", self.grasp_reward),
+            ("lift_reward", self.lift_reward),
+            ("carry_reward", self.carry_reward),
+        ] {
             if !(v.is_finite() && v >= 0.0 && v <= self.success_reward) {
                 return Err(RobotError::Config(format!(
                     "{name} must be finite, >= 0 and <= success_reward ({}), got {v}",
@@ -181,6 +193,12 @@ impl EnvConfig {
                     self.task
                 )));
             }
+        }
+        if self.lift_reward.max(self.grasp_reward) + self.carry_reward > self.success_reward {
+            return Err(RobotError::Config(format!(
+                "lift_reward + carry_reward must be <= success_reward ({}), got {} + {}",
+                self.success_reward, self.lift_reward, self.carry_reward
+            )));
         }
         if self.horizon == 0 {
             return bad("horizon must be >= 1");
@@ -225,8 +243,8 @@ impl EnvConfig {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Step {
     pub obs: Vec<f32>,
-    /// Sparse reward: the stage reached (`success_reward` on success; `lift_reward`, `grasp_reward`)
-    /// plus `collision_penalty` per collision onset.
+    /// Environment reward: the stage reached (`success_reward` on success; `lift_reward` plus
+    /// the carry term, `grasp_reward`) plus `collision_penalty` per collision onset.
     pub reward: f32,
     /// The episode ended in success.
     pub done: bool,
@@ -475,7 +493,11 @@ impl Env {
         let cube = self.scene.cube_pose().translation.vector;
         let underside = cube.z - self.cfg.layout.cube.half_size;
         let lifted = underside > self.cfg.layout.obstacle_top() + 0.5 * self.cfg.path_clearance;
-        if lifted { self.cfg.lift_reward.max(self.cfg.grasp_reward) } else { self.cfg.grasp_reward }
+        if !lifted {
+            return self.cfg.grasp_reward;
+        }
+        let carry = self.cfg.carry_reward * self.cfg.layout.carry_progress([cube.x, cube.y]) as f32;
+        self.cfg.lift_reward.max(self.cfg.grasp_reward) + carry
     }
 
     /// OSC_POSE-like: the action's pose delta applied to the grip site, then damped least

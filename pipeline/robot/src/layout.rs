@@ -146,6 +146,15 @@ impl Layout {
             && p[2] <= self.table.top_z + g.height
     }
 
+    /// How far a cube centre at horizontal position `p` has come from the cube's start centre
+    /// toward the goal centre: 1 at the goal, 0 at the start distance or beyond.
+    pub fn carry_progress(&self, p: [f64; 2]) -> f64 {
+        let (g, s) = (self.goal.center, self.cube.start_center);
+        let start = (s[0] - g[0]).hypot(s[1] - g[1]);
+        let d = (p[0] - g[0]).hypot(p[1] - g[1]);
+        if start > 0.0 { (1.0 - d / start).max(0.0) } else { 0.0 }
+    }
+
     /// Checks the scene is physically sensible; the message names the offending key.
     pub fn validate(&self) -> Result<(), String> {
         let t = &self.table;

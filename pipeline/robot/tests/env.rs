@@ -426,14 +426,22 @@ fn horizon_truncates(arm: ArmKind) {
 
 /// The scripted policy in the short lift scene, with staged rewards: each step's reward is
 /// the stage it ends in (0 before the grasp, `grasp_reward` held, `lift_reward` held above the
-/// obstacles, `success_reward` in the goal), and all stages occur; without stages, only
-/// success pays.
+/// obstacles plus the carry term that grows toward the goal, `success_reward` in the goal),
+/// and all stages occur; without stages, only success pays.
 fn staged_rewards_pay_the_highest_stage_a_step_ends_in(arm: ArmKind) {
     let layout = Layout::built_in("lift-short").unwrap();
     let top = layout.obstacle_top();
-    let staged =
-        EnvConfig { grasp_reward: 0.25, lift_reward: 0.5, layout: layout.clone(), ..config(arm, Task::LiftPlace) };
-    for cfg in [staged.clone(), EnvConfig { grasp_reward: 0.0, lift_reward: 0.0, ..staged }] {
+    let staged = EnvConfig {
+        grasp_reward: 0.25,
+        lift_reward: 0.5,
+        carry_reward: 0.2,
+        layout: layout.clone(),
+        ..config(arm, Task::LiftPlace)
+    };
+    let sparse_stages = EnvConfig { carry_reward: 0.0, ..staged.clone() };
+    let sparse = EnvConfig { grasp_reward: 0.0, lift_reward: 0.0, ..sparse_stages.clone() };
+    for cfg in [staged, sparse_stages, sparse] {
+        let mut carried = Vec::new();
         let mut env = Env::new(cfg.clone()).unwrap();
         let mut seen = std::collections::BTreeSet::new();
         let mut o = env.reset(5);
@@ -446,7 +454,12 @@ fn staged_rewards_pay_the_highest_stage_a_step_ends_in(arm: ArmKind) {
             let stage = if s.success {
                 cfg.success_reward
             } else if s.grasped && lifted {
-                cfg.lift_reward
+                let cube = env.cube_pose().translation.vector;
+                let (g, c) = (layout.goal.center, layout.cube.start_center);
+                let d = (cube.x - g[0]).hypot(cube.y - g[1]);
+                carried.push(d);
+                let progress = (1.0 - d / (c[0] - g[0]).hypot(c[1] - g[1])).max(0.0);
+                cfg.lift_reward + cfg.carry_reward * progress as f32
             } else if s.grasped {
                 cfg.grasp_reward
             } else {
@@ -466,6 +479,8 @@ fn staged_rewards_pay_the_highest_stage_a_step_ends_in(arm: ArmKind) {
                 break;
             }
         }
+        let nearer = carried.first().zip(carried.last()).is_some_and(|(a, b)| b < a);
+        assert!(nearer, "{arm}: the scripted carry moves the cube toward the goal: {carried:?}");
         assert!(env.episode_metrics().success, "{arm}: the scripted policy solves lift-short");
         assert!(
             seen.contains(&(true, false, false)) && seen.contains(&(true, true, false)),
@@ -485,6 +500,9 @@ fn staged_rewards_are_checked() {
     refuse(EnvConfig { lift_reward: -0.1, ..EnvConfig::default() }, "lift_reward");
     refuse(EnvConfig { lift_reward: f32::NAN, ..EnvConfig::default() }, "lift_reward");
     refuse(EnvConfig { grasp_reward: 0.2, ..EnvConfig::for_task(Task::Reach) }, "lift-place task only");
+    refuse(EnvConfig { carry_reward: -0.2, ..EnvConfig::default() }, "carry_reward");
+    refuse(EnvConfig { lift_reward: 0.5, carry_reward: 0.6, ..EnvConfig::default() }, "lift_reward + carry_reward");
+    refuse(EnvConfig { carry_reward: 0.2, ..EnvConfig::for_task(Task::Reach) }, "lift-place task only");
     assert!(Env::new(EnvConfig { grasp_reward: 0.25, lift_reward: 0.5, ..EnvConfig::default() }).is_ok());
 }
 
