@@ -6,7 +6,7 @@
 use std::time::Instant;
 
 use crate::model::{EegNet, EegNetConfig};
-use crate::train::{Adam, Pool, rng, run_epoch};
+use crate::train::{Adam, Pool, balanced_class_weights, rng, run_epoch};
 use crate::{DecoderError, DecoderParams};
 use rand::RngExt;
 
@@ -53,8 +53,8 @@ pub fn bench_eegnet(epochs: usize, batch_size: usize, threads: usize) -> Result<
         .num_threads(threads)
         .build()
         .map_err(|e| DecoderError::Threads(e.to_string()))?;
-    // Keras' "balanced" weights n / (2 n_class) of this one-third-error split.
-    let cw = [0.75, 1.5];
+    let n_error = pool.labels.iter().filter(|&&l| l == 1).count();
+    let cw = balanced_class_weights(epochs - n_error, n_error);
     let (_, train_epoch_s, _, _) = threads.install(|| {
         run_epoch(&mut net, &mut adam, &mut order, &mut train_rng, &pool, &cfg, &cw, &p, &va_data, &va_labels)
     })?;

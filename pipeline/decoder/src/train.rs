@@ -205,6 +205,12 @@ pub(crate) fn run_epoch(
     Ok((train_loss, secs, pv, val_loss))
 }
 
+/// Keras' "balanced" class weights, n / (classes * n_c), of `n0` correct and `n1` error epochs.
+pub(crate) fn balanced_class_weights(n0: usize, n1: usize) -> [f32; 2] {
+    let n = (n0 + n1) as f64;
+    [(n / (2.0 * n0 as f64)) as f32, (n / (2.0 * n1 as f64)) as f32]
+}
+
 pub(crate) fn train_fold_inner(
     train: &[Epochs],
     heldout: &Epochs,
@@ -249,13 +255,7 @@ pub(crate) fn train_fold_inner(
             va_idx.len()
         )));
     }
-    // Keras-style "balanced" class weights: n / (classes * n_c).
-    let cw: [f32; 2] = if p.class_weights {
-        let n = (n0 + n1) as f64;
-        [(n / (2.0 * n0 as f64)) as f32, (n / (2.0 * n1 as f64)) as f32]
-    } else {
-        [1.0, 1.0]
-    };
+    let cw = if p.class_weights { balanced_class_weights(n0, n1) } else { [1.0, 1.0] };
     let (va_data, va_labels) = {
         let mut d = Vec::with_capacity(va_idx.len() * per);
         for &i in &va_idx {

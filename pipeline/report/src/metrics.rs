@@ -68,9 +68,14 @@ pub fn from_log(log: &RunLog, source: &Path) -> Result<RunMetrics, ReportError> 
         episodes: episodes_frame(&run.run, &log.episodes).map_err(p)?,
         curve: curve_frame(&run.run, &curve_rows(log)).map_err(p)?,
         final_eval: final_frame(&run.run, final_evaluation(log)).map_err(p)?,
-        train: train_frame(&run.run, &log.train).map_err(p)?,
+        train: train_from_log(log, source)?,
         run,
     })
+}
+
+/// The training-scalar table alone of a rollout log (what `inspect` shows of a rollout).
+pub fn train_from_log(log: &RunLog, source: &Path) -> Result<DataFrame, ReportError> {
+    train_frame(&log.run, &log.train).map_err(|e| ReportError::polars(source, e))
 }
 
 impl RunMetrics {

@@ -238,7 +238,7 @@ fn last_training(dir: &Path, stage: &str) -> Result<Option<Vec<(String, serde_js
         crate::stages::rollout::NAME => {
             let path = dir.join(crate::stages::rollout::LOG_FILE);
             let log = report::log::read_log(&path).with_context(|| format!("reading {}", path.display()))?;
-            report::metrics::from_log(&log, &path)?.train
+            report::metrics::train_from_log(&log, &path)?
         }
         crate::stages::metrics::NAME => {
             report::metrics::read(dir).with_context(|| format!("reading the metrics in {}", dir.display()))?.train
