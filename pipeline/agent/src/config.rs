@@ -1,6 +1,7 @@
 //! SAC hyperparameters, with stable-baselines3's defaults.
 
 use crate::AgentError;
+use crate::policy::SquashCorrection;
 use serde::{Deserialize, Serialize};
 
 /// SAC hyperparameters. Every field has stable-baselines3's default, so a config file only
@@ -39,6 +40,8 @@ pub struct SacConfig {
     pub log_std_min: f64,
     /// Upper clamp of the actor's log standard deviation.
     pub log_std_max: f64,
+    /// How the log-probability's tanh correction is computed: `epsilon` (SB3's) or `exact`.
+    pub squash_correction: SquashCorrection,
 }
 
 impl Default for SacConfig {
@@ -58,6 +61,7 @@ impl Default for SacConfig {
             target_entropy: None,
             log_std_min: -20.0,
             log_std_max: 2.0,
+            squash_correction: SquashCorrection::Epsilon,
         }
     }
 }

@@ -5,12 +5,56 @@
 //! the raw log standard deviation (columns `A..2A`), clamped to `[log_std_min, log_std_max]`
 //! as SB3 does. With noise `eps ~ N(0, 1)`: `u = mu + exp(ls) eps`, `a = tanh(u)`, and
 //!
-//! `log pi(a) = sum_j [ -eps_j^2 / 2 - ls_j - ln(2 pi) / 2 - ln(1 - a_j^2 + 1e-6) ]`
+//! `log pi(a) = sum_j [ -eps_j^2 / 2 - ls_j - ln(2 pi) / 2 - ln(1 - a_j^2) ]`
 //!
 //! (the Gaussian density of `u`, written with `(u - mu) / std = eps`, and the change of
-//! variables of the tanh with SB3's epsilon 1e-6).
+//! variables of the tanh, computed as [`SquashCorrection`] says).
+
+use serde::{Deserialize, Serialize};
 
 use crate::AgentError;
+
+/// How the tanh's change of variables `ln(1 - tanh(u)^2)` is computed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SquashCorrection {
+    /// SB3's `ln(1 - tanh(u)^2 + 1e-6)`. Where tanh rounds to +-1 in f32 (|u| beyond about
+    /// 9) its gradient is zero: an action pushed into saturation cannot be pulled back by the
+    /// entropy term, its log-probability stays about 13.8 too high, and the entropy
+    /// coefficient grows without bound chasing a target the policy cannot reach.
+    #[default]
+    Epsilon,
+    /// `2 (ln 2 - u - softplus(-2 u))`, exact in every range (SpinningUp's form). Its
+    /// derivative, `-2 tanh(u)`, never vanishes, so the entropy term always pulls a
+    /// saturated action back.
+    Exact,
+}
+
+impl SquashCorrection {
+    /// `ln(1 - tanh(u)^2)` of the pre-squash value `u` whose tanh is `t`.
+    fn ln_one_minus_tanh_sq(self, u: f32, t: f32) -> f32 {
+        match self {
+            SquashCorrection::Epsilon => (1.0 - t * t + SQUASH_EPS).ln(),
+            SquashCorrection::Exact => 2.0 * (std::f32::consts::LN_2 - u - softplus(-2.0 * u)),
+        }
+    }
+
+    /// The derivative of `-ln(1 - tanh(u)^2)` with respect to `u`, given `t = tanh(u)`.
+    fn d_neg_correction(self, t: f32) -> f32 {
+        match self {
+            SquashCorrection::Epsilon => {
+                let one_m = 1.0 - t * t;
+                2.0 * t * one_m / (one_m + SQUASH_EPS)
+            }
+            SquashCorrection::Exact => 2.0 * t,
+        }
+    }
+}
+
+/// `ln(1 + e^x)` without overflow.
+fn softplus(x: f32) -> f32 {
+    x.max(0.0) + (-x.abs()).exp().ln_1p()
+}
 
 /// `ln(2 pi) / 2`.
 const HALF_LN_2PI: f32 = 0.918_938_5;
@@ -23,6 +67,7 @@ pub struct Squash {
     pub act_dim: usize,
     pub log_std_min: f32,
     pub log_std_max: f32,
+    pub correction: SquashCorrection,
 }
 
 impl Squash {
@@ -58,10 +103,11 @@ impl Squash {
             let (mut gauss, mut squash) = (0f32, 0f32);
             for j in 0..a {
                 let ls = ls[j].clamp(self.log_std_min, self.log_std_max);
-                let t = (mu[j] + ls.exp() * e[j]).tanh();
+                let u = mu[j] + ls.exp() * e[j];
+                let t = u.tanh();
                 act[j] = t;
                 gauss += -0.5 * e[j] * e[j] - ls - HALF_LN_2PI;
-                squash += (1.0 - t * t + SQUASH_EPS).ln();
+                squash += self.correction.ln_one_minus_tanh_sq(u, t);
             }
             logp[r] = gauss - squash;
         }
@@ -91,9 +137,8 @@ impl Squash {
             for j in 0..a {
                 let i = r * a + j;
                 let t = actions[i];
-                let one_m = 1.0 - t * t;
-                // d/du of a and of -ln(1 - a^2 + eps)
-                let gu = dact[i] * one_m + dlogp * (2.0 * t * one_m / (one_m + SQUASH_EPS));
+                // d/du of a and of -ln(1 - a^2)
+                let gu = dact[i] * (1.0 - t * t) + dlogp * self.correction.d_neg_correction(t);
                 mu_g[j] = gu;
                 let inside = ls_raw[j] >= self.log_std_min && ls_raw[j] <= self.log_std_max;
                 let ls = ls_raw[j].clamp(self.log_std_min, self.log_std_max);

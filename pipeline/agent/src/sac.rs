@@ -373,6 +373,7 @@ impl Sac {
             act_dim: self.act_dim,
             log_std_min: self.cfg.log_std_min as f32,
             log_std_max: self.cfg.log_std_max as f32,
+            correction: self.cfg.squash_correction,
         }
     }
 

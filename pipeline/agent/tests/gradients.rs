@@ -10,7 +10,7 @@
 mod common;
 
 use agent::mlp::{Mlp, Wanted};
-use agent::policy::Squash;
+use agent::policy::{Squash, SquashCorrection};
 use common::*;
 
 /// Gradients of `L = sum(out * dout)` from the crate's passes: parameters and input columns.
@@ -120,6 +120,12 @@ const HI: f64 = 0.5;
 
 #[test]
 fn squashed_gaussian_matches_finite_differences() {
+    squashed_gaussian_matches_finite_differences_with(SquashCorrection::Epsilon);
+    squashed_gaussian_matches_finite_differences_with(SquashCorrection::Exact);
+}
+
+fn squashed_gaussian_matches_finite_differences_with(correction: SquashCorrection) {
+    let epsilon = correction == SquashCorrection::Epsilon;
     let (rows, a) = (9, 3);
     let mut rng = TestRng(3);
     // raw log stds in [-2.5, 1.5]: inside and beyond both clamp bounds, kept 1e-3 away from
@@ -138,16 +144,16 @@ fn squashed_gaussian_matches_finite_differences() {
     let eps: Vec<f32> = (0..rows * a).map(|_| rng.normal() as f32).collect();
     let dact = rng.vec(rows * a, 1.0);
     let dlogp = 0.37f32;
-    let sq = Squash { act_dim: a, log_std_min: LO as f32, log_std_max: HI as f32 };
+    let sq = Squash { act_dim: a, log_std_min: LO as f32, log_std_max: HI as f32, correction };
     let (mut act, mut logp) = (vec![0f32; rows * a], vec![0f32; rows]);
     sq.sample(&head, &eps, rows, &mut act, &mut logp).unwrap();
-    let (ra, rl) = squash(&f64s(&head), &f64s(&eps), rows, a, LO, HI);
+    let (ra, rl) = squash(&f64s(&head), &f64s(&eps), rows, a, LO, HI, epsilon);
     assert_close("actions", &act, &ra, 1e-6);
     assert_close("log-probabilities", &logp, &rl, 1e-5);
     assert!(act.iter().all(|v| (-1.0..=1.0).contains(v)));
 
     let loss = |h: &[f64]| {
-        let (a2, l2) = squash(h, &f64s(&eps), rows, a, LO, HI);
+        let (a2, l2) = squash(h, &f64s(&eps), rows, a, LO, HI, epsilon);
         a2.iter().zip(&dact).map(|(x, &d)| x * d as f64).sum::<f64>() + dlogp as f64 * l2.iter().sum::<f64>()
     };
     let fd = fd_grad(&f64s(&head), 1e-6, loss);
@@ -168,10 +174,37 @@ fn squashed_gaussian_matches_finite_differences() {
     assert!((0..rows * a).all(|i| mean[i] == head[(i / a) * 2 * a + i % a].tanh()));
 }
 
+/// A saturated action (tanh is 1 in f32): SB3's epsilon leaves the entropy term no gradient
+/// on the mean, the exact correction pulls it back toward 0 (descending `dlogp log pi`).
+#[test]
+fn only_the_exact_correction_pulls_a_saturated_mean_back() {
+    let head = [12.0f32, -1.0];
+    let eps = [0.5f32];
+    let grad = |correction| {
+        let sq = Squash { act_dim: 1, log_std_min: -20.0, log_std_max: 2.0, correction };
+        let (mut act, mut logp) = ([0f32; 1], [0f32; 1]);
+        sq.sample(&head, &eps, 1, &mut act, &mut logp).unwrap();
+        assert_eq!(act[0], 1.0);
+        let mut dhead = [0f32; 2];
+        sq.backward(&head, &eps, &act, 1, &[0.0], 1.0, &mut dhead).unwrap();
+        (logp[0], dhead[0])
+    };
+    let (lp_eps, g_eps) = grad(SquashCorrection::Epsilon);
+    let (lp_exact, g_exact) = grad(SquashCorrection::Exact);
+    assert_eq!(g_eps, 0.0, "SB3's epsilon: no gradient in saturation");
+    assert!((g_exact - 2.0).abs() < 1e-6, "exact: d(-ln(1 - tanh^2))/du = 2 tanh(u) = 2, got {g_exact}");
+    // u = 12 + 0.5 / e: ln(1 - tanh^2) = 2 (ln 2 - u - softplus(-2u)), the epsilon caps it at ln(1e-6)
+    let u = 12.0 + 0.5 * (-1.0f64).exp();
+    let exact = 2.0 * (2f64.ln() - u - (-2.0 * u).exp().ln_1p());
+    let gauss = -0.125 + 1.0 - 0.918_938_5f64;
+    assert!((f64::from(lp_exact) - (gauss - exact)).abs() < 1e-3, "{lp_exact}");
+    assert!((f64::from(lp_eps) - (gauss - 1e-6f64.ln())).abs() < 1e-3, "{lp_eps}");
+}
+
 #[test]
 fn squashed_gaussian_survives_saturation() {
     // |u| large: tanh is +-1 in f32, the log-prob stays finite thanks to SB3's 1e-6
-    let sq = Squash { act_dim: 1, log_std_min: -20.0, log_std_max: 2.0 };
+    let sq = Squash { act_dim: 1, log_std_min: -20.0, log_std_max: 2.0, correction: SquashCorrection::Epsilon };
     let head = [40.0f32, 2.0, -40.0, -30.0];
     let eps = [3.0f32, -3.0];
     let (mut act, mut logp) = ([0f32; 2], [0f32; 2]);
@@ -181,7 +214,7 @@ fn squashed_gaussian_survives_saturation() {
     let mut dhead = [0f32; 4];
     sq.backward(&head, &eps, &act, 2, &[1.0, 1.0], 1.0, &mut dhead).unwrap();
     assert!(dhead.iter().all(|v| v.is_finite()));
-    let bad = Squash { act_dim: 1, log_std_min: 1.0, log_std_max: -1.0 };
+    let bad = Squash { log_std_min: 1.0, log_std_max: -1.0, ..sq };
     assert!(bad.sample(&head, &eps, 2, &mut act, &mut logp).is_err(), "inverted bounds");
     assert!(sq.sample(&head[..3], &eps, 2, &mut act, &mut logp).is_err(), "short head");
 }

@@ -46,7 +46,8 @@ pub struct Family {
 /// writes `.set`, an import copies files without parsing them); BrainVision and EDF are the
 /// `make-paper eeg` commands' formats. `sim record` (robot::record) writes its own MCAP files;
 /// the rollout's log is `agent::log`. `agent::bench` and `agent::pendulum` are the benchmarks'.
-/// `report::fixture` writes synthetic runs for tests.
+/// `report::fixture` writes synthetic runs for tests, with `rollout_log::writer`, which
+/// metrics and report never run.
 pub const FAMILIES: &[Family] = &[
     Family {
         name: "DATASET",
@@ -79,14 +80,14 @@ pub const FAMILIES: &[Family] = &[
     Family {
         name: "METRICS",
         crates: &["report"],
-        not_run: &["report::fixture"],
+        not_run: &["report::fixture", "rollout_log::writer"],
         adapter: "pipeline/make-paper/src/stages/metrics.rs",
         adapter_dependencies: &["serde"],
     },
     Family {
         name: "REPORT",
         crates: &["report"],
-        not_run: &["report::fixture"],
+        not_run: &["report::fixture", "rollout_log::writer"],
         adapter: "pipeline/make-paper/src/stages/report.rs",
         adapter_dependencies: &["serde", "serde_json"],
     },

@@ -18,7 +18,7 @@ pub fn rows(p: &Profile, source: &DatasetSource, n_subjects: usize) -> Vec<repor
     };
     let per_alpha: Vec<String> =
         g.alphas.iter().map(|&a| format!("{a}: {}", g.subjects_at(a).map_or(n_subjects, <[String]>::len))).collect();
-    vec![
+    let mut rows = vec![
         row(
             "EEG",
             "HRI-ErrP recordings of 12 people",
@@ -86,7 +86,16 @@ pub fn rows(p: &Profile, source: &DatasetSource, n_subjects: usize) -> Vec<repor
             ),
         ),
         row("Final evaluation", "silent", format!("{} episodes per run from fixed starts", r.final_episodes)),
-    ]
+    ];
+    // Listed only where it departs from stable-baselines3, which the paper's SAC presumably is.
+    if r.sac.squash_correction == agent::policy::SquashCorrection::Exact {
+        rows.push(row(
+            "SAC log-probability",
+            "silent (stable-baselines3: ln(1 - tanh(u)^2 + 1e-6))",
+            "exact ln(1 - tanh(u)^2) = 2 (ln 2 - u - softplus(-2u)), which keeps a gradient in saturation".into(),
+        ));
+    }
+    rows
 }
 
 fn sparse_reward(env: &robot::EnvConfig) -> String {

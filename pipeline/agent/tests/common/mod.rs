@@ -88,7 +88,17 @@ pub fn fd_grad(x: &[f64], h: f64, mut f: impl FnMut(&[f64]) -> f64) -> Vec<f64> 
 
 /// Squashed-Gaussian actions and log-probabilities (SB3's formula) from head rows
 /// `[mu | raw log std]`.
-pub fn squash(head: &[f64], eps: &[f64], rows: usize, a: usize, lo: f64, hi: f64) -> (Vec<f64>, Vec<f64>) {
+/// With `epsilon` SB3's `ln(1 - tanh^2 + 1e-6)`, else the exact `ln(1 - tanh^2)` (in f64,
+/// exact wherever tanh does not round to 1).
+pub fn squash(
+    head: &[f64],
+    eps: &[f64],
+    rows: usize,
+    a: usize,
+    lo: f64,
+    hi: f64,
+    epsilon: bool,
+) -> (Vec<f64>, Vec<f64>) {
     let (mut act, mut logp) = (vec![0.0; rows * a], vec![0.0; rows]);
     for r in 0..rows {
         let mut lp = 0.0;
@@ -100,7 +110,7 @@ pub fn squash(head: &[f64], eps: &[f64], rows: usize, a: usize, lo: f64, hi: f64
             let t = u.tanh();
             act[r * a + j] = t;
             let gauss = -((u - mu) * (u - mu)) / (2.0 * std * std) - ls - 0.5 * (2.0 * std::f64::consts::PI).ln();
-            lp += gauss - (1.0 - t * t + 1e-6).ln();
+            lp += gauss - (1.0 - t * t + if epsilon { 1e-6 } else { 0.0 }).ln();
         }
         logp[r] = lp;
     }
@@ -189,7 +199,7 @@ impl RefSac {
 
     fn policy(&self, actor: &[f64], s: &[f64], eps: &[f64], rows: usize) -> (Vec<f64>, Vec<f64>) {
         let head = mlp_out(&self.actor_sizes(), actor, s, rows);
-        squash(&head, eps, rows, self.act, self.log_std.0, self.log_std.1)
+        squash(&head, eps, rows, self.act, self.log_std.0, self.log_std.1, true)
     }
 
     /// One update on `batch` with noise `eps` (`[2B, A]`: observations' rows first).
