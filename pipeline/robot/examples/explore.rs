@@ -2,7 +2,8 @@
 //! episodes see before it has any reward to follow. A sparse learner needs at least some
 //! of its early episodes to reach the success state; this counts, per episode, whether the
 //! hand came within 3 cm of the cube, grasped it, lifted it above the obstacles, held it
-//! over the goal area, and succeeded.
+//! over the goal area, and succeeded; and whether the cube was knocked off the table (the
+//! scene has no floor) and the largest observation value seen.
 //!
 //! `cargo run -p robot --example explore -- [layout.toml|name] [episodes] [horizon] [position|pose]`
 use rand::{RngExt, SeedableRng};
@@ -38,9 +39,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     println!("grip site at the start: ({:.3}, {:.3}, {:.3})", start.x, start.y, start.z);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
     let (mut near, mut grasped, mut lifted, mut over_goal, mut success, mut collisions) = (0, 0, 0, 0, 0, 0u64);
+    let (mut off_table, mut largest_obs) = (0u64, 0f32);
     for ep in 0..episodes {
         env.reset(ep);
-        let (mut n, mut g, mut l, mut o, mut s) = (false, false, false, false, false);
+        let (mut n, mut g, mut l, mut o, mut s, mut f) = (false, false, false, false, false, false);
         for _ in 0..horizon {
             let mut a = [0f32; 7];
             for v in a.iter_mut() {
@@ -61,6 +63,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             o |= (cube.x - goal.center[0]).abs() < goal.half_extent[0]
                 && (cube.y - goal.center[1]).abs() < goal.half_extent[1];
             s |= step.success;
+            f |= cube.z < layout.table.top_z - 0.05;
+            largest_obs = step.obs.iter().fold(largest_obs, |m, v| m.max(v.abs()));
             collisions += step.collisions as u64;
             if step.done {
                 break;
@@ -71,6 +75,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         lifted += l as u64;
         over_goal += o as u64;
         success += s as u64;
+        off_table += f as u64;
     }
     let pct = |k: u64| 100.0 * k as f64 / episodes as f64;
     println!(
@@ -86,5 +91,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         pct(success),
         collisions as f64 / episodes as f64
     );
+    println!("cube below the table top in {:.1} % of episodes; largest |observation| {largest_obs:.2}", pct(off_table));
     Ok(())
 }
