@@ -11,14 +11,18 @@ fn main() {
         .find(|a| !a.starts_with("--"))
         .map(PathBuf::from)
         .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../.."));
-    let versions = code_version::lock::Workspace::read(&root)
-        .and_then(|workspace| code_version::versions(&workspace, code_version::FAMILIES));
+    let families = code_version::declaration::Declaration::read(&root).map(|d| d.families());
+    let versions = families.and_then(|families| {
+        let workspace = code_version::lock::Workspace::read(&root)?;
+        let versions = code_version::versions(&workspace, &families)?;
+        Ok(families.into_iter().map(|f| f.name).zip(versions))
+    });
     let versions = versions.unwrap_or_else(|e| {
         eprintln!("{}: {e}", root.display());
         std::process::exit(1);
     });
-    for (family, v) in code_version::FAMILIES.iter().zip(versions) {
-        println!("{:<10} {}", family.name, v.digest);
+    for (name, v) in versions {
+        println!("{name:<10} {}", v.digest);
         if parts {
             for (part, value) in &v.parts {
                 println!("    {part}  {value}");

@@ -5,8 +5,8 @@
 //!
 //! - **Rust sources as tokens** ([`tokens`]): comments, doc comments, whitespace and
 //!   formatting do not count, and neither do `#[cfg(test)]` items. Only the modules a stage
-//!   runs: each crate's module tree from `lib.rs`, minus the modules its family declares as
-//!   not run ([`Family::not_run`]); tests, benches and examples are outside that tree.
+//!   runs: each crate's module tree from `lib.rs`, minus the modules its stage declares as
+//!   not run ([`declaration::Code::not_run`]); tests, benches and examples are outside that tree.
 //! - **Embedded files** (`include_str!`, `include_bytes!` in a kept module), byte for byte:
 //!   their bytes end up in the artifacts.
 //! - **The manifests' build settings**: each crate's `[dependencies]`, `[build-dependencies]`
@@ -16,9 +16,11 @@
 //!   that link it.
 //!
 //! Workspace crates a family's crates depend on are followed: the decoder's version covers
-//! the `eeg` modules it calls. make-paper's build script computes every family's version and
-//! keeps each part's digest, so that `make-paper why` can name the files that changed.
+//! the `eeg` modules it calls. The families are the stages of make-paper's declaration
+//! ([`declaration`]); its build script computes every family's version and keeps each part's
+//! digest, so that `make-paper why` can name the files that changed.
 
+pub mod declaration;
 pub mod lock;
 pub mod tokens;
 
@@ -26,72 +28,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::fs;
 use std::path::{Path, PathBuf};
 
-/// One stage family: the stages that share an adapter and a library.
-pub struct Family {
-    /// `DATASET`, ...: make-paper reads the version from the constant of this name.
-    pub name: &'static str,
-    /// The workspace crates (package names) whose libraries the stage calls.
-    pub crates: &'static [&'static str],
-    /// Modules (`crate::module`) of those crates that the stage never runs, with everything
-    /// under them. A module listed here must not be reachable from the stage: its code would
-    /// change results without changing the version.
-    pub not_run: &'static [&'static str],
-    /// The stage's adapter, relative to the workspace root.
-    pub adapter: &'static str,
-    /// Third-party crates the adapter calls itself (the libraries' own come from the lock file).
-    pub adapter_dependencies: &'static [&'static str],
-}
-
-/// The pipeline's families. The EEG stages read and write EEGLAB only (the dataset stage
-/// writes `.set`, an import copies files without parsing them); BrainVision and EDF are the
-/// `make-paper eeg` commands' formats. `sim record` (robot::record) writes its own MCAP files;
-/// the rollout's log is `agent::log`. `agent::bench` and `agent::pendulum` are the benchmarks'.
-/// `report::fixture` writes synthetic runs for tests, with `rollout_log::writer`, which
-/// metrics and report never run.
-pub const FAMILIES: &[Family] = &[
-    Family {
-        name: "DATASET",
-        crates: &["eeg"],
-        not_run: &["eeg::brainvision", "eeg::edf"],
-        adapter: "pipeline/make-paper/src/stages/dataset.rs",
-        adapter_dependencies: &["serde"],
-    },
-    Family {
-        name: "PREPROCESS",
-        crates: &["eeg"],
-        not_run: &["eeg::brainvision", "eeg::edf"],
-        adapter: "pipeline/make-paper/src/stages/preprocess.rs",
-        adapter_dependencies: &["serde", "serde_json"],
-    },
-    Family {
-        name: "DECODER",
-        crates: &["decoder"],
-        not_run: &["decoder::bench", "eeg::brainvision", "eeg::edf"],
-        adapter: "pipeline/make-paper/src/stages/decoder.rs",
-        adapter_dependencies: &["serde", "serde_json"],
-    },
-    Family {
-        name: "ROLLOUT",
-        crates: &["agent"],
-        not_run: &["agent::bench", "agent::pendulum", "robot::record"],
-        adapter: "pipeline/make-paper/src/stages/rollout.rs",
-        adapter_dependencies: &["serde", "serde_json"],
-    },
-    Family {
-        name: "METRICS",
-        crates: &["report"],
-        not_run: &["report::fixture", "rollout_log::writer"],
-        adapter: "pipeline/make-paper/src/stages/metrics.rs",
-        adapter_dependencies: &["serde"],
-    },
-    Family {
-        name: "REPORT",
-        crates: &["report"],
-        not_run: &["report::fixture", "rollout_log::writer"],
-        adapter: "pipeline/make-paper/src/stages/report.rs",
-        adapter_dependencies: &["serde", "serde_json"],
-    },
-];
+pub use declaration::Family;
 
 /// A family's version: the digest, and the parts it is computed from.
 #[derive(Debug, Clone, PartialEq)]
@@ -125,7 +62,8 @@ fn version(workspace: &lock::Workspace, family: &Family) -> Result<Version, Erro
     let mut parts = BTreeMap::new();
     let mut files = vec![root.join("Cargo.lock"), root.join("Cargo.toml")];
 
-    let crates = workspace.member_closure(family.crates)?;
+    let code = &family.code;
+    let crates = workspace.member_closure(&code.crates)?;
     for name in &crates {
         let member = workspace.member(name)?;
         parts.insert(rel(root, &member.manifest), member.build_settings_digest.clone());
@@ -133,9 +71,9 @@ fn version(workspace: &lock::Workspace, family: &Family) -> Result<Version, Erro
         let lib = member.dir.join("src/lib.rs");
         walk_module(root, &lib, name, family, &mut parts, &mut files)?;
     }
-    hash_rust_file(root, &root.join(family.adapter), &mut parts, &mut files)?;
+    hash_rust_file(root, &root.join(&code.adapter), &mut parts, &mut files)?;
 
-    let adapter_deps = workspace.direct_dependencies("make-paper", family.adapter_dependencies)?;
+    let adapter_deps = workspace.direct_dependencies("make-paper", &code.adapter_dependencies)?;
     let mut deps: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
     for (name, version) in workspace.third_party_closure(&crates, &adapter_deps)? {
         deps.entry(name).or_default().insert(version);
@@ -224,7 +162,7 @@ fn walk_module(
         for n in decl.nested.iter().chain([&decl.name]) {
             child_path = format!("{child_path}::{n}");
         }
-        if family.not_run.iter().any(|m| child_path == *m || child_path.starts_with(&format!("{m}::"))) {
+        if family.code.not_run.iter().any(|m| child_path == *m || child_path.starts_with(&format!("{m}::"))) {
             continue;
         }
         let file = match &decl.path_attr {

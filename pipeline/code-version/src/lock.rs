@@ -92,9 +92,9 @@ impl Workspace {
     }
 
     /// `roots` and every workspace member they depend on, transitively.
-    pub fn member_closure(&self, roots: &[&str]) -> Result<Vec<String>, Error> {
+    pub fn member_closure(&self, roots: &[String]) -> Result<Vec<String>, Error> {
         let mut seen = BTreeSet::new();
-        let mut queue: VecDeque<String> = roots.iter().map(|s| s.to_string()).collect();
+        let mut queue: VecDeque<String> = roots.iter().cloned().collect();
         while let Some(name) = queue.pop_front() {
             if !seen.insert(name.clone()) {
                 continue;
@@ -106,14 +106,14 @@ impl Workspace {
     }
 
     /// Lock entries of `member`'s direct dependencies named in `names`.
-    pub fn direct_dependencies(&self, member: &str, names: &[&str]) -> Result<Vec<usize>, Error> {
+    pub fn direct_dependencies(&self, member: &str, names: &[String]) -> Result<Vec<usize>, Error> {
         let own = self.locked_member(member)?;
         let mut out = Vec::new();
         for name in names {
             let found = self.packages[own]
                 .dependencies
                 .iter()
-                .find(|d| d.split(' ').next() == Some(*name))
+                .find(|d| d.split(' ').next() == Some(name.as_str()))
                 .ok_or_else(|| Error::Missing(format!("{member} has no dependency {name} in Cargo.lock")))?;
             out.push(self.resolve(found)?);
         }

@@ -4,7 +4,8 @@ use std::collections::BTreeMap;
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use code_version::{FAMILIES, Version};
+use code_version::Version;
+use code_version::declaration::Declaration;
 
 fn workspace_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
@@ -48,14 +49,16 @@ fn copy_dir(from: &Path, to: &Path) {
     }
 }
 
-fn versions(root: &Path) -> BTreeMap<&'static str, Version> {
+/// Every stage's version over the workspace at `root`, with this workspace's declaration.
+fn versions(root: &Path) -> BTreeMap<String, Version> {
+    let families = Declaration::read(&workspace_root()).unwrap().families();
     let workspace = code_version::lock::Workspace::read(root).unwrap();
-    let versions = code_version::versions(&workspace, FAMILIES).unwrap();
-    FAMILIES.iter().map(|f| f.name).zip(versions).collect()
+    let versions = code_version::versions(&workspace, &families).unwrap();
+    families.into_iter().map(|f| f.name).zip(versions).collect()
 }
 
 /// The families whose version `edits` changes, on a fresh copy of the workspace.
-fn changed_by(edits: impl FnOnce(&Path)) -> Vec<&'static str> {
+fn changed_by(edits: impl FnOnce(&Path)) -> Vec<String> {
     let tree = copy_of_workspace();
     let before = versions(tree.path());
     edits(tree.path());
@@ -63,8 +66,8 @@ fn changed_by(edits: impl FnOnce(&Path)) -> Vec<&'static str> {
 }
 
 /// The families whose digest differs between two trees.
-fn changed(before: &BTreeMap<&'static str, Version>, after: &BTreeMap<&'static str, Version>) -> Vec<&'static str> {
-    before.iter().filter(|(name, v)| after[*name].digest != v.digest).map(|(name, _)| *name).collect()
+fn changed(before: &BTreeMap<String, Version>, after: &BTreeMap<String, Version>) -> Vec<String> {
+    before.iter().filter(|(name, v)| after[*name].digest != v.digest).map(|(name, _)| name.clone()).collect()
 }
 
 fn edit(root: &Path, file: &str, f: impl FnOnce(String) -> String) {
