@@ -232,8 +232,9 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// The stage graph of a profile: one node per stage (with its instance count), one edge
-    /// per input role; Mermaid (for Markdown), Graphviz dot, or JSON.
+    /// The stage graph as `stages.toml` declares it, with a profile's instance counts: one
+    /// node per stage, one edge per input role; Mermaid (for Markdown), Graphviz dot, or JSON
+    /// (with each stage's declaration).
     Dag {
         #[command(flatten)]
         selection: Selection,

@@ -4,10 +4,37 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+use code_version::declaration::{Declaration, Expand};
+
 const BIN: &str = env!("CARGO_BIN_EXE_make-paper");
 
-/// How many instances the smoke profile has, as `plan` counts them (the one test that pins the
-/// number is `plan_json_lists_stage_key_status_and_reason`): every other command must agree.
+/// The stage declaration the binary is built from.
+fn declaration() -> Declaration {
+    Declaration::read(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")).unwrap()
+}
+
+/// The smoke profile's instances per stage, in the declaration's order. Only the `profile`
+/// stages' counts are the profile's (3 subjects; per seed 1 sparse run and 2 weights x 3
+/// subjects); the others follow from the declaration: a map has as many as its input, a
+/// gather one.
+fn smoke_counts() -> Vec<(String, u64)> {
+    let pinned = [("dataset", 3), ("decoder", 3), ("rollout", 7)];
+    let mut counts: Vec<(String, u64)> = Vec::new();
+    for stage in declaration().stages {
+        let n = match stage.expand {
+            Expand::Profile => pinned.iter().find(|(name, _)| *name == stage.name).map(|(_, n)| *n),
+            Expand::Map => counts.iter().find(|(name, _)| *name == stage.inputs[0].from).map(|(_, n)| *n),
+            Expand::Gather => Some(1),
+        };
+        counts
+            .push((stage.name.clone(), n.unwrap_or_else(|| panic!("pin the smoke profile's count of {}", stage.name))));
+    }
+    counts
+}
+
+/// How many instances the smoke profile has, as `plan` counts them (the test that checks the
+/// number against the declaration is `plan_json_lists_stage_key_status_and_reason`): every
+/// other command must agree.
 fn smoke_instances() -> usize {
     static COUNT: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
     *COUNT.get_or_init(|| {
@@ -175,11 +202,64 @@ fn dag_draws_the_stages_of_a_profile_with_their_counts() {
         .iter()
         .map(|s| (s["name"].as_str().unwrap().to_string(), s["instances"].as_u64().unwrap()))
         .collect();
-    let expected = [("dataset", 3), ("preprocess", 3), ("decoder", 3), ("rollout", 7), ("metrics", 7), ("report", 1)];
-    assert_eq!(stages, expected.map(|(n, c)| (n.to_string(), c)));
+    assert_eq!(stages, smoke_counts());
     let total: u64 = stages.iter().map(|s| s.1).sum();
     assert_eq!(total, smoke_instances() as u64, "every instance of `plan` is in one stage");
+    // One edge per declared input, labelled with its role.
+    let edges: Vec<(String, String, String)> = json["edges"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| {
+            (e["from"].as_str().unwrap().into(), e["to"].as_str().unwrap().into(), e["role"].as_str().unwrap().into())
+        })
+        .collect();
+    let declared = declaration();
+    let mut expected: Vec<(String, String, String)> = declared
+        .stages
+        .iter()
+        .flat_map(|s| s.inputs.iter().map(|i| (i.from.clone(), s.name.clone(), i.label().to_string())))
+        .collect();
+    expected.sort_by_key(|(from, to, role)| {
+        let at = |name: &str| declared.stages.iter().position(|s| s.name == name);
+        (at(from), at(to), role.clone())
+    });
+    assert_eq!(edges, expected);
     assert!(sb.ok(&["dag", "--profile", "smoke"]).contains("rollout -->|\"rollout (7)\"| metrics"));
+}
+
+#[test]
+fn the_readme_draws_the_default_profile_s_graph() {
+    let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../README.md")).unwrap();
+    let block = readme.split("```mermaid\n").nth(1).and_then(|rest| rest.split("```").next());
+    assert_eq!(
+        block,
+        Some(Sandbox::new().ok(&["dag"]).as_str()),
+        "README.md's ```mermaid block is not what `make-paper dag` draws: paste its output there"
+    );
+}
+
+#[test]
+fn every_instance_writes_the_files_its_stage_declares() {
+    let sb = Sandbox::new();
+    sb.ok(&["reproduce", "--profile", "smoke", "--quiet"]);
+    let declared = declaration();
+    let mut stages = std::collections::BTreeSet::new();
+    for entry in std::fs::read_dir(sb.store().join("objects")).unwrap().flatten() {
+        let manifest: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(entry.path().join("manifest.json")).unwrap()).unwrap();
+        let (stage, identity) = (manifest["stage"].as_str().unwrap(), manifest["identity"].as_str().unwrap());
+        let label = identity.strip_prefix(stage).and_then(|l| l.strip_prefix('[')?.strip_suffix(']')).unwrap();
+        let mut written: Vec<&str> =
+            manifest["outputs"].as_array().unwrap().iter().map(|o| o["path"].as_str().unwrap()).collect();
+        written.sort();
+        let mut outputs: Vec<String> =
+            declared.stage(stage).unwrap().outputs.iter().map(|o| o.replace("{label}", label)).collect();
+        outputs.sort();
+        assert_eq!(written, outputs, "{identity}");
+        stages.insert(stage.to_string());
+    }
+    assert_eq!(stages, declared.stages.iter().map(|s| s.name.clone()).collect());
 }
 
 /// `reproduce --remote` into an empty store pulls every smoke instance and computes none.
@@ -551,15 +631,12 @@ fn plan_json_lists_stage_key_status_and_reason() {
     let sb = Sandbox::new();
     let plan: serde_json::Value = serde_json::from_str(&sb.ok(&["plan", "--profile", "smoke", "--json"])).unwrap();
     let items = plan.as_array().unwrap();
-    // 3 datasets, 3 preprocess, 3 decoders, 7 rollouts with their 7 metrics, 1 report.
-    assert_eq!(items.len(), 24);
+    let counts = smoke_counts();
+    assert_eq!(items.len() as u64, counts.iter().map(|c| c.1).sum::<u64>());
     for item in items {
         assert_eq!(item["status"], "run");
         assert_eq!(item["key"].as_str().unwrap().len(), 64);
-        assert!(
-            ["dataset", "preprocess", "decoder", "rollout", "metrics", "report"]
-                .contains(&item["stage"].as_str().unwrap())
-        );
+        assert!(counts.iter().any(|(stage, _)| item["stage"] == stage.as_str()));
         assert_eq!(item["reason"], "new: never run in this store");
     }
 }
@@ -792,10 +869,16 @@ fn gc_removes_only_what_no_profile_reaches() {
     sb.ok(&["reproduce", "--profile", edited.to_str().unwrap(), "--quiet", "--force"]);
     let unnamed = sb.run(&["gc"]);
     assert_eq!(unnamed.status.code(), Some(2), "gc without the profiles to keep must not guess them");
+    // What the edit reruns: every instance downstream of preprocessing but the sparse runs'.
+    let keys = |profile: &str| -> std::collections::BTreeSet<String> {
+        let plan: serde_json::Value = serde_json::from_str(&sb.ok(&["plan", "--profile", profile, "--json"])).unwrap();
+        plan.as_array().unwrap().iter().map(|i| i["key"].as_str().unwrap().to_string()).collect()
+    };
+    let only_edited = keys(edited.to_str().unwrap()).difference(&keys("smoke")).count();
     let dry = sb.ok(&["gc", "--profile", "smoke", "--dry-run"]);
-    assert!(dry.starts_with("would remove 19 instances"), "{dry}");
+    assert!(dry.starts_with(&format!("would remove {only_edited} instances")), "{dry}");
     let done = sb.ok(&["gc", "--profile", "smoke"]);
-    assert!(done.starts_with("removed 19 instances"), "{done}");
+    assert!(done.starts_with(&format!("removed {only_edited} instances")), "{done}");
     let status = sb.ok(&["status", "--profile", "smoke"]);
     assert!(status.contains(&format!("{n}/{n} instances done", n = smoke_instances())), "{status}");
     assert!(sb.ok(&["verify"]).contains(&format!("verified {n} instances", n = smoke_instances())));
@@ -1185,7 +1268,8 @@ fn real_dataset_directory_is_checked_named_and_hashed_by_content() {
     std::fs::remove_file(moved.join("s04_robot.set")).unwrap();
     sb.ok(&["reproduce", "--profile", "smoke", "--quiet", "--dataset", moved.to_str().unwrap()]);
     let status = sb.ok(&["status", "--profile", "smoke", "--dataset", moved.to_str().unwrap()]);
-    assert!(status.contains("17/17 instances done"), "{status}");
+    let n = again.as_array().unwrap().len();
+    assert!(status.contains(&format!("{n}/{n} instances done")), "{status}");
 }
 
 /// `identity -> outputs digest` of every committed rollout in a store.
@@ -1547,15 +1631,15 @@ fn reproduce_only_computes_what_the_match_needs_and_nothing_else() {
         .iter()
         .map(|l| (l["stage"].as_str().unwrap().to_string(), l["done"].as_u64().unwrap(), l["to_run"].as_u64().unwrap()))
         .collect();
-    let expected = [
-        ("dataset", 3, 0),
-        ("preprocess", 3, 0),
-        ("decoder", 1, 2),
-        ("rollout", 0, 7),
-        ("metrics", 0, 7),
-        ("report", 0, 1),
-    ];
-    assert_eq!(done, expected.map(|(s, d, t)| (s.to_string(), d, t)));
+    let needed = [("dataset", 3), ("preprocess", 3), ("decoder", 1)];
+    let expected: Vec<(String, u64, u64)> = smoke_counts()
+        .into_iter()
+        .map(|(stage, n)| {
+            let done = needed.iter().find(|(s, _)| *s == stage).map_or(0, |(_, d)| *d);
+            (stage, done, n - done)
+        })
+        .collect();
+    assert_eq!(done, expected);
     // The rest is still to run, and the same pattern again finds it all cached.
     let plan = planned(&sb, &[]);
     let cached: Vec<&str> = plan.iter().filter(|(_, s)| s == "cached").map(|(i, _)| i.as_str()).collect();

@@ -587,13 +587,35 @@ fn copy_dir_files(from: &Path, to: &Path) -> Result<()> {
     Ok(())
 }
 
+/// `dag --format json`: each stage's declaration with its instance count, and the edges.
+#[derive(Serialize)]
+struct Dag<'a> {
+    stages: Vec<DagStage<'a>>,
+    edges: &'a [engine::dag::StageEdge],
+}
+
+#[derive(Serialize)]
+struct DagStage<'a> {
+    #[serde(flatten)]
+    declared: &'a code_version::declaration::Stage,
+    instances: usize,
+}
+
 pub fn dag(global: &Global, selection: &Selection, format: crate::DagFormat) -> Result<u8> {
     let s = session(global, selection)?;
-    let dag = engine::StageGraph::of(&s.pipeline.graph);
+    let dag = crate::pipeline::stage_graph(&s.pipeline.graph)?;
     match format {
         crate::DagFormat::Mermaid => print!("{}", dag.to_mermaid()),
         crate::DagFormat::Dot => print!("{}", dag.to_dot()),
-        crate::DagFormat::Json => println!("{}", serde_json::to_string_pretty(&dag)?),
+        crate::DagFormat::Json => {
+            let declared = &crate::pipeline::declaration()?.stages;
+            let stages: Vec<DagStage> = declared
+                .iter()
+                .zip(&dag.stages)
+                .map(|(declared, s)| DagStage { declared, instances: s.instances })
+                .collect();
+            println!("{}", serde_json::to_string_pretty(&Dag { stages, edges: &dag.edges })?);
+        }
     }
     Ok(exit::OK)
 }

@@ -2,7 +2,7 @@
 //! version is its family's [`SourceVersion`] (computed by `build.rs` with the `code-version`
 //! crate: source tokens, embedded files, build settings, locked dependency versions), plus the
 //! stage's `EXPLICIT_VERSION`: bump it by hand when results change for a reason none of those
-//! show.
+//! show. Each adapter is declared in `stages.toml` and registered in [`adapters`].
 
 pub mod dataset;
 pub mod decoder;
@@ -11,7 +11,39 @@ pub mod preprocess;
 pub mod report;
 pub mod rollout;
 
-use engine::{CodeVersion, StageFailure};
+use std::sync::Arc;
+
+use engine::{CodeVersion, Stage, StageFailure};
+
+use crate::pipeline::DatasetSource;
+use crate::profile::Profile;
+
+/// A stage's adapter, with a check of an instance's parameters against the type it reads
+/// them as, so that parameters it cannot read fail `plan`, not a run hours later.
+pub struct Adapter {
+    pub stage: Arc<dyn Stage>,
+    pub check_params: fn(&serde_json::Value) -> Result<(), serde_json::Error>,
+}
+
+fn adapter<P: serde::de::DeserializeOwned>(stage: impl Stage + 'static) -> Adapter {
+    Adapter { stage: Arc::new(stage), check_params: |params| P::deserialize(params).map(drop) }
+}
+
+/// Every stage's adapter, one per stage of `stages.toml`.
+pub fn adapters(profile: &Profile, source: &DatasetSource) -> Vec<Adapter> {
+    let import_root = match source {
+        DatasetSource::Directory(dir) => Some(dir.clone()),
+        DatasetSource::Synthetic => None,
+    };
+    vec![
+        adapter::<dataset::DatasetParams>(dataset::Dataset { import_root }),
+        adapter::<preprocess::PreprocessInstance>(preprocess::Preprocess),
+        adapter::<decoder::DecoderInstance>(decoder::Decoder { threads: profile.decoder.threads }),
+        adapter::<rollout::RolloutInstance>(rollout::Rollout),
+        adapter::<metrics::MetricsInstance>(metrics::Metrics),
+        adapter::<report::ReportInstance>(report::Report),
+    ]
+}
 
 /// A family's code version as the build script computed it.
 pub(crate) struct SourceVersion {
