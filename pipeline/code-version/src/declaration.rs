@@ -92,6 +92,7 @@ impl Input {
 #[serde(deny_unknown_fields)]
 pub struct Code {
     /// The workspace crates (package names) whose libraries the stage calls.
+    #[serde(default)]
     pub crates: Vec<String>,
     /// Modules (`crate::module`) of those crates that the stage never runs, with everything
     /// under them. A module listed here must not be reachable from the stage: its code would
@@ -198,9 +199,6 @@ impl Declaration {
             }
             if stage.outputs.is_empty() {
                 return Err(format!("stage {name}: no outputs"));
-            }
-            if stage.code.crates.is_empty() {
-                return Err(format!("stage {name}: code.crates is empty"));
             }
         }
         Ok(())
