@@ -32,6 +32,17 @@ fn smoke_counts() -> Vec<(String, u64)> {
     counts
 }
 
+/// `stage` and every stage that reads from it, transitively, as the declaration says.
+fn downstream_of(stage: &str) -> Vec<String> {
+    let mut reached = vec![stage.to_string()];
+    for s in declaration().stages {
+        if s.inputs.iter().any(|i| reached.contains(&i.from)) {
+            reached.push(s.name);
+        }
+    }
+    reached
+}
+
 /// How many instances the smoke profile has, as `plan` counts them (the test that checks the
 /// number against the declaration is `plan_json_lists_stage_key_status_and_reason`): every
 /// other command must agree.
@@ -146,9 +157,9 @@ fn set_overrides_a_field_like_the_file_and_profile_show_prints_what_the_pipeline
     let set = ["--profile", "smoke", "--set", "rollout.total_steps=500"];
     let changed = planned_keys(&sb, &[&["plan", "--json"][..], &set].concat());
     let moved: Vec<&String> = changed.iter().filter(|k| !base.contains(k)).collect();
+    let reached = downstream_of("rollout");
     assert!(
-        !moved.is_empty()
-            && moved.iter().all(|k| k.contains("rollout[") || k.contains("metrics[") || k.contains("report[")),
+        !moved.is_empty() && moved.iter().all(|k| reached.iter().any(|stage| k.contains(&format!("\"{stage}[")))),
         "{moved:?}"
     );
     assert!(sb.ok(&[&["plan"][..], &set].concat()).starts_with("profile smoke with --set rollout.total_steps=500:"));
@@ -968,13 +979,16 @@ fn diff_of_two_stores_and_of_two_profiles() {
     let changed: Vec<&str> =
         json["differences"].as_array().unwrap().iter().map(|d| d["identity"].as_str().unwrap()).collect();
     // Everything downstream of preprocessing, except the sparse runs: they read no decoder.
-    let mut expected = vec!["report[smoke]".to_string()];
-    for s in ["s02", "s03", "s04"] {
-        expected.extend([format!("preprocess[{s}]"), format!("decoder[{s}]")]);
-        for a in ["0.1", "0.3"] {
-            expected.extend([format!("rollout[a{a}/{s}/seed1]"), format!("metrics[a{a}/{s}/seed1]")]);
-        }
-    }
+    let reached = downstream_of("preprocess");
+    let plan: serde_json::Value = serde_json::from_str(&sb.ok(&["plan", "--profile", "smoke", "--json"])).unwrap();
+    let mut expected: Vec<&str> = plan
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|i| reached.iter().any(|stage| i["stage"] == stage.as_str()))
+        .map(|i| i["identity"].as_str().unwrap())
+        .filter(|identity| !identity.contains("[sparse/"))
+        .collect();
     expected.sort();
     assert_eq!(changed, expected);
 }
@@ -1625,18 +1639,21 @@ fn reproduce_only_computes_what_the_match_needs_and_nothing_else() {
     assert!(!sb.dir.path().join("reports").exists(), "--only without `report` wrote reports/");
     let status = sb.ok(&["status", "--profile", "smoke", "--json"]);
     let status: serde_json::Value = serde_json::from_str(&status).unwrap();
-    let done: Vec<(String, u64, u64)> = status["stages"]
+    // `status` lists the stages in the graph's order, which puts a map right after its input.
+    let done: std::collections::BTreeMap<String, (u64, u64)> = status["stages"]
         .as_array()
         .unwrap()
         .iter()
-        .map(|l| (l["stage"].as_str().unwrap().to_string(), l["done"].as_u64().unwrap(), l["to_run"].as_u64().unwrap()))
+        .map(|l| {
+            (l["stage"].as_str().unwrap().to_string(), (l["done"].as_u64().unwrap(), l["to_run"].as_u64().unwrap()))
+        })
         .collect();
     let needed = [("dataset", 3), ("preprocess", 3), ("decoder", 1)];
-    let expected: Vec<(String, u64, u64)> = smoke_counts()
+    let expected: std::collections::BTreeMap<String, (u64, u64)> = smoke_counts()
         .into_iter()
         .map(|(stage, n)| {
             let done = needed.iter().find(|(s, _)| *s == stage).map_or(0, |(_, d)| *d);
-            (stage, done, n - done)
+            (stage, (done, n - done))
         })
         .collect();
     assert_eq!(done, expected);

@@ -11,6 +11,12 @@ use std::time::{Duration, Instant};
 
 const BIN: &str = env!("CARGO_BIN_EXE_make-paper");
 
+/// One job array per declared stage.
+fn declared_stages() -> usize {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    code_version::declaration::Declaration::read(&root).unwrap().stages.len()
+}
+
 fn slurm_available() -> bool {
     Command::new("sinfo").arg("-h").output().map(|o| o.status.success() && !o.stdout.is_empty()).unwrap_or(false)
 }
@@ -87,7 +93,7 @@ fn smoke_through_slurm_survives_a_killed_orchestrator() {
     }
     let unique: BTreeSet<&String> = submitted.iter().collect();
     assert_eq!(unique.len(), submitted.len(), "an instance was submitted twice: {submitted:?}");
-    assert_eq!(unique.len(), 24);
+    assert_eq!(unique.len(), contents(&local).len(), "every instance of the local run was submitted once");
 }
 
 #[test]
@@ -101,7 +107,7 @@ fn dry_run_prints_arrays_with_afterok_dependencies() {
     .unwrap();
     assert!(out.status.success());
     let text = String::from_utf8(out.stdout).unwrap();
-    assert_eq!(text.matches("#!/bin/bash").count(), 6, "{text}");
+    assert_eq!(text.matches("#!/bin/bash").count(), declared_stages(), "{text}");
     assert!(text.contains("#SBATCH --dependency=afterok:<rollout>"), "{text}");
     assert!(text.contains("#SBATCH --array=0-2%4"), "{text}");
     assert!(text.contains("#SBATCH --partition=gpu") && text.contains("#SBATCH --time=1:00:00"), "{text}");
@@ -247,7 +253,7 @@ fn quotes_spaces_and_substitutions_stay_inside_their_one_sbatch_option() {
         assert!(out.status.success(), "{hostile}: {}", String::from_utf8_lossy(&out.stderr));
         let text = String::from_utf8(out.stdout).unwrap();
         let scripts: Vec<&str> = text.split("# ---- array for stage ").skip(1).collect();
-        assert_eq!(scripts.len(), 6, "one array per stage of the smoke profile:\n{text}");
+        assert_eq!(scripts.len(), declared_stages(), "one array per stage of the smoke profile:\n{text}");
         let logs = store.join("slurm/logs");
         for script in scripts {
             let stage = script.split(':').next().unwrap();
