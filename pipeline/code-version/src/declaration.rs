@@ -117,7 +117,7 @@ pub struct Family {
 impl Declaration {
     /// `PATH` under the workspace root.
     pub fn read(workspace_root: &Path) -> Result<Declaration, Error> {
-        let path = workspace_root.join(PATH);
+        let path = crate::normalize(&workspace_root.join(PATH));
         Declaration::parse(&crate::read(&path)?).map_err(|message| Error::Parse { path, message })
     }
 
