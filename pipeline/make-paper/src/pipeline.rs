@@ -173,6 +173,7 @@ fn add_report(
             }
         },
         task: profile.rollout.env.task.to_string(),
+        gamma: profile.rollout.sac.gamma,
         report: profile.report.clone(),
         deviations: crate::deviations::rows(profile, source, decoders.len()),
     };

@@ -96,6 +96,10 @@ pub struct RunStat {
     pub timesteps_to_threshold: f64,
     /// Whether the threshold was reached (else `timesteps_to_threshold` is the total steps).
     pub reached: bool,
+    /// Largest batch-mean Q of training (`None` without training scalars).
+    pub peak_mean_q: Option<f64>,
+    /// First timestep at which the critic estimated more than the rewards can pay.
+    pub critic_diverged_at: Option<u64>,
 }
 
 impl RunStat {
@@ -128,6 +132,8 @@ fn run_stat(r: &RunView, threshold: f64) -> RunStat {
         auc: trapezoid(&t, &y) / total,
         timesteps_to_threshold: first.unwrap_or(total),
         reached: first.is_some(),
+        peak_mean_q: r.critic.peak_mean_q,
+        critic_diverged_at: r.critic.diverged.map(|d| d.timestep),
     }
 }
 
@@ -312,18 +318,20 @@ impl ByRun {
     pub fn csv(&self) -> String {
         let mut s = String::from("condition,alpha,subject,seed,");
         s.push_str(&RunMetric::ALL.map(RunMetric::id).join(","));
-        s.push_str(",reached_threshold\n");
+        s.push_str(",reached_threshold,peak_mean_q,critic_diverged_at\n");
         for r in &self.runs {
             let vals: Vec<String> =
                 RunMetric::ALL.iter().map(|&m| r.get(m).map_or(String::new(), |v| v.to_string())).collect();
             s.push_str(&format!(
-                "{},{},{},{},{},{}\n",
+                "{},{},{},{},{},{},{},{}\n",
                 if r.key == CondKey::Sparse { "sparse" } else { "rlihf" },
                 fmt_alpha(r.key.alpha_value()),
                 r.subject.as_deref().unwrap_or(""),
                 r.seed,
                 vals.join(","),
-                r.reached
+                r.reached,
+                r.peak_mean_q.map_or(String::new(), |v| v.to_string()),
+                r.critic_diverged_at.map_or(String::new(), |v| v.to_string())
             ));
         }
         s

@@ -8,6 +8,7 @@ use std::path::PathBuf;
 use polars::prelude::DataFrame;
 
 use crate::ReportError;
+use crate::health::{CriticHealth, train_rows};
 use crate::log::Condition;
 use crate::metrics::{RunInfo, RunMetrics};
 
@@ -84,6 +85,8 @@ pub struct RunView {
     /// (timestep, mean evaluation env return), by timestep.
     pub curve: Vec<(f64, f64)>,
     pub final_episodes: Vec<FinalEpisode>,
+    /// Whether its critic stayed within what its rewards can pay.
+    pub critic: CriticHealth,
 }
 
 fn err(run: &RunInfo, e: polars::error::PolarsError) -> ReportError {
@@ -111,13 +114,15 @@ fn finals_of(df: &DataFrame) -> polars::error::PolarsResult<Vec<FinalEpisode>> {
 }
 
 impl RunView {
-    /// Reads the columns the report needs.
-    pub fn new(m: &RunMetrics) -> Result<RunView, ReportError> {
+    /// Reads the columns the report needs; `gamma` is the discount the run's SAC used.
+    pub fn new(m: &RunMetrics, gamma: f64) -> Result<RunView, ReportError> {
+        let rows = train_rows(&m.train).map_err(|e| err(&m.run, e))?;
         Ok(RunView {
             info: m.run.clone(),
             key: CondKey::of(&m.run),
             curve: curve_of(&m.curve).map_err(|e| err(&m.run, e))?,
             final_episodes: finals_of(&m.final_eval).map_err(|e| err(&m.run, e))?,
+            critic: CriticHealth::new(&rows, m.run.steps.max_reward, gamma),
         })
     }
 

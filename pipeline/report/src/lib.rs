@@ -20,6 +20,7 @@ pub mod data;
 mod error;
 pub mod figures;
 pub mod fixture;
+pub mod health;
 pub mod html;
 pub mod log;
 mod markdown;
@@ -93,6 +94,8 @@ pub struct ReportOptions {
     pub return_threshold: f64,
     /// The alpha Fig. 3 sets against sparse RL per subject (the paper: 0.3).
     pub fig3_alpha: f64,
+    /// The runs' SAC discount, which bounds what an honest critic estimates ([`health`]).
+    pub gamma: f64,
 }
 
 /// What [`build`] wrote.
@@ -109,7 +112,8 @@ pub struct ReportOutputs {
 /// Writes every report output into `out` (created if needed).
 pub fn build(inputs: &ReportInputs, out: &Path) -> Result<ReportOutputs, ReportError> {
     std::fs::create_dir_all(out).map_err(|e| ReportError::io(out, e))?;
-    let runs = inputs.runs.iter().map(data::RunView::new).collect::<Result<Vec<_>, _>>()?;
+    let runs =
+        inputs.runs.iter().map(|m| data::RunView::new(m, inputs.options.gamma)).collect::<Result<Vec<_>, _>>()?;
     let mut w = Writer { dir: out.to_path_buf(), files: Vec::new() };
     let table = table1::Table1::new(&runs, &inputs.missing_runs);
     w.text("table1.md", &table.markdown())?;

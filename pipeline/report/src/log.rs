@@ -33,6 +33,11 @@ pub struct StepSummary {
     pub mean_p_t_correct: Option<f64>,
     /// Mean `r_hf` over all steps (null without steps).
     pub mean_r_hf: Option<f64>,
+    /// The largest reward SAC learned from on any step (null without steps; absent from
+    /// metrics written before it was recorded): what bounds an honest critic
+    /// ([`crate::health`]).
+    #[serde(default)]
+    pub max_reward: Option<f64>,
 }
 
 #[derive(Default)]
@@ -52,6 +57,8 @@ impl StepAccumulator {
         m.erroneous_steps += u64::from(s.erroneous);
         m.collision_steps += u64::from(s.collision);
         self.sum_r_hf += f64::from(s.r_hf);
+        let reward = f64::from(s.reward);
+        m.max_reward = Some(m.max_reward.map_or(reward, |r| r.max(reward)));
         if let Some(p) = s.p_t.map(f64::from) {
             m.feedback_steps += 1;
             if s.erroneous {

@@ -6,7 +6,7 @@ use crate::byrun::{ByRun, Comparison, RunMetric};
 use crate::claims::{ClaimResult, Evidence};
 use crate::data::{CondKey, RunView, by_condition, fmt_alpha, parse_label};
 use crate::speed::LearningSpeed;
-use crate::stats::{MeanTest, mean};
+use crate::stats::{MeanTest, mean, median};
 use crate::table1::{PAPER_TABLE1, Stat, Table1, cell, size};
 use crate::{DecoderSummary, Deviation, ReportInputs};
 
@@ -503,6 +503,50 @@ fn feedback_section(runs: &[RunView]) -> String {
     s
 }
 
+fn critic_section(runs: &[RunView], gamma: f64) -> String {
+    let mut s = format!(
+        "## Critic health\n\n\
+         From the training scalars (`train.parquet`). A critic has **diverged** when its batch-mean Q exceeds what the \
+         run's rewards can pay: (largest step reward + largest entropy bonus α·H so far) / (1 − γ), γ = {gamma}. The check \
+         is conservative (the early bonus at α near 1 is large), so the peak mean Q is given too. A diverged run's curve \
+         shows the divergence rather than what its reward taught, and it counts in every table and test above.\n\n\
+         | Method | Runs | With training scalars | Diverged | Median peak mean Q | Largest peak mean Q | Largest entropy coefficient |\n\
+         |---|---|---|---|---|---|---|\n"
+    );
+    let mut diverged = Vec::new();
+    for (k, rs) in by_condition(runs) {
+        let peaks: Vec<f64> = rs.iter().filter_map(|r| r.critic.peak_mean_q).collect();
+        let coefs: Vec<f64> = rs.iter().filter_map(|r| r.critic.peak_entropy_coef).collect();
+        let largest = |v: &[f64]| v.iter().copied().reduce(f64::max);
+        let n_div = rs.iter().filter(|r| r.critic.diverged.is_some()).count();
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {} |\n",
+            k.method(),
+            rs.len(),
+            peaks.len(),
+            if peaks.is_empty() { "—".to_string() } else { n_div.to_string() },
+            opt(median(&peaks), 1),
+            opt(largest(&peaks), 1),
+            opt(largest(&coefs), 3)
+        ));
+        diverged.extend(rs.iter().filter_map(|r| r.critic.diverged.map(|d| (r.label(), d))));
+    }
+    s.push('\n');
+    if !diverged.is_empty() {
+        s.push_str("Diverged runs (first training row above the bound):\n\n");
+        for (label, d) in diverged {
+            s.push_str(&format!(
+                "- `{label}`: mean Q {:.1} at step {} (bound {:.1})\n",
+                d.mean_q,
+                thousands(d.timestep),
+                d.bound
+            ));
+        }
+        s.push('\n');
+    }
+    s
+}
+
 fn provenance_section(inputs: &ReportInputs) -> String {
     let p = &inputs.provenance;
     let mut s = format!(
@@ -602,6 +646,7 @@ pub fn report(inputs: &ReportInputs, p: &Parts) -> String {
     s.push_str(&decoders_markdown(p.decoders));
     s.push_str("\n![Decoders](fig_decoders.svg)\n\n");
     s.push_str(&feedback_section(p.runs));
+    s.push_str(&critic_section(p.runs, inputs.options.gamma));
     s.push_str(&provenance_section(inputs));
     s.push_str(&missing_section(inputs, p.table, p.runs));
     s

@@ -7,7 +7,7 @@
 //! larger for a run that learns sooner.
 
 use crate::data::{CondKey, RunView, by_condition, fmt_alpha};
-use crate::stats::{mean, trapezoid};
+use crate::stats::{mean, median, trapezoid};
 
 /// One run's learning speed.
 #[derive(Debug, Clone, PartialEq)]
@@ -99,8 +99,7 @@ pub struct ConditionSpeed {
 
 impl ConditionSpeed {
     fn new(key: CondKey, runs: Vec<&RunSpeed>) -> ConditionSpeed {
-        let mut steps: Vec<f64> = runs.iter().filter_map(|r| r.first_reach.map(|t| t as f64)).collect();
-        steps.sort_by(f64::total_cmp);
+        let steps: Vec<f64> = runs.iter().filter_map(|r| r.first_reach.map(|t| t as f64)).collect();
         let auc: Vec<f64> = runs.iter().map(|r| r.auc_normalised).collect();
         ConditionSpeed {
             key,
@@ -111,14 +110,5 @@ impl ConditionSpeed {
             auc_std: crate::stats::std_dev(&auc, 1),
             never: runs.iter().filter(|r| r.first_reach.is_none()).map(|r| r.label.clone()).collect(),
         }
-    }
-}
-
-fn median(sorted: &[f64]) -> Option<f64> {
-    let n = sorted.len();
-    match n {
-        0 => None,
-        _ if n % 2 == 1 => Some(sorted[n / 2]),
-        _ => Some((sorted[n / 2 - 1] + sorted[n / 2]) / 2.0),
     }
 }

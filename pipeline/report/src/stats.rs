@@ -9,6 +9,18 @@ pub fn mean(x: &[f64]) -> Option<f64> {
     (!x.is_empty()).then(|| x.iter().sum::<f64>() / x.len() as f64)
 }
 
+/// Median (the mean of the middle two for an even count); `None` for no values.
+pub fn median(x: &[f64]) -> Option<f64> {
+    let mut v = x.to_vec();
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    match n {
+        0 => None,
+        _ if n % 2 == 1 => Some(v[n / 2]),
+        _ => Some((v[n / 2 - 1] + v[n / 2]) / 2.0),
+    }
+}
+
 /// Standard deviation with `ddof` delta degrees of freedom (0: population, 1: sample);
 /// `None` when there are not more than `ddof` values.
 pub fn std_dev(x: &[f64], ddof: usize) -> Option<f64> {

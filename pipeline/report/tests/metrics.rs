@@ -44,6 +44,8 @@ fn tables_hold_the_log() {
     let s = &m.run.steps;
     assert_eq!((s.steps, s.feedback_steps, s.erroneous_steps, s.collision_steps), (300, 300, 75, 6));
     assert_eq!((s.mean_p_t_erroneous, s.mean_p_t_correct), (Some(0.75), Some(0.25)));
+    // The largest reward SAC learned from: r_hf = 0.3 (0.5 - 0.25) on correct steps.
+    assert_eq!(s.max_reward, Some(f64::from(0.075f32)));
 }
 
 #[test]

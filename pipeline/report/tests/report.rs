@@ -28,7 +28,7 @@ fn close(a: f64, b: f64) {
 #[test]
 fn table1_pools_final_episodes_of_all_runs() {
     let dir = tempfile::tempdir().unwrap();
-    let views: Vec<RunView> = common::hand_metrics(dir.path()).iter().map(|m| RunView::new(m).unwrap()).collect();
+    let views: Vec<RunView> = common::hand_metrics(dir.path()).iter().map(|m| RunView::new(m, 0.99).unwrap()).collect();
     let t = Table1::new(&views, &[]);
     assert_eq!(t.rows.len(), 2);
     let (sparse, rlihf) = (&t.rows[0], &t.rows[1]);
@@ -326,7 +326,7 @@ fn fig3_panels_share_one_y_axis() {
 #[test]
 fn two_runs_get_a_min_max_band_labelled_so() {
     let dir = tempfile::tempdir().unwrap();
-    let views: Vec<RunView> = common::hand_metrics(dir.path()).iter().map(|m| RunView::new(m).unwrap()).collect();
+    let views: Vec<RunView> = common::hand_metrics(dir.path()).iter().map(|m| RunView::new(m, 0.99).unwrap()).collect();
     let figs = report::figures::Figures::new(&views, &[], 0.3);
     let sparse = &figs.fig2[0];
     assert_eq!(sparse.name, "sparse (n = 2, band: min–max)");

@@ -34,6 +34,8 @@ pub struct ReportInstance {
     pub description: String,
     pub dataset: String,
     pub task: String,
+    /// The rollouts' SAC discount, which bounds what an honest critic estimates.
+    pub gamma: f64,
     pub report: ReportParams,
     /// Where the profile's setting departs from the paper's, for REPORT.md's table. Left out
     /// of the parameters when empty, so a profile that declares none keeps its store keys.
@@ -92,7 +94,11 @@ pub fn assemble(p: &ReportInstance, given: &[ReportSource]) -> Result<report::Re
             task: p.task.clone(),
             keys: Vec::new(),
         },
-        options: report::ReportOptions { return_threshold: p.report.return_threshold, fig3_alpha: p.report.fig3_alpha },
+        options: report::ReportOptions {
+            return_threshold: p.report.return_threshold,
+            fig3_alpha: p.report.fig3_alpha,
+            gamma: p.gamma,
+        },
         deviations: p.deviations.clone(),
     };
     for source in given {
@@ -144,6 +150,7 @@ mod tests {
             description: "d".into(),
             dataset: "synthetic".into(),
             task: "reach".into(),
+            gamma: 0.99,
             report: ReportParams::default(),
             deviations,
         }

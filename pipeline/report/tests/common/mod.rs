@@ -118,7 +118,7 @@ pub fn inputs(runs: Vec<RunMetrics>, missing: Vec<String>) -> ReportInputs {
                 ("sparse/seed2".into(), "ef56".into()),
             ],
         },
-        options: ReportOptions { return_threshold: 0.45, fig3_alpha: 0.3 },
+        options: ReportOptions { return_threshold: 0.45, fig3_alpha: 0.3, gamma: 0.99 },
         deviations: Vec::new(),
     }
 }
