@@ -110,13 +110,15 @@ struct Expansion {
     instances: BTreeMap<String, Vec<(String, NodeId)>>,
 }
 
-/// Where a profile's numbers come from, for a report: the profile, the data, the task.
+/// Where a profile's numbers come from, for a report: the profile, the data, the task, and
+/// the discount that bounds what an honest critic estimates.
 #[derive(Serialize)]
 struct Provenance {
     profile: String,
     description: String,
     dataset: String,
     task: String,
+    gamma: f64,
     /// Left out when empty, so a profile that declares none keeps its store keys.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     deviations: Vec<::report::Deviation>,
@@ -162,6 +164,7 @@ impl Expansion {
                 }
             },
             task: profile.rollout.env.task.to_string(),
+            gamma: profile.rollout.sac.gamma,
             deviations: crate::deviations::rows(profile, source, subjects),
         };
         let provenance = serde_json::from_value(serde_json::to_value(provenance)?)?;
