@@ -1,11 +1,7 @@
-//! The stage graph: the instance graph folded to one node per stage and one edge per
-//! (upstream stage, stage, role), with counts. What `make-paper dag` draws.
-
-use std::collections::BTreeMap;
+//! The stage graph: one node per stage and one edge per (upstream stage, stage, role), with
+//! counts, and its drawings. make-paper builds it from its stage declaration (`make-paper dag`).
 
 use serde::Serialize;
-
-use crate::graph::Graph;
 
 #[derive(Debug, Serialize, PartialEq)]
 pub struct StageNode {
@@ -25,43 +21,12 @@ pub struct StageEdge {
 
 #[derive(Debug, Serialize, PartialEq)]
 pub struct StageGraph {
-    /// In the order their first instance was added: upstream before downstream.
+    /// Upstream before downstream.
     pub stages: Vec<StageNode>,
     pub edges: Vec<StageEdge>,
 }
 
 impl StageGraph {
-    pub fn of(graph: &Graph) -> StageGraph {
-        let mut stages: Vec<StageNode> = Vec::new();
-        let mut edges: BTreeMap<(usize, usize, String), usize> = BTreeMap::new();
-        let position = |name: &str, stages: &mut Vec<StageNode>| match stages.iter().position(|s| s.name == name) {
-            Some(i) => i,
-            None => {
-                stages.push(StageNode { name: name.to_string(), instances: 0 });
-                stages.len() - 1
-            }
-        };
-        for node in graph.nodes() {
-            let to = position(&node.parts.stage, &mut stages);
-            stages[to].instances += 1;
-            for (role, input) in &node.inputs {
-                let from = position(&graph.node(*input).parts.stage, &mut stages);
-                let role = role.split('/').next().unwrap_or(role).to_string();
-                *edges.entry((from, to, role)).or_default() += 1;
-            }
-        }
-        let edges = edges
-            .into_iter()
-            .map(|((from, to, role), count)| StageEdge {
-                from: stages[from].name.clone(),
-                to: stages[to].name.clone(),
-                role,
-                count,
-            })
-            .collect();
-        StageGraph { stages, edges }
-    }
-
     /// A Mermaid flowchart (GitHub renders it in Markdown).
     pub fn to_mermaid(&self) -> String {
         let mut out = String::from("flowchart LR\n");

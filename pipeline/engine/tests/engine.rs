@@ -232,16 +232,24 @@ fn a_dead_attempts_staging_directory_goes_when_its_key_runs_again() {
 }
 
 #[test]
-fn the_stage_graph_folds_instances_into_stages_and_roles() {
-    let g = diamond(echo("src"), echo("a"), echo("b"), 1);
-    let dag = engine::StageGraph::of(&g);
-    let stages: Vec<(&str, usize)> = dag.stages.iter().map(|s| (s.name.as_str(), s.instances)).collect();
-    assert_eq!(stages, [("src", 1), ("a", 2), ("b", 1)]);
-    let edges: Vec<(&str, &str, &str, usize)> =
-        dag.edges.iter().map(|e| (e.from.as_str(), e.to.as_str(), e.role.as_str(), e.count)).collect();
-    assert_eq!(edges, [("src", "a", "src", 2), ("a", "b", "left", 1), ("a", "b", "right", 1)]);
-    assert!(dag.to_mermaid().contains("  src -->|\"src (2)\"| a\n"));
-    assert!(dag.to_dot().contains("\"a\" -> \"b\" [label=\"left (1)\"];"));
+fn the_stage_graph_draws_every_stage_and_role_edge_in_mermaid_and_dot() {
+    use engine::dag::{StageEdge, StageNode};
+    let node = |name: &str, instances| StageNode { name: name.into(), instances };
+    let edge = |from: &str, to: &str, role: &str, count| StageEdge {
+        from: from.into(),
+        to: to.into(),
+        role: role.into(),
+        count,
+    };
+    let dag = engine::StageGraph {
+        stages: vec![node("src", 1), node("a", 2), node("b", 1)],
+        edges: vec![edge("src", "a", "src", 2), edge("a", "b", "left", 1)],
+    };
+    let mermaid = dag.to_mermaid();
+    assert!(mermaid.starts_with("flowchart LR\n"), "{mermaid}");
+    assert!(mermaid.contains("  a[\"a x2\"]\n") && mermaid.contains("  src -->|\"src (2)\"| a\n"), "{mermaid}");
+    let dot = dag.to_dot();
+    assert!(dot.contains("\"a\" -> \"b\" [label=\"left (1)\"];"), "{dot}");
 }
 
 #[test]
