@@ -240,6 +240,27 @@ fn dag_draws_the_stages_of_a_profile_with_their_counts() {
 }
 
 #[test]
+fn a_reader_that_closes_the_pipe_early_is_not_an_error() {
+    let sb = Sandbox::new();
+    for args in [&["plan", "--profile", "quick"][..], &["dag", "--format", "json"][..]] {
+        let mut child = Command::new(BIN)
+            .args(args)
+            .arg("--store")
+            .arg(sb.store())
+            .current_dir(sb.dir.path())
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        // Closed before the command has parsed its profile, so its first write finds no reader.
+        drop(child.stdout.take());
+        let out = child.wait_with_output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success() && !stderr.contains("panicked"), "{args:?}: {:?} {stderr}", out.status);
+    }
+}
+
+#[test]
 fn the_readme_draws_the_default_profile_s_graph() {
     let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../README.md")).unwrap();
     let block = readme.split("```mermaid\n").nth(1).and_then(|rest| rest.split("```").next());

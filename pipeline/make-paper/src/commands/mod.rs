@@ -19,6 +19,17 @@ use crate::pipeline::{self, DatasetSource, Pipeline};
 use crate::profile::{self, Profile, ProfileSource};
 use crate::{Global, Selection};
 
+/// Writes `text` to standard output. A reader that stops early (`make-paper plan | head`) is
+/// not an error, where `print!` would panic on the closed pipe.
+pub fn print_all(text: &str) -> Result<()> {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    match out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        written => written.context("writing to standard output"),
+    }
+}
+
 /// A profile expanded against a store: what most commands start from.
 pub struct Session {
     pub store: Store,

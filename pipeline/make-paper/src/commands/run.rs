@@ -604,9 +604,9 @@ struct DagStage<'a> {
 pub fn dag(global: &Global, selection: &Selection, format: crate::DagFormat) -> Result<u8> {
     let s = session(global, selection)?;
     let dag = crate::pipeline::stage_graph(&s.pipeline.graph)?;
-    match format {
-        crate::DagFormat::Mermaid => print!("{}", dag.to_mermaid()),
-        crate::DagFormat::Dot => print!("{}", dag.to_dot()),
+    let text = match format {
+        crate::DagFormat::Mermaid => dag.to_mermaid(),
+        crate::DagFormat::Dot => dag.to_dot(),
         crate::DagFormat::Json => {
             let declared = &crate::pipeline::declaration()?.stages;
             let stages: Vec<DagStage> = declared
@@ -614,9 +614,10 @@ pub fn dag(global: &Global, selection: &Selection, format: crate::DagFormat) -> 
                 .zip(&dag.stages)
                 .map(|(declared, s)| DagStage { declared, instances: s.instances })
                 .collect();
-            println!("{}", serde_json::to_string_pretty(&Dag { stages, edges: &dag.edges })?);
+            serde_json::to_string_pretty(&Dag { stages, edges: &dag.edges })? + "\n"
         }
-    }
+    };
+    super::print_all(&text)?;
     Ok(exit::OK)
 }
 
@@ -625,11 +626,12 @@ pub fn plan(global: &Global, selection: &Selection, json: bool, only: &OnlyArgs)
     let target = Target::new(&s, &only.only)?;
     let mut plan = engine::plan(target.graph(&s), &s.store)?;
     plan.extend(target.partial_report_item(&s));
-    if json {
-        println!("{}", serde_json::to_string_pretty(&plan)?);
+    let text = if json {
+        serde_json::to_string_pretty(&plan)? + "\n"
     } else {
-        print!("{}", render::plan(&target.label(&s.label(&s.profile.name)), &plan));
-    }
+        render::plan(&target.label(&s.label(&s.profile.name)), &plan)
+    };
+    super::print_all(&text)?;
     Ok(exit::OK)
 }
 
