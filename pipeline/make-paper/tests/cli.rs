@@ -1,6 +1,7 @@
 //! The CLI as a user meets it: commands run against a fresh store, output snapshot-tested in
 //! `snapshots/` (keys, times and paths redacted, since they change with every code edit).
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -1443,12 +1444,18 @@ fn rollout_digests(store: &Path) -> std::collections::BTreeMap<String, String> {
 
 /// The furthest step any unfinished rollout has checkpointed.
 fn checkpointed_step(store: &Path) -> u64 {
+    checkpoints(store).into_values().max().unwrap_or(0)
+}
+
+/// Each rollout checkpoint in the store: its resume directory -> the timestep it holds.
+fn checkpoints(store: &Path) -> BTreeMap<String, u64> {
     let dirs = std::fs::read_dir(store.join("resume")).into_iter().flatten().flatten();
-    dirs.filter_map(|d| std::fs::read(d.path().join("state.json")).ok())
-        .filter_map(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
-        .filter_map(|s| s["position"]["timestep"].as_u64())
-        .max()
-        .unwrap_or(0)
+    dirs.filter_map(|d| {
+        let state: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(d.path().join("state.json")).ok()?).ok()?;
+        Some((d.file_name().to_string_lossy().into_owned(), state["position"]["timestep"].as_u64()?))
+    })
+    .collect()
 }
 
 #[test]
@@ -1511,17 +1518,22 @@ fn a_reproduce_killed_during_the_rollouts_resumes_them_and_ends_with_the_same_by
     assert_eq!(resumed, whole, "a resumed rollout differs from the uninterrupted one");
 }
 
-/// Waits until some instance is running (its staging directory exists), then sends `signal`
-/// and returns the exit code and what the process printed.
+/// Waits until a rollout of this run is running (it writes its log under `resume/` as it
+/// goes), then sends `signal` and returns the exit code and what the process printed.
 fn stop_with(mut child: std::process::Child, store: &Path, signal: &str) -> (Option<i32>, String) {
+    let started = std::time::SystemTime::now();
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(300);
-    let running = || std::fs::read_dir(store.join("staging")).map(|d| d.count() > 0).unwrap_or(false);
+    let running = || {
+        let dirs = std::fs::read_dir(store.join("resume")).into_iter().flatten().flatten();
+        let files = dirs.flat_map(|d| std::fs::read_dir(d.path()).into_iter().flatten().flatten());
+        files.filter_map(|f| f.metadata().ok()?.modified().ok()).any(|t| t >= started)
+    };
     while !running() {
         assert!(child.try_wait().unwrap().is_none(), "the run ended before the {signal}");
         assert!(std::time::Instant::now() < deadline, "no instance started");
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
-    // Into the rollouts, past the quick stages.
+    // Some steps into the rollouts.
     std::thread::sleep(std::time::Duration::from_millis(1500));
     let pid = child.id().to_string();
     assert!(Command::new("kill").args([&format!("-{signal}"), &pid]).status().unwrap().success());
@@ -1547,12 +1559,15 @@ fn sigint_and_sigterm_stop_a_run_at_its_rollouts_checkpoints_and_the_rerun_conti
         cmd
     };
     for (signal, code) in [("INT", 130), ("TERM", 143)] {
-        let before = checkpointed_step(&sb.store());
+        let before = checkpoints(&sb.store());
         let (status, stderr) = stop_with(reproduce().spawn().unwrap(), &sb.store(), signal);
         assert_eq!(status, Some(code), "SIG{signal}: {stderr}");
         assert!(stderr.contains(&format!("stopped by SIG{signal}")), "{stderr}");
         assert!(stderr.contains("  stop  rollout[") && !stderr.contains("FAIL"), "{stderr}");
-        assert!(checkpointed_step(&sb.store()) > before, "no rollout checkpointed on SIG{signal}: {stderr}");
+        // Some rollout checkpointed further than before (the global furthest may be a rollout that
+        // has since finished and taken its checkpoint with it).
+        let advanced = checkpoints(&sb.store()).into_iter().any(|(dir, t)| before.get(&dir).is_none_or(|&b| t > b));
+        assert!(advanced, "no rollout checkpointed on SIG{signal}: {stderr}");
         assert_eq!(std::fs::read_dir(sb.store().join("staging")).unwrap().count(), 0, "staging left after SIG{signal}");
         assert!(!sb.dir.path().join("reports").exists(), "a report was written by a stopped run");
         sb.ok(&["verify"]);
