@@ -75,9 +75,15 @@ impl Sandbox {
 
     /// `run` with these environment variables set.
     fn run_env(&self, args: &[&str], env: &[(&str, &str)]) -> Output {
+        self.command(args).envs(env.iter().copied()).output().unwrap()
+    }
+
+    /// The command `run` runs, to spawn it with other pipes: its store and its working
+    /// directory (where reports go) are the sandbox's.
+    fn command(&self, args: &[&str]) -> Command {
         let mut command = Command::new(BIN);
         command.args(args).arg("--store").arg(self.store()).current_dir(self.dir.path());
-        command.envs(env.iter().copied()).output().unwrap()
+        command
     }
 
     fn ok(&self, args: &[&str]) -> String {
@@ -244,15 +250,8 @@ fn dag_draws_the_stages_of_a_profile_with_their_counts() {
 fn a_reader_that_closes_the_pipe_early_is_not_an_error() {
     let sb = Sandbox::new();
     for args in [&["plan", "--profile", "quick"][..], &["dag", "--format", "json"][..]] {
-        let mut child = Command::new(BIN)
-            .args(args)
-            .arg("--store")
-            .arg(sb.store())
-            .current_dir(sb.dir.path())
-            .stdout(std::process::Stdio::piped())
-            .stderr(std::process::Stdio::piped())
-            .spawn()
-            .unwrap();
+        let mut child =
+            sb.command(args).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap();
         // Closed before the command has parsed its profile, so its first write finds no reader.
         drop(child.stdout.take());
         let out = child.wait_with_output().unwrap();
@@ -1197,11 +1196,8 @@ fn ran_count(stderr: &[u8]) -> usize {
 fn two_concurrent_reproduce_runs_compute_each_instance_once() {
     let sb = Sandbox::new();
     let spawn = || {
-        Command::new(BIN)
-            .args(["reproduce", "--profile", "smoke", "--jobs", "2", "--store"])
-            .arg(sb.store())
-            // The reports go into the sandbox, not the source tree.
-            .current_dir(sb.dir.path())
+        // The reports go into the sandbox, not the source tree.
+        sb.command(&["reproduce", "--profile", "smoke", "--jobs", "2"])
             .stdout(std::process::Stdio::null())
             .stderr(std::process::Stdio::piped())
             .spawn()
