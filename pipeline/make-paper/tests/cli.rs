@@ -249,7 +249,13 @@ fn dag_draws_the_stages_of_a_profile_with_their_counts() {
 #[test]
 fn a_reader_that_closes_the_pipe_early_is_not_an_error() {
     let sb = Sandbox::new();
-    for args in [&["plan", "--profile", "quick"][..], &["dag", "--format", "json"][..]] {
+    let commands = [
+        &["plan", "--profile", "quick"][..],
+        &["dag", "--format", "json"],
+        &["status", "--profile", "smoke"],
+        &["profile", "show", "--profile", "quick"],
+    ];
+    for args in commands {
         let mut child =
             sb.command(args).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap();
         // Closed before the command has parsed its profile, so its first write finds no reader.

@@ -35,13 +35,13 @@ pub fn why(global: &Global, selection: &Selection, query: &str, json: bool) -> R
         changes: previous.as_ref().map(|m| engine::compare(&node.parts, m)).unwrap_or_default(),
     };
     if json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?);
         return Ok(exit::OK);
     }
     if let Some(note) = s.other_profiles_note() {
         eprintln!("{note}");
     }
-    print!("{}", render_why(&report, s.store.failure(&node.key)));
+    out!("{}", render_why(&report, s.store.failure(&node.key)));
     Ok(exit::OK)
 }
 
@@ -196,7 +196,7 @@ pub fn inspect(global: &Global, selection: &Selection, target: &str, json: bool,
             "last_training": training.as_ref().map(|t| t.iter().cloned().collect::<serde_json::Map<_, _>>()),
             "lineage": tree,
         });
-        println!("{}", serde_json::to_string_pretty(&value)?);
+        outln!("{}", serde_json::to_string_pretty(&value)?);
         return Ok(exit::OK);
     }
     let m = &manifest;
@@ -227,7 +227,7 @@ pub fn inspect(global: &Global, selection: &Selection, target: &str, json: bool,
     }
     out.push_str(&format!("  lineage\n    {} {}\n", m.identity, m.key.short()));
     render_lineage(&tree, "    ", depth, &mut out);
-    print!("{out}");
+    out!("{out}");
     Ok(exit::OK)
 }
 
@@ -262,29 +262,29 @@ pub fn verify(global: &Global, json: bool, repair: bool) -> Result<u8> {
     }
     if json {
         let moved: Vec<String> = quarantined.iter().map(|p| p.display().to_string()).collect();
-        println!(
+        outln!(
             "{}",
             serde_json::to_string_pretty(
                 &serde_json::json!({ "checked": checked, "problems": problems, "quarantined": moved })
             )?
         );
     } else if problems.is_empty() {
-        println!("verified {checked} instances in {}: every output matches its manifest", store.root().display());
+        outln!("verified {checked} instances in {}: every output matches its manifest", store.root().display());
     } else {
-        println!("verified {checked} instances in {}: {} problems", store.root().display(), problems.len());
+        outln!("verified {checked} instances in {}: {} problems", store.root().display(), problems.len());
         for p in &problems {
-            println!("  {} {} {}: {}", p.identity, &p.key[..12], p.path, p.problem);
+            outln!("  {} {} {}: {}", p.identity, &p.key[..12], p.path, p.problem);
         }
         if repair {
-            println!(
+            outln!(
                 "set aside {} corrupt instances; the next `make-paper reproduce` recomputes them:",
                 quarantined.len()
             );
             for dir in &quarantined {
-                println!("  {}", dir.display());
+                outln!("  {}", dir.display());
             }
         } else {
-            println!(
+            outln!(
                 "`make-paper verify --repair` sets the corrupt instances aside (in {}), and the next `reproduce` recomputes them",
                 store.root().join("quarantine").display()
             );

@@ -132,11 +132,13 @@ pub fn run(command: BenchCommand) -> Result<u8> {
                 steps_per_s: steps as f64 / seconds,
             };
             if json {
-                println!("{}", serde_json::to_string_pretty(&result)?);
+                outln!("{}", serde_json::to_string_pretty(&result)?);
             } else {
-                println!(
+                outln!(
                     "{} ({} arm): {steps} control steps ({episodes} episodes) in {seconds:.2} s: {:.0} steps/s",
-                    result.task, result.arm, result.steps_per_s
+                    result.task,
+                    result.arm,
+                    result.steps_per_s
                 );
             }
         }
@@ -145,11 +147,16 @@ pub fn run(command: BenchCommand) -> Result<u8> {
             cfg.validate()?;
             let result = agent::bench::bench_training(&env, &cfg, steps, seed)?;
             if json {
-                println!("{}", serde_json::to_string_pretty(&result)?);
+                outln!("{}", serde_json::to_string_pretty(&result)?);
             } else {
-                println!(
+                outln!(
                     "SAC on {} ({:?}, batch {}): {} training steps in {:.2} s: {:.1} steps/s",
-                    result.env, result.hidden, result.batch_size, result.steps, result.seconds, result.steps_per_s
+                    result.env,
+                    result.hidden,
+                    result.batch_size,
+                    result.steps,
+                    result.seconds,
+                    result.steps_per_s
                 );
             }
         }
@@ -162,11 +169,12 @@ pub fn run(command: BenchCommand) -> Result<u8> {
                 e => e.into(),
             })?;
             if json {
-                println!("{}", serde_json::to_string_pretty(&result)?);
+                outln!("{}", serde_json::to_string_pretty(&result)?);
             } else {
-                println!(
+                outln!(
                     "EEGNet-8,2, {epochs} epochs of 27 x 128, batch {batch_size}, {threads} thread(s): training epoch {:.2} s, inference {:.0} epochs/s",
-                    result.train_epoch_s, result.inference_epochs_per_s
+                    result.train_epoch_s,
+                    result.inference_epochs_per_s
                 );
             }
         }
@@ -185,9 +193,9 @@ pub fn run(command: BenchCommand) -> Result<u8> {
             let seconds = clock.elapsed().as_secs_f64();
             let result = HashBench { bytes, seconds, gb_per_s: bytes as f64 / seconds / 1e9 };
             if json {
-                println!("{}", serde_json::to_string_pretty(&result)?);
+                outln!("{}", serde_json::to_string_pretty(&result)?);
             } else {
-                println!("blake3 (mmap + rayon) of {bytes} bytes in {seconds:.3} s: {:.2} GB/s", result.gb_per_s);
+                outln!("blake3 (mmap + rayon) of {bytes} bytes in {seconds:.3} s: {:.2} GB/s", result.gb_per_s);
             }
         }
     }

@@ -103,28 +103,28 @@ pub fn diff(global: &Global, selection: &Selection, a: &str, b: &str, json: bool
     };
     if json {
         let value = serde_json::json!({ "a": label_a, "b": label_b, "differences": entries, "tables": tables });
-        println!("{}", serde_json::to_string_pretty(&value)?);
+        outln!("{}", serde_json::to_string_pretty(&value)?);
         return Ok(exit::OK);
     }
-    print!("{}", render_diff(&label_a, set_a.len(), &label_b, set_b.len(), &entries));
+    out!("{}", render_diff(&label_a, set_a.len(), &label_b, set_b.len(), &entries));
     let Some(tables) = tables else {
-        println!("Report tables: not compared (a side has no finished report)");
+        outln!("Report tables: not compared (a side has no finished report)");
         return Ok(exit::OK);
     };
     let differing: Vec<(&String, &Vec<CellChange>)> = tables.iter().filter(|(_, c)| !c.is_empty()).collect();
     if differing.is_empty() {
-        println!("Report tables: all {} equal, cell for cell", tables.len());
+        outln!("Report tables: all {} equal, cell for cell", tables.len());
         return Ok(exit::OK);
     }
-    println!("Report tables: {} of {} differ", differing.len(), tables.len());
+    outln!("Report tables: {} of {} differ", differing.len(), tables.len());
     for (name, cells) in differing {
-        println!("  {name}: {} cells differ", cells.len());
+        outln!("  {name}: {} cells differ", cells.len());
         let show = |v: &Option<String>| v.clone().unwrap_or_else(|| "-".into());
         for c in cells.iter().take(CELLS_SHOWN) {
-            println!("    {}: {} {} -> {}", c.row, c.column, show(&c.a), show(&c.b));
+            outln!("    {}: {} {} -> {}", c.row, c.column, show(&c.a), show(&c.b));
         }
         if cells.len() > CELLS_SHOWN {
-            println!("    ... {} more (--json lists every cell)", cells.len() - CELLS_SHOWN);
+            outln!("    ... {} more (--json lists every cell)", cells.len() - CELLS_SHOWN);
         }
     }
     Ok(exit::OK)

@@ -149,7 +149,7 @@ pub fn run(command: EegCommand) -> Result<u8> {
             eeg::preprocess::write_epochs_parquet(&epochs, &out)
                 .with_context(|| format!("writing {}", out.display()))?;
             let errors = epochs.labels.iter().filter(|&&l| l == 1).count();
-            println!(
+            outln!(
                 "{}: {} epochs ({errors} error, {} correct), {} channels x {} samples at {} Hz -> {}",
                 file.display(),
                 epochs.labels.len(),
@@ -168,12 +168,12 @@ pub fn run(command: EegCommand) -> Result<u8> {
                 let mut value = serde_json::to_value(&info)?;
                 value["marker_meanings"] =
                     serde_json::json!(MARKER_MEANINGS.iter().copied().collect::<std::collections::BTreeMap<_, _>>());
-                println!("{}", serde_json::to_string_pretty(&value)?);
+                outln!("{}", serde_json::to_string_pretty(&value)?);
             } else {
-                print!("{info}");
-                println!("markers (HRI-ErrP):");
+                out!("{info}");
+                outln!("markers (HRI-ErrP):");
                 for (marker, meaning) in MARKER_MEANINGS {
-                    println!("  {marker:<6} {meaning}");
+                    outln!("  {marker:<6} {meaning}");
                 }
             }
             Ok(exit::OK)

@@ -19,13 +19,13 @@ pub fn gc(global: &Global, profiles: &[String], dataset: Option<PathBuf>, dry_ru
     if json {
         let listed =
             serde_json::json!({ "dry_run": dry_run, "kept_profiles": names, "removed": removed, "bytes": bytes });
-        println!("{}", serde_json::to_string_pretty(&listed)?);
+        outln!("{}", serde_json::to_string_pretty(&listed)?);
         return Ok(exit::OK);
     }
     let verb = if dry_run { "would remove" } else { "removed" };
-    println!("{verb} {} instances ({}) not reached by {}", removed.len(), render::bytes(bytes), names.join(", "));
+    outln!("{verb} {} instances ({}) not reached by {}", removed.len(), render::bytes(bytes), names.join(", "));
     for r in &removed {
-        println!("  {} {} {}", &r.key[..12], r.identity, render::bytes(r.bytes));
+        outln!("  {} {} {}", &r.key[..12], r.identity, render::bytes(r.bytes));
     }
     Ok(exit::OK)
 }

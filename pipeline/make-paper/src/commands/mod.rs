@@ -1,5 +1,16 @@
 //! One module per group of subcommands. Each returns the process exit code.
 
+/// `print!` for a command's output, through [`print_all`]: an error instead of a panic, and a
+/// reader that stops early ends the output quietly. Only in functions that return `Result`.
+macro_rules! out {
+    ($($arg:tt)*) => { $crate::commands::print_all(&format!($($arg)*))? };
+}
+
+/// `println!` through [`print_all`], as [`out!`].
+macro_rules! outln {
+    ($($arg:tt)*) => { $crate::commands::print_all(&format!("{}\n", format_args!($($arg)*)))? };
+}
+
 pub mod audit;
 pub mod bench;
 pub mod diff;

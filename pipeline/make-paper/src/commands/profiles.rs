@@ -7,7 +7,7 @@ use crate::{Selection, exit, profile};
 pub fn show(selection: &Selection, json: bool) -> Result<u8> {
     let (resolved, source) = profile::load(&selection.profile, &selection.set)?;
     if json {
-        println!("{}", serde_json::to_string_pretty(&resolved)?);
+        outln!("{}", serde_json::to_string_pretty(&resolved)?);
         return Ok(exit::OK);
     }
     let mut table = toml::Table::try_from(&resolved).context("writing the profile as TOML")?;
@@ -26,11 +26,11 @@ pub fn show(selection: &Selection, json: bool) -> Result<u8> {
         }
     }
     let text = toml::to_string(&table).context("writing the profile as TOML")?;
-    println!(
+    outln!(
         "# profile {source}{}: every field, defaults included (layout: {})\n",
         profile::with_sets(&resolved.overrides),
         resolved.layout_source
     );
-    print!("{text}");
+    out!("{text}");
     Ok(exit::OK)
 }

@@ -35,9 +35,9 @@ fn print(verb: &str, remote: &Path, moved: &Transfer, seconds: f64, json: bool) 
         let mut value = serde_json::to_value(moved)?;
         value["remote"] = remote.display().to_string().into();
         value["seconds"] = seconds.into();
-        println!("{}", serde_json::to_string_pretty(&value)?);
+        outln!("{}", serde_json::to_string_pretty(&value)?);
     } else {
-        println!(
+        outln!(
             "{verb} {} instances ({} files, {}) in {seconds:.1} s; {} already there{}",
             moved.instances,
             moved.files,

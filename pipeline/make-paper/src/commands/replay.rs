@@ -105,9 +105,9 @@ pub fn replay(global: &Global, selection: &Selection, target: &str, downstream: 
     }
     let identical = entries.iter().all(|e| e.result.identical());
     if json {
-        println!("{}", serde_json::to_string_pretty(&ReplayReport { identical, instances: entries })?);
+        outln!("{}", serde_json::to_string_pretty(&ReplayReport { identical, instances: entries })?);
     } else {
-        print!("{}", render_replay(&entries));
+        out!("{}", render_replay(&entries));
     }
     Ok(if identical { exit::OK } else { exit::FAILURE })
 }

@@ -343,7 +343,7 @@ pub fn reproduce(
     }
     let to_run = plan.iter().filter(|p| p.status == Decision::Run).count();
     if cluster.executor == Executor::Slurm && cluster.dry_run {
-        print!("{}", engine::slurm::dry_run(graph, &plan, &s.store, &slurm_options(global, selection, cluster)?)?);
+        out!("{}", engine::slurm::dry_run(graph, &plan, &s.store, &slurm_options(global, selection, cluster)?)?);
         return Ok(exit::OK);
     }
     if !global.quiet {
@@ -380,7 +380,7 @@ pub fn reproduce(
                 .map(|(identity, outcome)| InstanceOutcome { identity, outcome })
                 .collect(),
         };
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+        outln!("{}", serde_json::to_string_pretty(&summary)?);
     }
     if failures.is_empty() {
         if !global.quiet {
@@ -663,9 +663,9 @@ pub fn status(global: &Global, selection: &Selection, json: bool) -> Result<u8> 
             "store": s.store.root().display().to_string(),
             "stages": stages,
         });
-        println!("{}", serde_json::to_string_pretty(&value)?);
+        outln!("{}", serde_json::to_string_pretty(&value)?);
     } else {
-        print!("{}", render_status(&s.profile.name, &s.dataset.to_string(), &stages));
+        out!("{}", render_status(&s.profile.name, &s.dataset.to_string(), &stages));
     }
     Ok(exit::OK)
 }

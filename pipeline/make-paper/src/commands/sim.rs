@@ -67,7 +67,7 @@ pub fn run(command: SimCommand, quiet: bool) -> Result<u8> {
         .with_context(|| format!("recording to {}", out.display()))?;
     bar.finish_and_clear();
     if json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+        outln!("{}", serde_json::to_string_pretty(&summary)?);
         return Ok(exit::OK);
     }
     let rows: Vec<Vec<String>> = summary
@@ -83,8 +83,8 @@ pub fn run(command: SimCommand, quiet: bool) -> Result<u8> {
             ]
         })
         .collect();
-    print!("{}", render::table(&["EPISODE", "SUCCESS", "PATH EFF.", "COLLISIONS", "LENGTH"], &rows));
-    println!(
+    out!("{}", render::table(&["EPISODE", "SUCCESS", "PATH EFF.", "COLLISIONS", "LENGTH"], &rows));
+    outln!(
         "\n{task} with the {policy:?} policy: success rate {:.2}, path efficiency {:.3}, collisions {:.2}, length {:.1}\nrecorded {} steps ({} messages) to {}",
         summary.success_rate,
         summary.mean_path_efficiency,
