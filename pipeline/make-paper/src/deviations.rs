@@ -95,6 +95,9 @@ pub fn rows(p: &Profile, source: &DatasetSource, n_subjects: usize) -> Vec<repor
             "exact ln(1 - tanh(u)^2) = 2 (ln 2 - u - softplus(-2u)), which keeps a gradient in saturation".into(),
         ));
     }
+    if r.sac.tau != agent::SacConfig::default().tau {
+        rows.push(row("SAC target-network rate (tau)", "silent (stable-baselines3: 0.005)", r.sac.tau.to_string()));
+    }
     rows
 }
 
@@ -123,4 +126,25 @@ fn sparse_reward(env: &robot::EnvConfig) -> String {
 
 fn yes_no(b: bool) -> String {
     if b { "yes" } else { "no" }.to_string()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn aspects(overrides: &[&str]) -> Vec<String> {
+        let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+        let (profile, _) = crate::profile::load("lift", &overrides).unwrap();
+        rows(&profile, &DatasetSource::Synthetic, 12).into_iter().map(|d| d.aspect).collect()
+    }
+
+    #[test]
+    fn a_sac_setting_is_listed_only_where_it_departs_from_stable_baselines3() {
+        let tau = "SAC target-network rate (tau)";
+        assert!(!aspects(&["rollout.sac.tau=0.005"]).iter().any(|a| a == tau));
+        assert!(aspects(&["rollout.sac.tau=0.001"]).iter().any(|a| a == tau));
+        let squash = "SAC log-probability";
+        assert!(!aspects(&["rollout.sac.squash_correction=epsilon"]).iter().any(|a| a == squash));
+        assert!(aspects(&["rollout.sac.squash_correction=exact"]).iter().any(|a| a == squash));
+    }
 }
