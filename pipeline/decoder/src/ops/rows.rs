@@ -358,6 +358,119 @@ pub(super) mod avx {
             }
         }
     }
+
+    /// The 512-bit kernels run only where the CPU has AVX-512. Their body is the macro's, so
+    /// it is checked here at their width, 16 lanes, on any AVX2 machine: each 16-lane vector
+    /// is two 256-bit ones, and every output must have the scalar kernels' bits.
+    #[cfg(test)]
+    mod sixteen_lanes {
+        use super::super::{corr_row_scalar, corr_wgrad_row_scalar};
+        use super::*;
+
+        #[derive(Clone, Copy)]
+        struct Pair([__m256; 2]);
+
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn loadu(p: *const f32) -> Pair {
+            unsafe { Pair([_mm256_loadu_ps(p), _mm256_loadu_ps(p.add(8))]) }
+        }
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn storeu(p: *mut f32, v: Pair) {
+            unsafe {
+                _mm256_storeu_ps(p, v.0[0]);
+                _mm256_storeu_ps(p.add(8), v.0[1]);
+            }
+        }
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn set1(x: f32) -> Pair {
+            Pair([_mm256_set1_ps(x), _mm256_set1_ps(x)])
+        }
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn fmadd(a: Pair, b: Pair, c: Pair) -> Pair {
+            Pair([_mm256_fmadd_ps(a.0[0], b.0[0], c.0[0]), _mm256_fmadd_ps(a.0[1], b.0[1], c.0[1])])
+        }
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn setzero() -> Pair {
+            Pair([_mm256_setzero_ps(), _mm256_setzero_ps()])
+        }
+
+        two_filter_kernels! {
+            vector: Pair,
+            lanes: 16,
+            features: "avx2,fma",
+            loadu: loadu,
+            storeu: storeu,
+            set1: set1,
+            fmadd: fmadd,
+            setzero: setzero,
+            corr: corr_row2_16,
+            tail: corr_row2,
+            wgrad: wgrad_row2_16,
+        }
+
+        /// Uniform values in [-1, 1) from a fixed linear congruential sequence.
+        fn values(state: &mut u64, n: usize) -> Vec<f32> {
+            (0..n)
+                .map(|_| {
+                    *state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                    ((*state >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+                })
+                .collect()
+        }
+
+        fn bits(v: &[f32]) -> Vec<u32> {
+            v.iter().map(|x| x.to_bits()).collect()
+        }
+
+        #[test]
+        fn the_512_bit_correlation_body_gives_the_scalar_bits_at_every_row_length() {
+            if !simd::avx2() {
+                return;
+            }
+            let mut state = 1;
+            for k in [64, 32, 16, 7, 1] {
+                for n in [1, 8, 31, 32, 33, 63, 64, 65, 100, 127, 128, 129, 200, 256, 301] {
+                    let xpad = values(&mut state, n + k - 1);
+                    let (wa, wb) = (values(&mut state, k), values(&mut state, k));
+                    let (oa, ob) = (values(&mut state, n), values(&mut state, n));
+                    let (mut want_a, mut want_b) = (oa.clone(), ob.clone());
+                    corr_row_scalar::<0>(&xpad, &wa, &mut want_a);
+                    corr_row_scalar::<0>(&xpad, &wb, &mut want_b);
+                    let (mut got_a, mut got_b) = (oa, ob);
+                    // SAFETY: AVX2 + FMA are present and the lengths are the kernel's contract.
+                    unsafe { corr_row2_16(&xpad, &wa, &wb, &mut got_a, &mut got_b) };
+                    assert_eq!(bits(&got_a), bits(&want_a), "first filter, {k} taps, {n} outputs");
+                    assert_eq!(bits(&got_b), bits(&want_b), "second filter, {k} taps, {n} outputs");
+                }
+            }
+        }
+
+        fn check_weight_gradient<const K: usize>(state: &mut u64, n: usize) {
+            let xpad = values(state, n + K - 1);
+            let (ga, gb) = (values(state, n), values(state, n));
+            let (da, db) = (values(state, K), values(state, K));
+            let (mut want_a, mut want_b) = (da.clone(), db.clone());
+            corr_wgrad_row_scalar::<K>(&ga, &xpad, &mut want_a);
+            corr_wgrad_row_scalar::<K>(&gb, &xpad, &mut want_b);
+            let (mut got_a, mut got_b) = (da, db);
+            // SAFETY: AVX2 + FMA are present and the lengths are the kernel's contract.
+            unsafe { wgrad_row2_16::<K>(&ga, &gb, &xpad, &mut got_a, &mut got_b) };
+            assert_eq!(bits(&got_a), bits(&want_a), "first filter, {K} taps, {n} steps");
+            assert_eq!(bits(&got_b), bits(&want_b), "second filter, {K} taps, {n} steps");
+        }
+
+        #[test]
+        fn the_512_bit_weight_gradient_body_gives_the_scalar_bits() {
+            if !simd::avx2() {
+                return;
+            }
+            let mut state = 2;
+            for n in [1, 5, 64, 100, 128, 301] {
+                check_weight_gradient::<64>(&mut state, n);
+                check_weight_gradient::<128>(&mut state, n);
+            }
+        }
+    }
 }
 
 /// `y[t] += a * x[t]`.
