@@ -366,6 +366,8 @@ pub(super) mod avx {
     mod sixteen_lanes {
         use super::super::{corr_row_scalar, corr_wgrad_row_scalar};
         use super::*;
+        use rand::{RngExt, SeedableRng};
+        use rand_chacha::ChaCha8Rng;
 
         #[derive(Clone, Copy)]
         struct Pair([__m256; 2]);
@@ -408,14 +410,8 @@ pub(super) mod avx {
             wgrad: wgrad_row2_16,
         }
 
-        /// Uniform values in [-1, 1) from a fixed linear congruential sequence.
-        fn values(state: &mut u64, n: usize) -> Vec<f32> {
-            (0..n)
-                .map(|_| {
-                    *state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-                    ((*state >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
-                })
-                .collect()
+        fn values(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
+            (0..n).map(|_| rng.random_range(-1.0f32..1.0)).collect()
         }
 
         fn bits(v: &[f32]) -> Vec<u32> {
@@ -427,12 +423,12 @@ pub(super) mod avx {
             if !simd::avx2() {
                 return;
             }
-            let mut state = 1;
+            let mut rng = ChaCha8Rng::seed_from_u64(1);
             for k in [64, 32, 16, 7, 1] {
                 for n in [1, 8, 31, 32, 33, 63, 64, 65, 100, 127, 128, 129, 200, 256, 301] {
-                    let xpad = values(&mut state, n + k - 1);
-                    let (wa, wb) = (values(&mut state, k), values(&mut state, k));
-                    let (oa, ob) = (values(&mut state, n), values(&mut state, n));
+                    let xpad = values(&mut rng, n + k - 1);
+                    let (wa, wb) = (values(&mut rng, k), values(&mut rng, k));
+                    let (oa, ob) = (values(&mut rng, n), values(&mut rng, n));
                     let (mut want_a, mut want_b) = (oa.clone(), ob.clone());
                     corr_row_scalar::<0>(&xpad, &wa, &mut want_a);
                     corr_row_scalar::<0>(&xpad, &wb, &mut want_b);
@@ -445,10 +441,10 @@ pub(super) mod avx {
             }
         }
 
-        fn check_weight_gradient<const K: usize>(state: &mut u64, n: usize) {
-            let xpad = values(state, n + K - 1);
-            let (ga, gb) = (values(state, n), values(state, n));
-            let (da, db) = (values(state, K), values(state, K));
+        fn check_weight_gradient<const K: usize>(rng: &mut ChaCha8Rng, n: usize) {
+            let xpad = values(rng, n + K - 1);
+            let (ga, gb) = (values(rng, n), values(rng, n));
+            let (da, db) = (values(rng, K), values(rng, K));
             let (mut want_a, mut want_b) = (da.clone(), db.clone());
             corr_wgrad_row_scalar::<K>(&ga, &xpad, &mut want_a);
             corr_wgrad_row_scalar::<K>(&gb, &xpad, &mut want_b);
@@ -464,10 +460,10 @@ pub(super) mod avx {
             if !simd::avx2() {
                 return;
             }
-            let mut state = 2;
+            let mut rng = ChaCha8Rng::seed_from_u64(2);
             for n in [1, 5, 64, 100, 128, 301] {
-                check_weight_gradient::<64>(&mut state, n);
-                check_weight_gradient::<128>(&mut state, n);
+                check_weight_gradient::<64>(&mut rng, n);
+                check_weight_gradient::<128>(&mut rng, n);
             }
         }
     }
