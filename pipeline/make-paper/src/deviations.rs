@@ -110,9 +110,23 @@ fn sparse_reward(env: &robot::EnvConfig) -> String {
     } else {
         String::new()
     };
-    let stages = if env.grasp_reward > 0.0 || env.lift_reward > 0.0 || env.carry_reward > 0.0 {
+    let lift = if env.dense_lift {
+        format!(", rising linearly with its height to +{} at the lift height (a dense lift stage)", env.lift_reward)
+    } else {
+        String::new()
+    };
+    let reach = if env.reach_reward > 0.0 {
         format!(
-            " (staged: +{} per step holding the cube, +{} holding it above the obstacles{carry}; a step earns its highest stage)",
+            "up to +{} per step near the cube (a dense reach stage: {} (1 - tanh(10 d)), d the hand's distance to it), ",
+            env.reach_reward, env.reach_reward
+        )
+    } else {
+        String::new()
+    };
+    let stages = if env.reach_reward > 0.0 || env.grasp_reward > 0.0 || env.lift_reward > 0.0 || env.carry_reward > 0.0
+    {
+        format!(
+            " (staged: {reach}+{} per step holding the cube{lift}, +{} holding it above the obstacles{carry}; a step earns its highest stage)",
             env.grasp_reward, env.lift_reward
         )
     } else {

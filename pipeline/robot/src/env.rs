@@ -80,16 +80,28 @@ pub struct EnvConfig {
     pub horizon: usize,
     /// Sparse reward of a step that ends in success.
     pub success_reward: f32,
+    /// Lift-place only: a dense reach stage, robosuite PickPlace's: a step that ends with the
+    /// cube not held earns `reach_reward * (1 - tanh(10 d))`, with d the grip site's distance
+    /// to the cube centre (0: no reach stage). It pays for being near the cube, so it must stay
+    /// below `grasp_reward` for the grasp to be worth more than hovering.
+    pub reach_reward: f32,
     /// Lift-place only: reward of a step that ends with the cube held (0: pure sparse).
-    /// With `lift_reward`, robosuite's PickPlace staged rewards without their dense parts:
-    /// a step earns the highest stage it ends in (held, held above the obstacles, success),
-    /// so every stage pays for reaching the next one and a sparse learner can discover the
-    /// chain one link at a time.
+    /// With `lift_reward`, robosuite's PickPlace staged rewards, their dense parts optional
+    /// (`reach_reward`, `dense_lift`, `carry_reward`): a step earns the highest stage it ends
+    /// in (held, held above the obstacles, success), so every stage pays for reaching the next
+    /// one and a sparse learner can discover the chain one link at a time.
     pub grasp_reward: f32,
     /// Lift-place only: reward of a step that ends with the cube held high enough to carry
     /// it over the obstacles: its underside half of `path_clearance` above their top (the
     /// reference route carries it a little higher, `path_clearance` for its centre).
     pub lift_reward: f32,
+    /// Lift-place only: a dense lift stage, robosuite PickPlace's. A held step below the lift
+    /// height earns `grasp_reward + (lift_reward - grasp_reward) * h / H` instead of
+    /// `grasp_reward`, with h how far the cube's underside has risen above the table and H
+    /// how far it must rise to count as lifted: the one gradient from holding to lifting.
+    /// Without it a learner that holds the cube must find the lift by chance, and random
+    /// actions never lift it over the obstacles while keeping the grip.
+    pub dense_lift: bool,
     /// Lift-place only: a dense carry stage, after robosuite PickPlace's hover stage. A step
     /// that ends with the cube held above the obstacles earns up to this much on top of
     /// `lift_reward`, `carry_reward * max(0, 1 - d / D)`, with d the cube centre's horizontal
@@ -140,8 +152,10 @@ impl Default for EnvConfig {
             layout: Layout::default_layout(),
             horizon: 500,
             success_reward: 1.0,
+            reach_reward: 0.0,
             grasp_reward: 0.0,
             lift_reward: 0.0,
+            dense_lift: false,
             carry_reward: 0.0,
             end_on_success: false,
             collision_penalty: -0.1,
@@ -177,6 +191,7 @@ impl EnvConfig {
             )));
         }
         for (name, v) in [
+            ("reach_reward", self.reach_reward),
             ("grasp_reward", self.grasp_reward),
             ("lift_reward", self.lift_reward),
             ("carry_reward", self.carry_reward),
@@ -193,6 +208,18 @@ impl EnvConfig {
                     self.task
                 )));
             }
+        }
+        if self.reach_reward > 0.0 && self.reach_reward >= self.grasp_reward {
+            return Err(RobotError::Config(format!(
+                "reach_reward must be below grasp_reward, or hovering by the cube pays as much as holding it; got {} and {}",
+                self.reach_reward, self.grasp_reward
+            )));
+        }
+        if self.dense_lift && self.task != Task::LiftPlace {
+            return Err(RobotError::Config(format!(
+                "dense_lift applies to the lift-place task only, got task {}",
+                self.task
+            )));
         }
         if self.lift_reward.max(self.grasp_reward) + self.carry_reward > self.success_reward {
             return Err(RobotError::Config(format!(
@@ -488,16 +515,26 @@ impl Env {
             return self.cfg.success_reward;
         }
         if self.grasp.is_none() {
-            return 0.0;
+            if self.cfg.reach_reward == 0.0 {
+                return 0.0;
+            }
+            let d = (self.scene.cube_pose().translation.vector - self.tcp_position()).norm();
+            return self.cfg.reach_reward * (1.0 - (10.0 * d).tanh()) as f32;
         }
+        let (cfg, layout) = (&self.cfg, &self.cfg.layout);
         let cube = self.scene.cube_pose().translation.vector;
-        let underside = cube.z - self.cfg.layout.cube.half_size;
-        let lifted = underside > self.cfg.layout.obstacle_top() + 0.5 * self.cfg.path_clearance;
-        if !lifted {
-            return self.cfg.grasp_reward;
+        let underside = cube.z - layout.cube.half_size;
+        let lift_height = layout.obstacle_top() + 0.5 * cfg.path_clearance;
+        let lift = cfg.lift_reward.max(cfg.grasp_reward);
+        if underside <= lift_height {
+            if !cfg.dense_lift {
+                return cfg.grasp_reward;
+            }
+            let span = lift_height - layout.table.top_z;
+            let risen = if span > 0.0 { ((underside - layout.table.top_z) / span).clamp(0.0, 1.0) } else { 1.0 };
+            return cfg.grasp_reward + (lift - cfg.grasp_reward) * risen as f32;
         }
-        let carry = self.cfg.carry_reward * self.cfg.layout.carry_progress([cube.x, cube.y]) as f32;
-        self.cfg.lift_reward.max(self.cfg.grasp_reward) + carry
+        lift + cfg.carry_reward * layout.carry_progress([cube.x, cube.y]) as f32
     }
 
     /// OSC_POSE-like: the action's pose delta applied to the grip site, then damped least

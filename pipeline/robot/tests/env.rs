@@ -427,7 +427,10 @@ fn horizon_truncates(arm: ArmKind) {
 /// The scripted policy in the short lift scene, with staged rewards: each step's reward is
 /// the stage it ends in (0 before the grasp, `grasp_reward` held, `lift_reward` held above the
 /// obstacles plus the carry term that grows toward the goal, `success_reward` in the goal),
-/// and all stages occur; without stages, only success pays.
+/// and all stages occur. With a dense lift, a held step below the lift height earns the share
+/// of the way from `grasp_reward` to `lift_reward` that the cube has risen; with a dense
+/// reach, a step not holding the cube earns `reach_reward (1 - tanh(10 d))`; without stages,
+/// only success pays.
 fn staged_rewards_pay_the_highest_stage_a_step_ends_in(arm: ArmKind) {
     let layout = Layout::built_in("lift-short").unwrap();
     let top = layout.obstacle_top();
@@ -438,10 +441,13 @@ fn staged_rewards_pay_the_highest_stage_a_step_ends_in(arm: ArmKind) {
         layout: layout.clone(),
         ..config(arm, Task::LiftPlace)
     };
+    let dense_lift = EnvConfig { dense_lift: true, ..staged.clone() };
+    let dense_reach = EnvConfig { reach_reward: 0.1, ..dense_lift.clone() };
     let sparse_stages = EnvConfig { carry_reward: 0.0, ..staged.clone() };
     let sparse = EnvConfig { grasp_reward: 0.0, lift_reward: 0.0, ..sparse_stages.clone() };
-    for cfg in [staged, sparse_stages, sparse] {
+    for cfg in [staged, dense_lift, dense_reach, sparse_stages, sparse] {
         let mut carried = Vec::new();
+        let (mut partly_lifted, mut reached) = (0, 0);
         let mut env = Env::new(cfg.clone()).unwrap();
         let mut seen = std::collections::BTreeSet::new();
         let mut o = env.reset(5);
@@ -460,8 +466,16 @@ fn staged_rewards_pay_the_highest_stage_a_step_ends_in(arm: ArmKind) {
                 carried.push(d);
                 let progress = (1.0 - d / (c[0] - g[0]).hypot(c[1] - g[1])).max(0.0);
                 cfg.lift_reward + cfg.carry_reward * progress as f32
+            } else if s.grasped && cfg.dense_lift {
+                let risen = (underside - layout.table.top_z) / (top + 0.5 * cfg.path_clearance - layout.table.top_z);
+                partly_lifted += usize::from(risen > 0.1 && risen < 0.9);
+                cfg.grasp_reward + (cfg.lift_reward - cfg.grasp_reward) * risen.clamp(0.0, 1.0) as f32
             } else if s.grasped {
                 cfg.grasp_reward
+            } else if cfg.reach_reward > 0.0 {
+                let d = (env.cube_pose().translation.vector - env.robot_pose().frames.tcp.translation.vector).norm();
+                reached += usize::from(d < 0.05);
+                cfg.reach_reward * (1.0 - (10.0 * d).tanh()) as f32
             } else {
                 0.0
             };
@@ -482,6 +496,8 @@ fn staged_rewards_pay_the_highest_stage_a_step_ends_in(arm: ArmKind) {
         let nearer = carried.first().zip(carried.last()).is_some_and(|(a, b)| b < a);
         assert!(nearer, "{arm}: the scripted carry moves the cube toward the goal: {carried:?}");
         assert!(env.episode_metrics().success, "{arm}: the scripted policy solves lift-short");
+        assert_eq!(partly_lifted > 0, cfg.dense_lift, "{arm}: held steps partway up: {partly_lifted}");
+        assert_eq!(reached > 0, cfg.reach_reward > 0.0, "{arm}: steps by the cube, not holding it: {reached}");
         assert!(
             seen.contains(&(true, false, false)) && seen.contains(&(true, true, false)),
             "{arm}: stages seen {seen:?}"
@@ -503,6 +519,9 @@ fn staged_rewards_are_checked() {
     refuse(EnvConfig { carry_reward: -0.2, ..EnvConfig::default() }, "carry_reward");
     refuse(EnvConfig { lift_reward: 0.5, carry_reward: 0.6, ..EnvConfig::default() }, "lift_reward + carry_reward");
     refuse(EnvConfig { carry_reward: 0.2, ..EnvConfig::for_task(Task::Reach) }, "lift-place task only");
+    refuse(EnvConfig { dense_lift: true, ..EnvConfig::for_task(Task::Reach) }, "lift-place task only");
+    refuse(EnvConfig { reach_reward: 0.1, ..EnvConfig::for_task(Task::Reach) }, "lift-place task only");
+    refuse(EnvConfig { reach_reward: 0.3, grasp_reward: 0.25, ..EnvConfig::default() }, "below grasp_reward");
     assert!(Env::new(EnvConfig { grasp_reward: 0.25, lift_reward: 0.5, ..EnvConfig::default() }).is_ok());
 }
 
