@@ -266,6 +266,32 @@ impl EnvConfig {
     }
 }
 
+/// How far through the task's chain a step ended, in the chain's order: what the staged
+/// reward pays for and what an episode's stage counts count, from one computation
+/// ([`Env::step`]) so the two never disagree.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Stage {
+    /// Short of everything below: the cube not held and not in the goal. Every step of the
+    /// reach task short of success is here, held cube or not: reach has no carrying stages.
+    Free,
+    /// Lift-place: the cube held, its underside at or below the lift height.
+    Held,
+    /// Lift-place: the cube held with its underside above the lift height (half of
+    /// `path_clearance` above the obstacles' top), high enough to be carried over them.
+    Lifted,
+    /// The task's success state (reach: grip site at the cube; lift-place: cube in the goal).
+    Success,
+}
+
+impl Stage {
+    /// Whether a step that ended in this stage got at least as far as `stage`: the stages are
+    /// a chain, so a lifted step was also held, and a step in the goal was carried there.
+    pub fn reached(self, stage: Stage) -> bool {
+        self >= stage
+    }
+}
+
 /// What one control step returns.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Step {
@@ -288,6 +314,8 @@ pub struct Step {
     pub path_delta: f64,
     /// The cube is held by the gripper at the end of the step.
     pub grasped: bool,
+    /// The stage of the task the step ended in (what its task reward pays for).
+    pub stage: Stage,
 }
 
 /// Per-episode metrics (Table I's columns plus what explains them).
@@ -310,6 +338,14 @@ pub struct EpisodeMetrics {
     pub reference_length: f64,
     /// Steps the oracle flagged erroneous.
     pub erroneous_steps: usize,
+    /// Steps that ended with the cube held or further along ([`Stage::Held`] or later:
+    /// lifted or not, or in the goal); always 0 in the reach task.
+    pub held_steps: usize,
+    /// Steps that ended with the cube held above the lift height or further along
+    /// ([`Stage::Lifted`] or later); always 0 in the reach task.
+    pub lifted_steps: usize,
+    /// Steps that ended in the success state ([`Stage::Success`]).
+    pub success_steps: usize,
 }
 
 /// The environment.
@@ -482,7 +518,8 @@ impl Env {
         let success = seen.success;
         let collision_onset = onsets > 0;
         let erroneous = self.cfg.oracle.is_erroneous(seen);
-        let reward = self.cfg.collision_penalty * onsets as f32 + self.stage_reward(success);
+        let stage = self.stage(success);
+        let reward = self.cfg.collision_penalty * onsets as f32 + self.stage_reward(stage);
         self.t += 1;
         let done = success && self.cfg.end_on_success;
         let truncated = !done && self.t >= self.cfg.horizon;
@@ -492,6 +529,9 @@ impl Env {
             self.m.sparse_return += reward as f64;
             self.m.travelled += seen.moved;
             self.m.erroneous_steps += erroneous as usize;
+            self.m.held_steps += usize::from(stage.reached(Stage::Held));
+            self.m.lifted_steps += usize::from(stage.reached(Stage::Lifted));
+            self.m.success_steps += usize::from(stage.reached(Stage::Success));
             self.m.success |= success;
             self.ended = done || truncated;
         }
@@ -506,35 +546,58 @@ impl Env {
             success,
             path_delta: seen.path_delta,
             grasped: self.grasp.is_some(),
+            stage,
         }
     }
 
-    /// The task part of the sparse reward: the highest stage the step ends in.
-    fn stage_reward(&self, success: bool) -> f32 {
+    /// The stage the current state is in, given whether it is the success state.
+    fn stage(&self, success: bool) -> Stage {
         if success {
-            return self.cfg.success_reward;
+            return Stage::Success;
         }
-        if self.grasp.is_none() {
-            if self.cfg.reach_reward == 0.0 {
-                return 0.0;
-            }
-            let d = (self.scene.cube_pose().translation.vector - self.tcp_position()).norm();
-            return self.cfg.reach_reward * (1.0 - (10.0 * d).tanh()) as f32;
+        if self.cfg.task != Task::LiftPlace || self.grasp.is_none() {
+            return Stage::Free;
         }
+        if self.cube_underside() > self.lift_height() { Stage::Lifted } else { Stage::Held }
+    }
+
+    /// Height of the cube's underside (m).
+    fn cube_underside(&self) -> f64 {
+        self.scene.cube_pose().translation.vector.z - self.cfg.layout.cube.half_size
+    }
+
+    /// How high the cube's underside must be to be carried over the obstacles (m).
+    fn lift_height(&self) -> f64 {
+        self.cfg.layout.obstacle_top() + 0.5 * self.cfg.path_clearance
+    }
+
+    /// The task part of the sparse reward: what the stage the step ends in pays, with the
+    /// configured dense terms within it.
+    fn stage_reward(&self, stage: Stage) -> f32 {
         let (cfg, layout) = (&self.cfg, &self.cfg.layout);
-        let cube = self.scene.cube_pose().translation.vector;
-        let underside = cube.z - layout.cube.half_size;
-        let lift_height = layout.obstacle_top() + 0.5 * cfg.path_clearance;
         let lift = cfg.lift_reward.max(cfg.grasp_reward);
-        if underside <= lift_height {
-            if !cfg.dense_lift {
-                return cfg.grasp_reward;
+        match stage {
+            Stage::Success => cfg.success_reward,
+            Stage::Free if cfg.reach_reward == 0.0 => 0.0,
+            Stage::Free => {
+                let d = (self.scene.cube_pose().translation.vector - self.tcp_position()).norm();
+                cfg.reach_reward * (1.0 - (10.0 * d).tanh()) as f32
             }
-            let span = lift_height - layout.table.top_z;
-            let risen = if span > 0.0 { ((underside - layout.table.top_z) / span).clamp(0.0, 1.0) } else { 1.0 };
-            return cfg.grasp_reward + (lift - cfg.grasp_reward) * risen as f32;
+            Stage::Held if !cfg.dense_lift => cfg.grasp_reward,
+            Stage::Held => {
+                let span = self.lift_height() - layout.table.top_z;
+                let risen = if span > 0.0 {
+                    ((self.cube_underside() - layout.table.top_z) / span).clamp(0.0, 1.0)
+                } else {
+                    1.0
+                };
+                cfg.grasp_reward + (lift - cfg.grasp_reward) * risen as f32
+            }
+            Stage::Lifted => {
+                let cube = self.scene.cube_pose().translation.vector;
+                lift + cfg.carry_reward * layout.carry_progress([cube.x, cube.y]) as f32
+            }
         }
-        lift + cfg.carry_reward * layout.carry_progress([cube.x, cube.y]) as f32
     }
 
     /// OSC_POSE-like: the action's pose delta applied to the grip site, then damped least
@@ -637,6 +700,9 @@ fn empty_metrics() -> EpisodeMetrics {
         travelled: 0.0,
         reference_length: 0.0,
         erroneous_steps: 0,
+        held_steps: 0,
+        lifted_steps: 0,
+        success_steps: 0,
     }
 }
 

@@ -45,7 +45,7 @@ pub mod policy;
 pub mod record;
 pub mod scene;
 
-pub use env::{ACTION_DIM, Env, EnvConfig, EpisodeMetrics, Step, Task, episode_seed};
+pub use env::{ACTION_DIM, Env, EnvConfig, EpisodeMetrics, Stage, Step, Task, episode_seed};
 pub use error::RobotError;
 pub use layout::Layout;
 pub use oracle::OracleConfig;

@@ -3,7 +3,7 @@
 //! `fn name(arm)` below becomes the tests `name::kinematic` and `name::dynamic`.
 
 use robot::arm::{DOF, Q_MAX, Q_MIN};
-use robot::{ArmKind, Env, EnvConfig, Layout, RobotError, Task, obs, policy};
+use robot::{ArmKind, Env, EnvConfig, Layout, RobotError, Stage, Task, obs, policy};
 
 /// `mod name { kinematic, dynamic }` tests calling `name(ArmKind::..)`.
 macro_rules! for_both_arms {
@@ -39,6 +39,8 @@ for_both_arms!(
     same_seed_and_actions_give_bit_identical_trajectories,
     horizon_truncates,
     staged_rewards_pay_the_highest_stage_a_step_ends_in,
+    stage_counts_follow_the_scripted_lift_and_place_and_stop_when_the_episode_ends,
+    random_actions_in_reach_never_count_a_held_or_lifted_step,
 );
 
 /// The default config of a task (in its shipped layout) with the given arm; success ends the
@@ -615,4 +617,64 @@ fn every_shipped_layout_loads_and_the_arm_starts_clear_of_it() {
     }
     assert!(Layout::built_in("no-such-scene").is_none());
     assert_eq!(Layout::for_task(Task::LiftPlace), Layout::default_layout());
+}
+
+/// The scripted policy in the short lift scene: every step's stage is what the cube's state
+/// says (in the goal; held above the lift height; held; neither), the episode's counts are
+/// the steps at or beyond each stage, all three are reached, and a step after the episode
+/// ended counts no more.
+fn stage_counts_follow_the_scripted_lift_and_place_and_stop_when_the_episode_ends(arm: ArmKind) {
+    let layout = Layout::built_in("lift-short").unwrap();
+    let cfg = EnvConfig { layout: layout.clone(), ..config(arm, Task::LiftPlace) };
+    let lift_height = layout.obstacle_top() + 0.5 * cfg.path_clearance;
+    let mut env = Env::new(cfg).unwrap();
+    let mut o = env.reset(5);
+    let mut pi = policy::scripted(Task::LiftPlace, &layout);
+    let (mut held, mut lifted, mut success) = (0, 0, 0);
+    loop {
+        let s = env.step(&pi(&o));
+        o = s.obs;
+        let underside = env.cube_pose().translation.vector.z - layout.cube.half_size;
+        let expected = match (s.success, s.grasped, underside > lift_height) {
+            (true, _, _) => Stage::Success,
+            (false, true, true) => Stage::Lifted,
+            (false, true, false) => Stage::Held,
+            (false, false, _) => Stage::Free,
+        };
+        assert_eq!(s.stage, expected, "{arm}: step {}", env.elapsed());
+        held += usize::from(expected >= Stage::Held);
+        lifted += usize::from(expected >= Stage::Lifted);
+        success += usize::from(expected == Stage::Success);
+        if s.done || s.truncated {
+            break;
+        }
+    }
+    let m = env.episode_metrics();
+    assert_eq!((m.held_steps, m.lifted_steps, m.success_steps), (held, lifted, success), "{arm}");
+    assert!(m.held_steps >= m.lifted_steps && m.lifted_steps > 0, "{arm}: {m:?}");
+    assert!(m.success && m.success_steps > 0, "{arm}: {m:?}");
+    env.step(&pi(&o));
+    assert_eq!(env.episode_metrics(), m, "{arm}: a step after the end counts nothing");
+}
+
+/// The reach task has no carrying stages: random actions never count a held or lifted step,
+/// and its success steps are the steps that ended in success.
+fn random_actions_in_reach_never_count_a_held_or_lifted_step(arm: ArmKind) {
+    let mut env = Env::new(EnvConfig { horizon: 100, end_on_success: false, ..config(arm, Task::Reach) }).unwrap();
+    for seed in 0..3 {
+        let mut pi = policy::random(seed);
+        let mut o = env.reset(seed);
+        let mut successes = 0;
+        loop {
+            let s = env.step(&pi(&o));
+            assert!(matches!(s.stage, Stage::Free | Stage::Success), "{arm}: {:?}", s.stage);
+            successes += usize::from(s.success);
+            o = s.obs;
+            if s.done || s.truncated {
+                break;
+            }
+        }
+        let m = env.episode_metrics();
+        assert_eq!((m.held_steps, m.lifted_steps, m.success_steps), (0, 0, successes), "{arm}: seed {seed}");
+    }
 }
