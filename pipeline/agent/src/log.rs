@@ -16,7 +16,7 @@ use crate::AgentError;
 
 pub use rollout_log::{
     Condition, EPISODE_TOPIC, EVAL_SCENE_TOPIC, EVAL_TF_TOPIC, EVAL_TOPIC, EpisodeMessage, EpisodeScore, EvalMessage,
-    RUN_TOPIC, RunMessage, STEP_TOPIC, StepMessage, TRAIN_TOPIC, TrainMessage,
+    RUN_TOPIC, RunMessage, STEP_TOPIC, StageCounts, StepMessage, TRAIN_TOPIC, TrainMessage,
 };
 
 /// Every schema this log writes, by schema name (for tests that validate messages).

@@ -15,7 +15,9 @@ use robot::foxglove;
 use serde::{Deserialize, Serialize};
 
 use crate::feedback::{FeedbackBank, FeedbackSampler, shaping};
-use crate::log::{EpisodeMessage, EpisodeScore, EvalMessage, RolloutLog, RunMessage, StepMessage, TrainMessage};
+use crate::log::{
+    EpisodeMessage, EpisodeScore, EvalMessage, RolloutLog, RunMessage, StageCounts, StepMessage, TrainMessage,
+};
 pub use crate::resume::Resume;
 use crate::resume::{Checkpointer, Position, Restored};
 use crate::{AgentError, Sac, SacConfig, UpdateStats};
@@ -350,7 +352,13 @@ pub fn run(
         obs = step.obs;
         if ended {
             let m = env.episode_metrics();
-            log.episode(&EpisodeMessage::new(episode as u32, t, score(&m, env_return), total_return))?;
+            log.episode(&EpisodeMessage::new(
+                episode as u32,
+                t,
+                score(&m, env_return),
+                stage_counts(&m),
+                total_return,
+            ))?;
             log.train(&train.take(episode, t, sac.updates(), env_return, total_return))?;
             episode += 1;
             obs = env.reset(episode_seed(id.seed, episode as usize));
@@ -450,6 +458,17 @@ fn score(m: &robot::env::EpisodeMetrics, env_return: f64) -> EpisodeScore {
         collisions: m.collisions,
         length: m.length as u32,
         env_return,
+    }
+}
+
+/// How many of the episode's steps ended at or beyond each stage of the task (the counts fit
+/// `u32` because an episode is at most `horizon` steps; a larger count saturates).
+fn stage_counts(m: &robot::env::EpisodeMetrics) -> StageCounts {
+    let count = |n: usize| u32::try_from(n).unwrap_or(u32::MAX);
+    StageCounts {
+        held_steps: count(m.held_steps),
+        lifted_steps: count(m.lifted_steps),
+        success_steps: count(m.success_steps),
     }
 }
 

@@ -113,6 +113,36 @@ fn every_training_episode_has_its_training_scalars() {
     assert!(updates > 0 && updates <= summary.updates, "{updates} of {}", summary.updates);
 }
 
+/// Replays each training episode's logged actions from its reset seed: the stage counts of
+/// its `/rl/episode` message are those of the environment's own episode metrics.
+#[test]
+fn training_episodes_carry_the_stage_counts_of_their_steps() {
+    let layout = robot::Layout::built_in("lift-short").unwrap();
+    let env = robot::EnvConfig { horizon: 25, layout, ..robot::EnvConfig::for_task(robot::Task::LiftPlace) };
+    let cfg = RolloutConfig { env: env.clone(), total_steps: 100, ..tiny() };
+    let id = RunIdentity { condition: Condition::Sparse, subject: None, seed: 7 };
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.mcap");
+    run(&cfg, &id, None, &path, None, &mut go).unwrap();
+    let m = messages(&path);
+    let steps: Vec<agent::log::StepMessage> =
+        m[STEP_TOPIC].iter().map(|v| serde_json::from_value(v.clone()).unwrap()).collect();
+    let episodes: Vec<agent::log::EpisodeMessage> =
+        m[EPISODE_TOPIC].iter().map(|v| serde_json::from_value(v.clone()).unwrap()).collect();
+    assert_eq!(episodes.len(), 4);
+    let mut replay = robot::Env::new(env).unwrap();
+    for e in &episodes {
+        replay.reset(robot::episode_seed(id.seed, e.episode as usize));
+        for s in steps.iter().filter(|s| s.episode == u64::from(e.episode)) {
+            replay.step(&s.action);
+        }
+        let want = replay.episode_metrics();
+        let got = (e.held_steps as usize, e.lifted_steps as usize, e.success_steps as usize);
+        assert_eq!(got, (want.held_steps, want.lifted_steps, want.success_steps), "episode {}", e.episode);
+        assert!(e.held_steps >= e.lifted_steps && e.lifted_steps >= e.success_steps, "{e:?}");
+    }
+}
+
 #[test]
 fn the_reward_is_env_plus_alpha_times_half_minus_p() {
     let dir = tempfile::tempdir().unwrap();

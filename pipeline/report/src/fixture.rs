@@ -195,6 +195,9 @@ pub fn synthetic_run(mut run: RunMessage, speed: f64, with_steps: bool) -> Fixtu
                 path_efficiency: (0.3 + 0.6 * p).min(1.0),
                 collisions: ((1.0 - p) * 4.0) as u32,
                 length: run.horizon as u32,
+                held_steps: 0,
+                lifted_steps: 0,
+                success_steps: 0,
                 env_return: p,
                 total_return: p + 0.05 * run.alpha,
             }

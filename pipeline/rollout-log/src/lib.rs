@@ -114,6 +114,20 @@ pub struct EpisodeScore {
     pub env_return: f64,
 }
 
+/// How many steps of a training episode ended at or beyond each stage of the task's chain
+/// (held, held above the lift height, in the goal): where in the chain a learner stalls,
+/// which its return alone does not say.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StageCounts {
+    /// Steps that ended with the cube held, lifted or not, or in the goal (0 in reach).
+    pub held_steps: u32,
+    /// Steps that ended with the cube held above the lift height, or in the goal (0 in reach).
+    pub lifted_steps: u32,
+    /// Steps that ended in the task's success state.
+    pub success_steps: u32,
+}
+
 /// `/rl/episode` (schema `rl.Episode`): one finished training episode.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -125,14 +139,43 @@ pub struct EpisodeMessage {
     pub path_efficiency: f64,
     pub collisions: u32,
     pub length: u32,
+    /// See [`StageCounts`] (the fields are spelled out: the message refuses unknown fields,
+    /// which a flattened struct cannot).
+    pub held_steps: u32,
+    pub lifted_steps: u32,
+    pub success_steps: u32,
     pub env_return: f64,
     pub total_return: f64,
 }
 
 impl EpisodeMessage {
-    pub fn new(episode: u32, timestep: u64, score: EpisodeScore, total_return: f64) -> EpisodeMessage {
+    pub fn new(
+        episode: u32,
+        timestep: u64,
+        score: EpisodeScore,
+        stages: StageCounts,
+        total_return: f64,
+    ) -> EpisodeMessage {
         let EpisodeScore { success, path_efficiency, collisions, length, env_return } = score;
-        EpisodeMessage { episode, timestep, success, path_efficiency, collisions, length, env_return, total_return }
+        let StageCounts { held_steps, lifted_steps, success_steps } = stages;
+        EpisodeMessage {
+            episode,
+            timestep,
+            success,
+            path_efficiency,
+            collisions,
+            length,
+            held_steps,
+            lifted_steps,
+            success_steps,
+            env_return,
+            total_return,
+        }
+    }
+
+    /// The episode's stage counts.
+    pub fn stages(&self) -> StageCounts {
+        StageCounts { held_steps: self.held_steps, lifted_steps: self.lifted_steps, success_steps: self.success_steps }
     }
 }
 
@@ -243,7 +286,8 @@ mod tests {
             erroneous: false,
             collision: false,
         };
-        let episode = EpisodeMessage::new(0, 25, score(true), 2.5);
+        let stages = StageCounts { held_steps: 12, lifted_steps: 7, success_steps: 3 };
+        let episode = EpisodeMessage::new(0, 25, score(true), stages, 2.5);
         let eval = EvalMessage::new(50, false, vec![score(true), score(false)]);
         let train = TrainMessage {
             timestep: 25,
@@ -271,6 +315,7 @@ mod tests {
         assert_eq!(serde_json::from_value::<RunMessage>(values[0].1.clone()).unwrap(), run);
         assert_eq!(serde_json::from_value::<StepMessage>(values[1].1.clone()).unwrap(), step);
         assert_eq!(serde_json::from_value::<EpisodeMessage>(values[2].1.clone()).unwrap(), episode);
+        assert_eq!(episode.stages(), stages);
         assert_eq!(serde_json::from_value::<EvalMessage>(values[3].1.clone()).unwrap(), eval);
         assert_eq!(serde_json::from_value::<TrainMessage>(values[4].1.clone()).unwrap(), train);
         let warmup: Vec<&str> = train.scalars().iter().map(|(k, _)| *k).collect();
@@ -283,7 +328,7 @@ mod tests {
 
     #[test]
     fn an_unknown_field_or_condition_is_refused() {
-        let mut v = serde_json::to_value(EpisodeMessage::new(0, 25, score(true), 2.5)).unwrap();
+        let mut v = serde_json::to_value(EpisodeMessage::new(0, 25, score(true), StageCounts::default(), 2.5)).unwrap();
         v["reward_hacked"] = serde_json::json!(1);
         let e = serde_json::from_value::<EpisodeMessage>(v).unwrap_err().to_string();
         assert!(e.contains("reward_hacked"), "{e}");
