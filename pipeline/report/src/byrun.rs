@@ -19,6 +19,7 @@
 use std::collections::{BTreeMap, BTreeSet};
 
 use crate::data::{CondKey, RunView, by_condition, fmt_alpha};
+use crate::stages::TaskStage;
 use crate::stats::{MeanTest, mean, mean_test, min_detectable_difference, ols_slope, trapezoid};
 
 /// Two-sided level of every test and interval here.
@@ -100,6 +101,11 @@ pub struct RunStat {
     pub peak_mean_q: Option<f64>,
     /// First timestep at which the critic estimated more than the rewards can pay.
     pub critic_diverged_at: Option<u64>,
+    /// Shares of the run's training episodes with at least one step held, lifted and in the
+    /// goal ([`crate::stages`]); `None` without training episodes.
+    pub held_episode_share: Option<f64>,
+    pub lifted_episode_share: Option<f64>,
+    pub goal_episode_share: Option<f64>,
 }
 
 impl RunStat {
@@ -134,6 +140,9 @@ fn run_stat(r: &RunView, threshold: f64) -> RunStat {
         reached: first.is_some(),
         peak_mean_q: r.critic.peak_mean_q,
         critic_diverged_at: r.critic.diverged.map(|d| d.timestep),
+        held_episode_share: r.progress.whole.episode_share(TaskStage::Held),
+        lifted_episode_share: r.progress.whole.episode_share(TaskStage::Lifted),
+        goal_episode_share: r.progress.whole.episode_share(TaskStage::Goal),
     }
 }
 
@@ -318,12 +327,14 @@ impl ByRun {
     pub fn csv(&self) -> String {
         let mut s = String::from("condition,alpha,subject,seed,");
         s.push_str(&RunMetric::ALL.map(RunMetric::id).join(","));
-        s.push_str(",reached_threshold,peak_mean_q,critic_diverged_at\n");
+        s.push_str(",reached_threshold,peak_mean_q,critic_diverged_at");
+        s.push_str(",held_episode_share,lifted_episode_share,goal_episode_share\n");
+        let cell = |v: Option<f64>| v.map_or(String::new(), |v| v.to_string());
         for r in &self.runs {
-            let vals: Vec<String> =
-                RunMetric::ALL.iter().map(|&m| r.get(m).map_or(String::new(), |v| v.to_string())).collect();
+            let vals: Vec<String> = RunMetric::ALL.iter().map(|&m| cell(r.get(m))).collect();
+            let shares = [r.held_episode_share, r.lifted_episode_share, r.goal_episode_share].map(cell);
             s.push_str(&format!(
-                "{},{},{},{},{},{},{},{}\n",
+                "{},{},{},{},{},{},{},{},{}\n",
                 if r.key == CondKey::Sparse { "sparse" } else { "rlihf" },
                 fmt_alpha(r.key.alpha_value()),
                 r.subject.as_deref().unwrap_or(""),
@@ -331,7 +342,8 @@ impl ByRun {
                 vals.join(","),
                 r.reached,
                 r.peak_mean_q.map_or(String::new(), |v| v.to_string()),
-                r.critic_diverged_at.map_or(String::new(), |v| v.to_string())
+                r.critic_diverged_at.map_or(String::new(), |v| v.to_string()),
+                shares.join(",")
             ));
         }
         s

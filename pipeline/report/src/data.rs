@@ -11,6 +11,7 @@ use crate::ReportError;
 use crate::health::{CriticHealth, train_rows};
 use crate::log::Condition;
 use crate::metrics::{RunInfo, RunMetrics};
+use crate::stages::{TaskProgress, episode_stages};
 
 /// A Table I row: sparse RL, or RLIHF at one alpha (kept in millionths so it can be a key).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
@@ -87,6 +88,8 @@ pub struct RunView {
     pub final_episodes: Vec<FinalEpisode>,
     /// Whether its critic stayed within what its rewards can pay.
     pub critic: CriticHealth,
+    /// How far its training episodes got through the task's stages.
+    pub progress: TaskProgress,
 }
 
 fn err(run: &RunInfo, e: polars::error::PolarsError) -> ReportError {
@@ -117,12 +120,14 @@ impl RunView {
     /// Reads the columns the report needs; `gamma` is the discount the run's SAC used.
     pub fn new(m: &RunMetrics, gamma: f64) -> Result<RunView, ReportError> {
         let rows = train_rows(&m.train).map_err(|e| err(&m.run, e))?;
+        let episodes = episode_stages(&m.episodes).map_err(|e| err(&m.run, e))?;
         Ok(RunView {
             info: m.run.clone(),
             key: CondKey::of(&m.run),
             curve: curve_of(&m.curve).map_err(|e| err(&m.run, e))?,
             final_episodes: finals_of(&m.final_eval).map_err(|e| err(&m.run, e))?,
             critic: CriticHealth::new(&rows, m.run.steps.max_reward, gamma),
+            progress: TaskProgress::new(&episodes),
         })
     }
 

@@ -28,6 +28,7 @@ pub mod metrics;
 mod parquet_io;
 pub mod schema;
 pub mod speed;
+pub mod stages;
 pub mod stats;
 pub mod table1;
 pub mod tensorboard;

@@ -6,6 +6,7 @@ use crate::byrun::{ByRun, Comparison, RunMetric};
 use crate::claims::{ClaimResult, Evidence};
 use crate::data::{CondKey, RunView, by_condition, fmt_alpha, parse_label};
 use crate::speed::LearningSpeed;
+use crate::stages::{LAST_WINDOW_SHARE, StageTally, TaskProgress, TaskStage};
 use crate::stats::{MeanTest, mean, median};
 use crate::table1::{PAPER_TABLE1, Stat, Table1, cell, size};
 use crate::{DecoderSummary, Deviation, ReportInputs};
@@ -547,6 +548,56 @@ fn critic_section(runs: &[RunView], gamma: f64) -> String {
     s
 }
 
+/// A share as a percentage with one decimal; a share too small for that but not zero reads
+/// `< 0.1 %`, so a stage reached on a few steps is not shown as never reached.
+fn percent(v: Option<f64>) -> String {
+    match v {
+        None => "—".into(),
+        Some(v) if v > 0.0 && v < 0.0005 => "< 0.1 %".into(),
+        Some(v) => format!("{:.1} %", 100.0 * v),
+    }
+}
+
+/// One row of the stages table: the mean over `rs` of each run's shares in `window`.
+fn stages_row(method: &str, window: &str, rs: &[&RunView], tally: fn(&TaskProgress) -> StageTally) -> String {
+    let mean_share = |share: &dyn Fn(&StageTally) -> Option<f64>| {
+        percent(mean(&rs.iter().filter_map(|r| share(&tally(&r.progress))).collect::<Vec<_>>()))
+    };
+    let episodes = TaskStage::ALL.map(|st| mean_share(&|t| t.episode_share(st)));
+    let steps = TaskStage::ALL.map(|st| mean_share(&|t| t.step_share(st)));
+    format!("| {method} | {} | {window} | {} | {} |\n", rs.len(), episodes.join(" | "), steps.join(" | "))
+}
+
+/// "How far training got through the task": only when some run's task has stages (a training
+/// step held the cube), so a reach report has no such section.
+fn stages_section(runs: &[RunView]) -> String {
+    if !runs.iter().any(|r| r.progress.has_stages()) {
+        return String::new();
+    }
+    let last = format!("last {:.0} %", 100.0 * LAST_WINDOW_SHARE);
+    let mut s = format!(
+        "## How far training got through the task\n\n\
+         From the training episodes' stage counts (`episodes.parquet`). A step is **held** when it ends with the cube in \
+         the gripper, **lifted** when it ends held with the cube's underside above the lift height (half the path \
+         clearance above the obstacles), **in the goal** when it ends in the success state; a lifted step counts as held \
+         and a step in the goal as both. *Episodes*: share of the window's training episodes with at least one such \
+         step; *steps*: share of the window's steps. Means over runs; the window is all of a run's training episodes \
+         or its {last} (the last tenth of its training episodes, rounded up).\n\n\
+         | Method | Runs | Training episodes | Held (episodes) | Lifted (episodes) | In goal (episodes) | Held (steps) | Lifted (steps) | In goal (steps) |\n\
+         |---|---|---|---|---|---|---|---|---|\n"
+    );
+    for (k, rs) in by_condition(runs) {
+        s.push_str(&stages_row(&k.method(), "all", &rs, |p| p.whole));
+        s.push_str(&stages_row(&k.method(), &last, &rs, |p| p.last));
+    }
+    s.push_str(
+        "\nEach stage's count includes the later stages', so in every row a lifted share is at most its held share and \
+         an in-goal share at most its lifted share; these are training episodes, with SAC's exploration noise, not the \
+         deterministic evaluations of Table I.\n\n",
+    );
+    s
+}
+
 fn provenance_section(inputs: &ReportInputs) -> String {
     let p = &inputs.provenance;
     let mut s = format!(
@@ -647,6 +698,7 @@ pub fn report(inputs: &ReportInputs, p: &Parts) -> String {
     s.push_str("\n![Decoders](fig_decoders.svg)\n\n");
     s.push_str(&feedback_section(p.runs));
     s.push_str(&critic_section(p.runs, inputs.options.gamma));
+    s.push_str(&stages_section(p.runs));
     s.push_str(&provenance_section(inputs));
     s.push_str(&missing_section(inputs, p.table, p.runs));
     s

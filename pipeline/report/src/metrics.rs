@@ -156,6 +156,9 @@ fn episodes_frame(run: &RunMessage, eps: &[EpisodeMessage]) -> polars::error::Po
         col("path_efficiency", eps.iter().map(|e| e.path_efficiency).collect::<Vec<f64>>()),
         col("collisions", eps.iter().map(|e| e.collisions).collect::<Vec<u32>>()),
         col("length", eps.iter().map(|e| e.length).collect::<Vec<u32>>()),
+        col("held_steps", eps.iter().map(|e| e.held_steps).collect::<Vec<u32>>()),
+        col("lifted_steps", eps.iter().map(|e| e.lifted_steps).collect::<Vec<u32>>()),
+        col("success_steps", eps.iter().map(|e| e.success_steps).collect::<Vec<u32>>()),
         col("env_return", eps.iter().map(|e| e.env_return).collect::<Vec<f64>>()),
         col("total_return", eps.iter().map(|e| e.total_return).collect::<Vec<f64>>()),
     ];

@@ -110,7 +110,9 @@ fn check_frame(df: &DataFrame, spec: &TableSchema, table: Table, path: &Path) ->
     let names: Vec<&str> = df.columns().iter().map(|c| c.name().as_str()).collect();
     let expected: Vec<&str> = spec.fields.iter().map(|f| f.name.as_str()).collect();
     if names != expected {
-        return Err(mismatch(format!("columns {names:?}, expected {expected:?}")));
+        let missing: Vec<&str> = expected.iter().copied().filter(|e| !names.contains(e)).collect();
+        let lacks = if missing.is_empty() { String::new() } else { format!("no column {}; ", missing.join(", ")) };
+        return Err(mismatch(format!("{lacks}columns {names:?}, expected {expected:?}")));
     }
     for (col, f) in df.columns().iter().zip(&spec.fields) {
         check_column(col, f).map_err(mismatch)?;

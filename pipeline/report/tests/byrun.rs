@@ -32,7 +32,14 @@ fn run_with(
     let final_episodes =
         (0..10).map(|i| FinalEpisode { success: i < successes, path_efficiency: 0.5, collisions }).collect();
     let curve = vec![(0.0, 0.0), (last_t, 2.0 * auc * total as f64 / last_t)];
-    RunView { key: CondKey::of(&info), info, curve, final_episodes, critic: Default::default() }
+    RunView {
+        key: CondKey::of(&info),
+        info,
+        curve,
+        final_episodes,
+        critic: Default::default(),
+        progress: Default::default(),
+    }
 }
 
 fn run(alpha: Option<f64>, subject: Option<&str>, seed: u64, auc: f64) -> RunView {

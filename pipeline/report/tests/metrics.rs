@@ -87,6 +87,41 @@ fn final_evaluation_replaces_a_periodic_one_at_the_same_timestep() {
 }
 
 #[test]
+fn the_episodes_table_carries_the_stage_counts_after_length() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("staged.mcap");
+    report::fixture::write_run(&p, &common::staged_runs()[2]).unwrap();
+    let m = from_mcap(&p).unwrap();
+    let names: Vec<&str> = m.episodes.columns().iter().map(|c| c.name().as_str()).collect();
+    let at = names.iter().position(|n| *n == "length").unwrap();
+    assert_eq!(names[at + 1..at + 4], ["held_steps", "lifted_steps", "success_steps"]);
+    let col = |n: &str| m.episodes.column(n).unwrap().u32().unwrap().into_no_null_iter().collect::<Vec<u32>>();
+    assert_eq!(
+        (col("held_steps"), col("lifted_steps"), col("success_steps")),
+        (vec![10, 30, 50], vec![5, 20, 40], vec![0, 2, 10])
+    );
+}
+
+#[test]
+fn an_episodes_table_without_the_stage_counts_is_refused_naming_file_and_column() {
+    use polars::prelude::{ParquetReader, ParquetWriter, SerReader};
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("metrics");
+    one_run(dir.path()).write(&out).unwrap();
+    let path = out.join("episodes.parquet");
+    let old = ParquetReader::new(std::fs::File::open(&path).unwrap()).finish().unwrap();
+    let mut old = old.drop_many(["held_steps", "lifted_steps", "success_steps"]);
+    ParquetWriter::new(std::fs::File::create(&path).unwrap()).finish(&mut old).unwrap();
+    let e = read(&out).unwrap_err();
+    assert!(matches!(e, ReportError::SchemaMismatch { .. }), "{e}");
+    let msg = e.to_string();
+    assert!(
+        msg.contains("episodes.parquet") && msg.contains("no column held_steps, lifted_steps, success_steps"),
+        "{msg}"
+    );
+}
+
+#[test]
 fn write_then_read_gives_the_same_tables() {
     let dir = tempfile::tempdir().unwrap();
     let m = one_run(dir.path());

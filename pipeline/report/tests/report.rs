@@ -354,3 +354,62 @@ fn deviations_are_a_table_and_the_setting_line_names_them() {
     assert!(line.starts_with("**Not the paper's setting:** our columns come from task `lift-place`, 300 timesteps per run, 2 seed(s), 1 subject(s)"), "{line}");
     assert!(line.contains("Declared deviations (2): timesteps per run, task"), "{line}");
 }
+
+fn build_staged(dir: &Path) -> (String, String, String) {
+    let runs = common::write_all(dir, &common::staged_runs());
+    let metrics = runs.iter().map(|p| report::metrics::from_mcap(p).unwrap()).collect();
+    let out = dir.join("report");
+    report::build(&common::inputs(metrics, vec![]), &out).unwrap();
+    let read = |f: &str| std::fs::read_to_string(out.join(f)).unwrap();
+    (read("REPORT.md"), read("REPORT.html"), read("run_stats.csv"))
+}
+
+#[test]
+fn the_stages_section_gives_each_conditions_mean_shares_over_all_and_the_last_tenth_of_episodes() {
+    let dir = tempfile::tempdir().unwrap();
+    let (md, html, _) = build_staged(dir.path());
+    let heading = "How far training got through the task";
+    assert!(md.contains(&format!("## {heading}\n")), "{md}");
+    let rows = [
+        "| RL sparse | 2 | all | 33.3 % | 0.0 % | 0.0 % | 31.7 % | 0.0 % | 0.0 % |",
+        "| RL sparse | 2 | last 10 % | 50.0 % | 0.0 % | 0.0 % | 50.0 % | 0.0 % | 0.0 % |",
+        "| RLIHF alpha = 0.3 | 1 | all | 100.0 % | 100.0 % | 66.7 % | 60.0 % | 43.3 % | 8.0 % |",
+        "| RLIHF alpha = 0.3 | 1 | last 10 % | 100.0 % | 100.0 % | 100.0 % | 100.0 % | 80.0 % | 20.0 % |",
+    ];
+    for row in rows {
+        assert!(md.contains(row), "{row} not in\n{md}");
+    }
+    assert!(md.find(&format!("## {heading}")) > md.find("## Critic health"), "after Critic health");
+    assert!(html.contains(heading), "REPORT.html renders the section");
+}
+
+#[test]
+fn run_stats_gives_each_runs_share_of_training_episodes_held_lifted_and_in_the_goal() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_, _, csv) = build_staged(dir.path());
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(header[header.len() - 3..], ["held_episode_share", "lifted_episode_share", "goal_episode_share"]);
+    let shares: Vec<String> = lines
+        .map(|l| {
+            let cells: Vec<&str> = l.split(',').collect();
+            format!("{}/{}: {}", cells[0], cells[3], cells[cells.len() - 3..].join(","))
+        })
+        .collect();
+    let (third, two_thirds) = ((1.0f64 / 3.0).to_string(), (2.0f64 / 3.0).to_string());
+    assert_eq!(
+        shares,
+        [format!("sparse/1: {third},0,0"), format!("sparse/2: {third},0,0"), format!("rlihf/1: 1,1,{two_thirds}")]
+    );
+}
+
+#[test]
+fn a_report_whose_training_never_held_the_cube_has_no_stages_section() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("report");
+    report::build(&common::inputs(common::hand_metrics(dir.path()), vec![]), &out).unwrap();
+    let md = std::fs::read_to_string(out.join("REPORT.md")).unwrap();
+    assert!(!md.contains("How far training got"), "{md}");
+    let csv = std::fs::read_to_string(out.join("run_stats.csv")).unwrap();
+    assert!(csv.lines().skip(1).all(|l| l.ends_with(",0,0,0")), "{csv}");
+}

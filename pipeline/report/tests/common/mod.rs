@@ -21,6 +21,9 @@ pub fn train(episode: u32, timestep: u64, env_return: f64, total_return: f64) ->
         path_efficiency: 0.5,
         collisions: 1,
         length: 50,
+        held_steps: 0,
+        lifted_steps: 0,
+        success_steps: 0,
         env_return,
         total_return,
     }
@@ -142,4 +145,22 @@ pub fn synthetic_metrics(dir: &Path) -> Vec<RunMetrics> {
         }
     }
     write_all(dir, &runs).iter().map(|p| report::metrics::from_mcap(p).unwrap()).collect()
+}
+
+/// The hand-built runs with known stage counts per training episode (held, lifted, in goal;
+/// each episode 50 steps): sparse seed 1 holds in its second episode, sparse seed 2 in its
+/// last, the RLIHF run lifts in every episode and reaches the goal in the last two.
+pub fn staged_runs() -> Vec<FixtureRun> {
+    let counts: [[(u32, u32, u32); 3]; 3] = [
+        [(0, 0, 0), (45, 0, 0), (0, 0, 0)],
+        [(0, 0, 0), (0, 0, 0), (50, 0, 0)],
+        [(10, 5, 0), (30, 20, 2), (50, 40, 10)],
+    ];
+    let mut runs = hand_runs();
+    for (run, counts) in runs.iter_mut().zip(counts) {
+        for (e, (held, lifted, success)) in run.episodes.iter_mut().zip(counts) {
+            (e.held_steps, e.lifted_steps, e.success_steps) = (held, lifted, success);
+        }
+    }
+    runs
 }
