@@ -529,8 +529,10 @@ impl Env {
             self.m.sparse_return += reward as f64;
             self.m.travelled += seen.moved;
             self.m.erroneous_steps += erroneous as usize;
-            self.m.held_steps += usize::from(stage.reached(Stage::Held));
-            self.m.lifted_steps += usize::from(stage.reached(Stage::Lifted));
+            // Reach succeeds without carrying anything: its success steps are neither held nor lifted.
+            let carries = self.cfg.task == Task::LiftPlace;
+            self.m.held_steps += usize::from(carries && stage.reached(Stage::Held));
+            self.m.lifted_steps += usize::from(carries && stage.reached(Stage::Lifted));
             self.m.success_steps += usize::from(stage.reached(Stage::Success));
             self.m.success |= success;
             self.ended = done || truncated;

@@ -3,6 +3,7 @@
 //! `fn name(arm)` below becomes the tests `name::kinematic` and `name::dynamic`.
 
 use robot::arm::{DOF, Q_MAX, Q_MIN};
+use robot::policy::PolicyKind;
 use robot::{ArmKind, Env, EnvConfig, Layout, RobotError, Stage, Task, obs, policy};
 
 /// `mod name { kinematic, dynamic }` tests calling `name(ArmKind::..)`.
@@ -40,7 +41,7 @@ for_both_arms!(
     horizon_truncates,
     staged_rewards_pay_the_highest_stage_a_step_ends_in,
     stage_counts_follow_the_scripted_lift_and_place_and_stop_when_the_episode_ends,
-    random_actions_in_reach_never_count_a_held_or_lifted_step,
+    reach_counts_no_held_or_lifted_step_even_in_success,
 );
 
 /// The default config of a task (in its shipped layout) with the given arm; success ends the
@@ -659,10 +660,11 @@ fn stage_counts_follow_the_scripted_lift_and_place_and_stop_when_the_episode_end
 
 /// The reach task has no carrying stages: random actions never count a held or lifted step,
 /// and its success steps are the steps that ended in success.
-fn random_actions_in_reach_never_count_a_held_or_lifted_step(arm: ArmKind) {
+fn reach_counts_no_held_or_lifted_step_even_in_success(arm: ArmKind) {
     let mut env = Env::new(EnvConfig { horizon: 100, end_on_success: false, ..config(arm, Task::Reach) }).unwrap();
-    for seed in 0..3 {
-        let mut pi = policy::random(seed);
+    let layout = env.config().layout.clone();
+    for (seed, kind) in [(0, PolicyKind::Random), (1, PolicyKind::Random), (2, PolicyKind::Scripted)] {
+        let mut pi = policy::make(kind, Task::Reach, &layout, seed);
         let mut o = env.reset(seed);
         let mut successes = 0;
         loop {
@@ -676,5 +678,6 @@ fn random_actions_in_reach_never_count_a_held_or_lifted_step(arm: ArmKind) {
         }
         let m = env.episode_metrics();
         assert_eq!((m.held_steps, m.lifted_steps, m.success_steps), (0, 0, successes), "{arm}: seed {seed}");
+        assert!(kind == PolicyKind::Random || successes > 0, "{arm}: the scripted reach succeeds");
     }
 }
