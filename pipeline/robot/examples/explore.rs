@@ -7,7 +7,7 @@
 //!
 //! `cargo run -p robot --example explore -- [layout.toml|name] [episodes] [horizon] [position|pose]`
 use rand::{RngExt, SeedableRng};
-use robot::{Env, EnvConfig, Layout, Task};
+use robot::{Env, EnvConfig, Layout, Stage, Task};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -21,18 +21,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let horizon: usize = arg(2, "200").parse()?;
     let pose = arg(3, "position") == "pose";
     let top = layout.obstacle_top();
-    // The environment's own stages say whether the cube is held above the obstacles: with no
-    // collision penalty, a step's reward is exactly the stage it ends in.
-    let cfg = EnvConfig {
-        task: Task::LiftPlace,
-        horizon,
-        layout: layout.clone(),
-        grasp_reward: 0.25,
-        lift_reward: 0.5,
-        collision_penalty: 0.0,
-        ..EnvConfig::default()
-    };
-    let lift_reward = cfg.lift_reward;
+    let cfg = EnvConfig { task: Task::LiftPlace, horizon, layout: layout.clone(), ..EnvConfig::default() };
     let mut env = Env::new(cfg)?;
     env.reset(0);
     let start = env.robot_pose().frames.tcp.translation.vector;
@@ -58,7 +47,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let tcp = env.robot_pose().frames.tcp.translation.vector;
             n |= (cube - tcp).norm() < 0.03;
             g |= step.grasped;
-            l |= step.grasped && step.reward == lift_reward;
+            l |= step.stage == Stage::Lifted;
             let goal = &layout.goal;
             o |= (cube.x - goal.center[0]).abs() < goal.half_extent[0]
                 && (cube.y - goal.center[1]).abs() < goal.half_extent[1];
