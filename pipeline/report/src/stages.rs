@@ -25,18 +25,16 @@ pub struct EpisodeStages {
     pub success_steps: u32,
 }
 
-/// Sums over a window of training episodes: how many episodes and steps, and how many of each
-/// reached each stage.
+/// Sums over a window of training episodes: how many episodes and steps, and, per stage (indexed
+/// by [`TaskStage::index`]), how many of them reached it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct StageTally {
     pub episodes: u64,
     pub steps: u64,
-    pub held_episodes: u64,
-    pub lifted_episodes: u64,
-    pub goal_episodes: u64,
-    pub held_steps: u64,
-    pub lifted_steps: u64,
-    pub goal_steps: u64,
+    /// Episodes with at least one step at or beyond the stage.
+    pub reached_episodes: [u64; 3],
+    /// Steps that ended at or beyond the stage.
+    pub steps_at: [u64; 3],
 }
 
 /// A stage of the chain, for reading a [`StageTally`].
@@ -49,6 +47,22 @@ pub enum TaskStage {
 
 impl TaskStage {
     pub const ALL: [TaskStage; 3] = [TaskStage::Held, TaskStage::Lifted, TaskStage::Goal];
+
+    /// The stage's place in the chain, and in a [`StageTally`]'s arrays.
+    pub fn index(self) -> usize {
+        self as usize
+    }
+}
+
+impl EpisodeStages {
+    /// The episode's steps that ended at or beyond `stage`.
+    fn steps_at(&self, stage: TaskStage) -> u32 {
+        match stage {
+            TaskStage::Held => self.held_steps,
+            TaskStage::Lifted => self.lifted_steps,
+            TaskStage::Goal => self.success_steps,
+        }
+    }
 }
 
 impl StageTally {
@@ -58,12 +72,11 @@ impl StageTally {
         for e in episodes {
             t.episodes += 1;
             t.steps += u64::from(e.length);
-            t.held_episodes += u64::from(e.held_steps > 0);
-            t.lifted_episodes += u64::from(e.lifted_steps > 0);
-            t.goal_episodes += u64::from(e.success_steps > 0);
-            t.held_steps += u64::from(e.held_steps);
-            t.lifted_steps += u64::from(e.lifted_steps);
-            t.goal_steps += u64::from(e.success_steps);
+            for stage in TaskStage::ALL {
+                let at = e.steps_at(stage);
+                t.reached_episodes[stage.index()] += u64::from(at > 0);
+                t.steps_at[stage.index()] += u64::from(at);
+            }
         }
         t
     }
@@ -71,23 +84,17 @@ impl StageTally {
     /// Share of the episodes with at least one step at or beyond `stage`; `None` without
     /// episodes.
     pub fn episode_share(&self, stage: TaskStage) -> Option<f64> {
-        let n = match stage {
-            TaskStage::Held => self.held_episodes,
-            TaskStage::Lifted => self.lifted_episodes,
-            TaskStage::Goal => self.goal_episodes,
-        };
-        (self.episodes > 0).then(|| n as f64 / self.episodes as f64)
+        share(self.reached_episodes[stage.index()], self.episodes)
     }
 
     /// Share of the steps that ended at or beyond `stage`; `None` without steps.
     pub fn step_share(&self, stage: TaskStage) -> Option<f64> {
-        let n = match stage {
-            TaskStage::Held => self.held_steps,
-            TaskStage::Lifted => self.lifted_steps,
-            TaskStage::Goal => self.goal_steps,
-        };
-        (self.steps > 0).then(|| n as f64 / self.steps as f64)
+        share(self.steps_at[stage.index()], self.steps)
     }
+}
+
+fn share(part: u64, whole: u64) -> Option<f64> {
+    (whole > 0).then(|| part as f64 / whole as f64)
 }
 
 /// One run's progress through the task, over all its training episodes and over the last
@@ -110,7 +117,7 @@ impl TaskProgress {
     /// Whether the run's task has stages to report: some training step held the cube (the
     /// reach task never does).
     pub fn has_stages(&self) -> bool {
-        self.whole.held_steps > 0
+        self.whole.steps_at[TaskStage::Held.index()] > 0
     }
 }
 
@@ -161,7 +168,7 @@ mod tests {
         eps[9] = ep(1000, 10, 0, 0);
         eps[10] = ep(1100, 10, 10, 0);
         let p = TaskProgress::new(&eps);
-        assert_eq!((p.last.episodes, p.last.held_episodes, p.last.lifted_episodes), (2, 2, 1));
+        assert_eq!((p.last.episodes, p.last.reached_episodes), (2, [2, 1, 0]));
         assert_eq!(p.whole.episodes, 11);
         assert_eq!(TaskProgress::new(&eps[..3]).last.episodes, 1);
     }
