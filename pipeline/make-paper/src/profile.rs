@@ -246,6 +246,24 @@ fn cross_field_rules(p: &Profile) -> Result<(), String> {
     steps_fit(&p.rollout)
 }
 
+/// Settings that run but would not measure what their names say, one message each (section,
+/// field, why, what to set); the commands that read a profile print them as warnings.
+pub fn warnings(p: &Profile) -> Vec<String> {
+    let env = &p.rollout.env;
+    // In f32, as the environment pays it: 0.1 x 100 is 10 there, and `lift`'s threshold is 10.
+    let reaching_pays = env.reach_reward * env.horizon as f32;
+    let mut found = Vec::new();
+    if env.task == robot::Task::LiftPlace && p.report.return_threshold < f64::from(reaching_pays) * (1.0 - 1e-6) {
+        found.push(format!(
+            "[report] return_threshold = {} is below what reaching alone pays in an episode \
+             ([rollout.env] reach_reward {} x horizon {} = {reaching_pays}): the learning-speed \
+             rows would time reaching the cube, not holding it; set it to at least {reaching_pays}",
+            p.report.return_threshold, env.reach_reward, env.horizon
+        ));
+    }
+    found
+}
+
 /// Steps of one run above which a profile is refused: the run's log grows with every step.
 const MAX_TOTAL_STEPS: usize = 100_000_000;
 /// Order of magnitude of a rollout log's bytes per step (steps, evaluations, the scene
@@ -343,6 +361,28 @@ mod tests {
             let (profile, _) = load(name, &[]).unwrap();
             assert_eq!(&profile.name, name);
         }
+    }
+
+    #[test]
+    fn built_in_profiles_warn_of_nothing() {
+        for (name, _) in BUILT_IN {
+            let (profile, _) = load(name, &[]).unwrap();
+            assert_eq!(warnings(&profile), Vec::<String>::new(), "{name}");
+        }
+    }
+
+    #[test]
+    fn a_return_threshold_that_reaching_alone_pays_is_warned_of() {
+        let staged = ["rollout.env.reach_reward=0.1", "rollout.env.grasp_reward=0.35"].map(String::from);
+        let (profile, _) = load("paper", &staged).unwrap();
+        let found = warnings(&profile);
+        assert!(
+            found.len() == 1 && found[0].contains("return_threshold") && found[0].contains("at least 50"),
+            "{found:?}"
+        );
+        let raise = "report.return_threshold=50".to_string();
+        let (raised, _) = load("paper", &[staged.as_slice(), &[raise]].concat()).unwrap();
+        assert!(warnings(&raised).is_empty());
     }
 
     #[test]

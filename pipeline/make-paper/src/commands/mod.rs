@@ -72,6 +72,7 @@ pub fn existing_store(global: &Global) -> Result<Store> {
 /// does not exist yet reads as empty, so `plan` works before the first run).
 pub fn session(global: &Global, selection: &Selection) -> Result<Session> {
     let (profile, profile_source) = profile::load(&selection.profile, &selection.set)?;
+    warn_about(&profile);
     expand(Store::at(&global.store), profile, profile_source, selection)
 }
 
@@ -84,7 +85,14 @@ pub fn writing_session(
 ) -> Result<Session> {
     let (profile, profile_source) = profile::load(&selection.profile, &selection.set)?;
     check(&profile, &profile_source)?;
+    warn_about(&profile);
     expand(open_store(global)?, profile, profile_source, selection)
+}
+
+fn warn_about(profile: &Profile) {
+    for warning in profile::warnings(profile) {
+        eprintln!("warning: {warning}");
+    }
 }
 
 impl Session {
