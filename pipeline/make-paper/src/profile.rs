@@ -253,7 +253,7 @@ pub fn warnings(p: &Profile) -> Vec<String> {
     // In f32, as the environment pays it: 0.1 x 100 is 10 there, and `lift`'s threshold is 10.
     let reaching_pays = env.reach_reward * env.horizon as f32;
     let mut found = Vec::new();
-    if env.task == robot::Task::LiftPlace && p.report.return_threshold < f64::from(reaching_pays) * (1.0 - 1e-6) {
+    if env.task == robot::Task::LiftPlace && p.report.return_threshold < f64::from(reaching_pays) {
         found.push(format!(
             "[report] return_threshold = {} is below what reaching alone pays in an episode \
              ([rollout.env] reach_reward {} x horizon {} = {reaching_pays}): the learning-speed \

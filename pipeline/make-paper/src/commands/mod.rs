@@ -71,8 +71,7 @@ pub fn existing_store(global: &Global) -> Result<Store> {
 /// A profile expanded against the store, read only: nothing is created on disk (a store that
 /// does not exist yet reads as empty, so `plan` works before the first run).
 pub fn session(global: &Global, selection: &Selection) -> Result<Session> {
-    let (profile, profile_source) = profile::load(&selection.profile, &selection.set)?;
-    warn_about(&profile);
+    let (profile, profile_source) = load_warning(selection)?;
     expand(Store::at(&global.store), profile, profile_source, selection)
 }
 
@@ -83,16 +82,18 @@ pub fn writing_session(
     selection: &Selection,
     check: impl FnOnce(&Profile, &ProfileSource) -> Result<()>,
 ) -> Result<Session> {
-    let (profile, profile_source) = profile::load(&selection.profile, &selection.set)?;
+    let (profile, profile_source) = load_warning(selection)?;
     check(&profile, &profile_source)?;
-    warn_about(&profile);
     expand(open_store(global)?, profile, profile_source, selection)
 }
 
-fn warn_about(profile: &Profile) {
-    for warning in profile::warnings(profile) {
+/// The selected profile, its [`profile::warnings`] printed on stderr.
+fn load_warning(selection: &Selection) -> Result<(Profile, ProfileSource)> {
+    let loaded = profile::load(&selection.profile, &selection.set)?;
+    for warning in profile::warnings(&loaded.0) {
         eprintln!("warning: {warning}");
     }
+    Ok(loaded)
 }
 
 impl Session {
