@@ -104,7 +104,7 @@ pub fn rows(p: &Profile, source: &DatasetSource, n_subjects: usize) -> Vec<repor
 fn sparse_reward(env: &robot::EnvConfig) -> String {
     let carry = if env.carry_reward > 0.0 {
         format!(
-            ", plus up to +{} more as it nears the goal (a dense carry stage: linear in the distance left)",
+            ", plus up to +{} more on any held step as the cube nears the goal (a dense carry stage: linear in the distance left)",
             env.carry_reward
         )
     } else {
@@ -126,7 +126,7 @@ fn sparse_reward(env: &robot::EnvConfig) -> String {
     let stages = if env.reach_reward > 0.0 || env.grasp_reward > 0.0 || env.lift_reward > 0.0 || env.carry_reward > 0.0
     {
         format!(
-            " (staged: {reach}+{} per step holding the cube{lift}, +{} holding it above the obstacles{carry}; a step earns its highest stage)",
+            " (staged: {reach}+{} per step holding the cube{lift}, +{} holding it above the obstacles or, at any height, above the goal{carry}; a step earns its highest stage)",
             env.grasp_reward, env.lift_reward
         )
     } else {

@@ -102,12 +102,18 @@ pub struct EnvConfig {
     /// Without it a learner that holds the cube must find the lift by chance, and random
     /// actions never lift it over the obstacles while keeping the grip.
     pub dense_lift: bool,
-    /// Lift-place only: a dense carry stage, after robosuite PickPlace's hover stage. A step
-    /// that ends with the cube held above the obstacles earns up to this much on top of
-    /// `lift_reward`, `carry_reward * max(0, 1 - d / D)`, with d the cube centre's horizontal
-    /// distance to the goal centre and D that of the cube's start centre: the one gradient
-    /// toward the goal (0: the stages stay sparse). robosuite's `1 - tanh(10 d)` is flat
-    /// beyond about 15 cm, shorter than the carry of the lift scenes.
+    /// Lift-place only: a dense carry stage, robosuite PickPlace's hover stage. A step that
+    /// ends with the cube held earns up to this much on top of its lift reward,
+    /// `carry_reward * max(0, 1 - d / D)`, with d the cube centre's horizontal distance to the
+    /// goal centre and D that of the cube's start centre: the one gradient toward the goal
+    /// (0: the stages stay sparse). robosuite's `1 - tanh(10 d)` is flat beyond about 15 cm,
+    /// shorter than the carry of the lift scenes.
+    ///
+    /// As in robosuite, a held cube above the goal region earns the full `lift_reward` under
+    /// the carry term at any height ("to encourage dropping"): lowering it into the goal then
+    /// never pays less than holding it up there. Without that rule the step below the lift
+    /// height would fall back to the dense lift's share, a drop of about a quarter of the
+    /// success reward on the way down that a learner holding the cube high is taught to avoid.
     pub carry_reward: f32,
     /// Success ends the episode. When false (the default, robosuite's Lift), the episode runs
     /// to the horizon and every step that ends in the success state earns `success_reward`;
@@ -296,8 +302,8 @@ impl Stage {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Step {
     pub obs: Vec<f32>,
-    /// Environment reward: the stage reached (`success_reward` on success; `lift_reward` plus
-    /// the carry term, `grasp_reward`) plus `collision_penalty` per collision onset.
+    /// Environment reward: the stage reached (`success_reward` on success; held, the lift
+    /// reward plus the carry term) plus `collision_penalty` per collision onset.
     pub reward: f32,
     /// The episode ended in success.
     pub done: bool,
@@ -585,21 +591,29 @@ impl Env {
                 let d = (self.scene.cube_pose().translation.vector - self.tcp_position()).norm();
                 cfg.reach_reward * (1.0 - (10.0 * d).tanh()) as f32
             }
-            Stage::Held if !cfg.dense_lift => cfg.grasp_reward,
-            Stage::Held => {
-                let span = self.lift_height() - layout.table.top_z;
-                let risen = if span > 0.0 {
-                    ((self.cube_underside() - layout.table.top_z) / span).clamp(0.0, 1.0)
-                } else {
-                    1.0
-                };
-                cfg.grasp_reward + (lift - cfg.grasp_reward) * risen as f32
-            }
-            Stage::Lifted => {
+            Stage::Held | Stage::Lifted => {
                 let cube = self.scene.cube_pose().translation.vector;
-                lift + cfg.carry_reward * layout.carry_progress([cube.x, cube.y]) as f32
+                let xy = [cube.x, cube.y];
+                let lifted = if layout.over_goal(xy) { lift } else { self.lift_share(stage, lift) };
+                lifted + cfg.carry_reward * layout.carry_progress(xy) as f32
             }
         }
+    }
+
+    /// robosuite's `r_lift` of a held stage: `grasp_reward` below the lift height (or the dense
+    /// lift's share of the way to `lift`), `lift` above it.
+    fn lift_share(&self, stage: Stage, lift: f32) -> f32 {
+        let cfg = &self.cfg;
+        if stage == Stage::Lifted {
+            return lift;
+        }
+        if !cfg.dense_lift {
+            return cfg.grasp_reward;
+        }
+        let table = cfg.layout.table.top_z;
+        let span = self.lift_height() - table;
+        let risen = if span > 0.0 { ((self.cube_underside() - table) / span).clamp(0.0, 1.0) } else { 1.0 };
+        cfg.grasp_reward + (lift - cfg.grasp_reward) * risen as f32
     }
 
     /// OSC_POSE-like: the action's pose delta applied to the grip site, then damped least

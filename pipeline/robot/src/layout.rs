@@ -139,11 +139,13 @@ impl Layout {
 
     /// Whether a cube centre lies in the goal region.
     pub fn in_goal(&self, p: [f64; 3]) -> bool {
+        self.over_goal([p[0], p[1]]) && p[2] >= self.table.top_z && p[2] <= self.table.top_z + self.goal.height
+    }
+
+    /// Whether a horizontal position lies within the goal region's footprint, at any height.
+    pub fn over_goal(&self, p: [f64; 2]) -> bool {
         let g = &self.goal;
-        (p[0] - g.center[0]).abs() <= g.half_extent[0]
-            && (p[1] - g.center[1]).abs() <= g.half_extent[1]
-            && p[2] >= self.table.top_z
-            && p[2] <= self.table.top_z + g.height
+        (p[0] - g.center[0]).abs() <= g.half_extent[0] && (p[1] - g.center[1]).abs() <= g.half_extent[1]
     }
 
     /// How far a cube centre at horizontal position `p` has come from the cube's start centre

@@ -40,6 +40,7 @@ for_both_arms!(
     same_seed_and_actions_give_bit_identical_trajectories,
     horizon_truncates,
     staged_rewards_pay_the_highest_stage_a_step_ends_in,
+    lowering_the_held_cube_into_the_goal_never_pays_less,
     stage_counts_follow_the_scripted_lift_and_place_and_stop_when_the_episode_ends,
     reach_counts_no_held_or_lifted_step_even_in_success,
 );
@@ -429,11 +430,11 @@ fn horizon_truncates(arm: ArmKind) {
 
 /// The scripted policy in the short lift scene, with staged rewards: each step's reward is
 /// the stage it ends in (0 before the grasp, `grasp_reward` held, `lift_reward` held above the
-/// obstacles plus the carry term that grows toward the goal, `success_reward` in the goal),
-/// and all stages occur. With a dense lift, a held step below the lift height earns the share
-/// of the way from `grasp_reward` to `lift_reward` that the cube has risen; with a dense
-/// reach, a step not holding the cube earns `reach_reward (1 - tanh(10 d))`; without stages,
-/// only success pays.
+/// obstacles or over the goal, `success_reward` in the goal), a held step plus the carry term
+/// that grows toward the goal, and all stages occur. With a dense lift, a held step below the
+/// lift height and off the goal earns the share of the way from `grasp_reward` to
+/// `lift_reward` that the cube has risen; with a dense reach, a step not holding the cube
+/// earns `reach_reward (1 - tanh(10 d))`; without stages, only success pays.
 fn staged_rewards_pay_the_highest_stage_a_step_ends_in(arm: ArmKind) {
     let layout = Layout::built_in("lift-short").unwrap();
     let top = layout.obstacle_top();
@@ -460,21 +461,23 @@ fn staged_rewards_pay_the_highest_stage_a_step_ends_in(arm: ArmKind) {
             o = s.obs;
             let underside = env.cube_pose().translation.vector.z - layout.cube.half_size;
             let lifted = underside > top + 0.5 * cfg.path_clearance;
+            let cube = env.cube_pose().translation.vector;
+            let (g, c) = (layout.goal.center, layout.cube.start_center);
+            let d = (cube.x - g[0]).hypot(cube.y - g[1]);
+            let carry = cfg.carry_reward * (1.0 - d / (c[0] - g[0]).hypot(c[1] - g[1])).max(0.0) as f32;
+            let over_goal = (cube.x - g[0]).abs() <= layout.goal.half_extent[0]
+                && (cube.y - g[1]).abs() <= layout.goal.half_extent[1];
             let stage = if s.success {
                 cfg.success_reward
-            } else if s.grasped && lifted {
-                let cube = env.cube_pose().translation.vector;
-                let (g, c) = (layout.goal.center, layout.cube.start_center);
-                let d = (cube.x - g[0]).hypot(cube.y - g[1]);
+            } else if s.grasped && (lifted || over_goal) {
                 carried.push(d);
-                let progress = (1.0 - d / (c[0] - g[0]).hypot(c[1] - g[1])).max(0.0);
-                cfg.lift_reward + cfg.carry_reward * progress as f32
+                cfg.lift_reward + carry
             } else if s.grasped && cfg.dense_lift {
                 let risen = (underside - layout.table.top_z) / (top + 0.5 * cfg.path_clearance - layout.table.top_z);
                 partly_lifted += usize::from(risen > 0.1 && risen < 0.9);
-                cfg.grasp_reward + (cfg.lift_reward - cfg.grasp_reward) * risen.clamp(0.0, 1.0) as f32
+                cfg.grasp_reward + (cfg.lift_reward - cfg.grasp_reward) * risen.clamp(0.0, 1.0) as f32 + carry
             } else if s.grasped {
-                cfg.grasp_reward
+                cfg.grasp_reward + carry
             } else if cfg.reach_reward > 0.0 {
                 let d = (env.cube_pose().translation.vector - env.robot_pose().frames.tcp.translation.vector).norm();
                 reached += usize::from(d < 0.05);
@@ -506,6 +509,45 @@ fn staged_rewards_pay_the_highest_stage_a_step_ends_in(arm: ArmKind) {
             "{arm}: stages seen {seen:?}"
         );
     }
+}
+
+/// The scripted policy in the short lift scene with the `lift` profile's staged reward: every
+/// step that ends with the held cube above the goal region earns at least `lift_reward`, the
+/// steps lowering it below the lift height included (there is at least one), so the descent
+/// into the goal costs no more than drifting off the goal centre costs in the carry term.
+fn lowering_the_held_cube_into_the_goal_never_pays_less(arm: ArmKind) {
+    let layout = Layout::built_in("lift-short").unwrap();
+    let cfg = EnvConfig {
+        reach_reward: 0.1,
+        grasp_reward: 0.35,
+        lift_reward: 0.5,
+        dense_lift: true,
+        carry_reward: 0.2,
+        layout: layout.clone(),
+        ..config(arm, Task::LiftPlace)
+    };
+    let mut env = Env::new(cfg).unwrap();
+    let mut o = env.reset(5);
+    let mut pi = policy::scripted(Task::LiftPlace, &layout);
+    let (mut descent, mut lowered) = (Vec::new(), 0);
+    loop {
+        let s = env.step(&pi(&o));
+        o = s.obs;
+        let cube = env.cube_pose().translation.vector;
+        let g = &layout.goal;
+        let over_goal =
+            (cube.x - g.center[0]).abs() <= g.half_extent[0] && (cube.y - g.center[1]).abs() <= g.half_extent[1];
+        if s.grasped && over_goal && !s.success {
+            descent.push(s.reward);
+            lowered += usize::from(s.stage == Stage::Held);
+        }
+        if s.success || s.done || s.truncated {
+            break;
+        }
+    }
+    assert!(env.episode_metrics().success, "{arm}: the scripted policy solves lift-short");
+    assert!(lowered > 0, "{arm}: some step lowers the held cube over the goal below the lift height");
+    assert!(descent.iter().all(|&r| r >= 0.5), "{arm}: rewards over the goal {descent:?}");
 }
 
 #[test]
