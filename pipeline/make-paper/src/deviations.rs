@@ -104,7 +104,7 @@ pub fn rows(p: &Profile, source: &DatasetSource, n_subjects: usize) -> Vec<repor
 fn sparse_reward(env: &robot::EnvConfig) -> String {
     let carry = if env.carry_reward > 0.0 {
         format!(
-            ", plus up to +{} more on any held step as the cube nears the goal (a dense carry stage: linear in the distance left)",
+            ", plus up to +{} more as it nears the goal (a dense carry stage: linear in the distance left)",
             env.carry_reward
         )
     } else {

@@ -102,18 +102,20 @@ pub struct EnvConfig {
     /// Without it a learner that holds the cube must find the lift by chance, and random
     /// actions never lift it over the obstacles while keeping the grip.
     pub dense_lift: bool,
-    /// Lift-place only: a dense carry stage, robosuite PickPlace's hover stage. A step that
-    /// ends with the cube held earns up to this much on top of its lift reward,
-    /// `carry_reward * max(0, 1 - d / D)`, with d the cube centre's horizontal distance to the
-    /// goal centre and D that of the cube's start centre: the one gradient toward the goal
-    /// (0: the stages stay sparse). robosuite's `1 - tanh(10 d)` is flat beyond about 15 cm,
-    /// shorter than the carry of the lift scenes.
+    /// Lift-place only: a dense carry stage, after robosuite PickPlace's hover stage. A step
+    /// that ends with the cube held above the obstacles, or held at any height above the goal
+    /// region, earns up to this much on top of `lift_reward`, `carry_reward * max(0, 1 - d / D)`,
+    /// with d the cube centre's horizontal distance to the goal centre and D that of the cube's
+    /// start centre: the one gradient toward the goal (0: the stages stay sparse).
+    /// robosuite's `1 - tanh(10 d)` is flat beyond about 15 cm, shorter than the carry of the
+    /// lift scenes.
     ///
-    /// As in robosuite, a held cube above the goal region earns the full `lift_reward` under
-    /// the carry term at any height ("to encourage dropping"): lowering it into the goal then
-    /// never pays less than holding it up there. Without that rule the step below the lift
-    /// height would fall back to the dense lift's share, a drop of about a quarter of the
-    /// success reward on the way down that a learner holding the cube high is taught to avoid.
+    /// Above the goal the height does not matter, as in robosuite ("to encourage dropping"):
+    /// lowering the cube into the goal never pays less than holding it up there, where a step
+    /// below the lift height would otherwise fall back to the dense lift's share, about a
+    /// quarter of the success reward less. Elsewhere the carry term needs the lift: robosuite
+    /// pays it at any height, but its bins have no wall between them, and here a cube held low
+    /// would be paid for being pushed against the wall.
     pub carry_reward: f32,
     /// Success ends the episode. When false (the default, robosuite's Lift), the episode runs
     /// to the horizon and every step that ends in the success state earns `success_reward`;
@@ -594,19 +596,19 @@ impl Env {
             Stage::Held | Stage::Lifted => {
                 let cube = self.scene.cube_pose().translation.vector;
                 let xy = [cube.x, cube.y];
-                let lifted = if layout.over_goal(xy) { lift } else { self.lift_share(stage, lift) };
-                lifted + cfg.carry_reward * layout.carry_progress(xy) as f32
+                if stage == Stage::Lifted || layout.over_goal(xy) {
+                    lift + cfg.carry_reward * layout.carry_progress(xy) as f32
+                } else {
+                    self.held_low_reward(lift)
+                }
             }
         }
     }
 
-    /// robosuite's `r_lift` of a held stage: `grasp_reward` below the lift height (or the dense
-    /// lift's share of the way to `lift`), `lift` above it.
-    fn lift_share(&self, stage: Stage, lift: f32) -> f32 {
+    /// What a held step below the lift height and off the goal earns: `grasp_reward`, or with
+    /// the dense lift the share of the way to `lift` that the cube has risen.
+    fn held_low_reward(&self, lift: f32) -> f32 {
         let cfg = &self.cfg;
-        if stage == Stage::Lifted {
-            return lift;
-        }
         if !cfg.dense_lift {
             return cfg.grasp_reward;
         }

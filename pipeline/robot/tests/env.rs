@@ -430,11 +430,11 @@ fn horizon_truncates(arm: ArmKind) {
 
 /// The scripted policy in the short lift scene, with staged rewards: each step's reward is
 /// the stage it ends in (0 before the grasp, `grasp_reward` held, `lift_reward` held above the
-/// obstacles or over the goal, `success_reward` in the goal), a held step plus the carry term
-/// that grows toward the goal, and all stages occur. With a dense lift, a held step below the
-/// lift height and off the goal earns the share of the way from `grasp_reward` to
-/// `lift_reward` that the cube has risen; with a dense reach, a step not holding the cube
-/// earns `reach_reward (1 - tanh(10 d))`; without stages, only success pays.
+/// obstacles or over the goal plus the carry term that grows toward the goal, `success_reward`
+/// in the goal), and all stages occur. With a dense lift, a held step below the lift height
+/// and off the goal earns the share of the way from `grasp_reward` to `lift_reward` that the
+/// cube has risen; with a dense reach, a step not holding the cube earns
+/// `reach_reward (1 - tanh(10 d))`; without stages, only success pays.
 fn staged_rewards_pay_the_highest_stage_a_step_ends_in(arm: ArmKind) {
     let layout = Layout::built_in("lift-short").unwrap();
     let top = layout.obstacle_top();
@@ -475,9 +475,9 @@ fn staged_rewards_pay_the_highest_stage_a_step_ends_in(arm: ArmKind) {
             } else if s.grasped && cfg.dense_lift {
                 let risen = (underside - layout.table.top_z) / (top + 0.5 * cfg.path_clearance - layout.table.top_z);
                 partly_lifted += usize::from(risen > 0.1 && risen < 0.9);
-                cfg.grasp_reward + (cfg.lift_reward - cfg.grasp_reward) * risen.clamp(0.0, 1.0) as f32 + carry
+                cfg.grasp_reward + (cfg.lift_reward - cfg.grasp_reward) * risen.clamp(0.0, 1.0) as f32
             } else if s.grasped {
-                cfg.grasp_reward + carry
+                cfg.grasp_reward
             } else if cfg.reach_reward > 0.0 {
                 let d = (env.cube_pose().translation.vector - env.robot_pose().frames.tcp.translation.vector).norm();
                 reached += usize::from(d < 0.05);
