@@ -465,8 +465,7 @@ fn staged_rewards_pay_the_highest_stage_a_step_ends_in(arm: ArmKind) {
             let (g, c) = (layout.goal.center, layout.cube.start_center);
             let d = (cube.x - g[0]).hypot(cube.y - g[1]);
             let carry = cfg.carry_reward * (1.0 - d / (c[0] - g[0]).hypot(c[1] - g[1])).max(0.0) as f32;
-            let over_goal = (cube.x - g[0]).abs() <= layout.goal.half_extent[0]
-                && (cube.y - g[1]).abs() <= layout.goal.half_extent[1];
+            let over_goal = layout.over_goal([cube.x, cube.y]);
             let stage = if s.success {
                 cfg.success_reward
             } else if s.grasped && (lifted || over_goal) {
@@ -534,9 +533,7 @@ fn lowering_the_held_cube_into_the_goal_never_pays_less(arm: ArmKind) {
         let s = env.step(&pi(&o));
         o = s.obs;
         let cube = env.cube_pose().translation.vector;
-        let g = &layout.goal;
-        let over_goal =
-            (cube.x - g.center[0]).abs() <= g.half_extent[0] && (cube.y - g.center[1]).abs() <= g.half_extent[1];
+        let over_goal = layout.over_goal([cube.x, cube.y]);
         if s.grasped && over_goal && !s.success {
             descent.push(s.reward);
             lowered += usize::from(s.stage == Stage::Held);
