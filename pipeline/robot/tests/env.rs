@@ -459,9 +459,9 @@ fn staged_rewards_pay_the_highest_stage_a_step_ends_in(arm: ArmKind) {
         loop {
             let s = env.step(&pi(&o));
             o = s.obs;
-            let underside = env.cube_pose().translation.vector.z - layout.cube.half_size;
-            let lifted = underside > top + 0.5 * cfg.path_clearance;
             let cube = env.cube_pose().translation.vector;
+            let underside = cube.z - layout.cube.half_size;
+            let lifted = underside > top + 0.5 * cfg.path_clearance;
             let (g, c) = (layout.goal.center, layout.cube.start_center);
             let d = (cube.x - g[0]).hypot(cube.y - g[1]);
             let carry = cfg.carry_reward * (1.0 - d / (c[0] - g[0]).hypot(c[1] - g[1])).max(0.0) as f32;
@@ -525,6 +525,7 @@ fn lowering_the_held_cube_into_the_goal_never_pays_less(arm: ArmKind) {
         layout: layout.clone(),
         ..config(arm, Task::LiftPlace)
     };
+    let lift_reward = cfg.lift_reward;
     let mut env = Env::new(cfg).unwrap();
     let mut o = env.reset(5);
     let mut pi = policy::scripted(Task::LiftPlace, &layout);
@@ -544,7 +545,7 @@ fn lowering_the_held_cube_into_the_goal_never_pays_less(arm: ArmKind) {
     }
     assert!(env.episode_metrics().success, "{arm}: the scripted policy solves lift-short");
     assert!(lowered > 0, "{arm}: some step lowers the held cube over the goal below the lift height");
-    assert!(descent.iter().all(|&r| r >= 0.5), "{arm}: rewards over the goal {descent:?}");
+    assert!(descent.iter().all(|&r| r >= lift_reward), "{arm}: rewards over the goal {descent:?}");
 }
 
 #[test]
