@@ -265,20 +265,22 @@ impl Store {
     }
 
     /// Keeps the log and the error of a failed attempt, and drops its partial outputs first,
-    /// so that on a full disk the space they took is free for the error to be written.
+    /// so that on a full disk the space they took is free for the error to be written. The
+    /// record is written in the staging directory and renamed into `failed/`, so a disk that
+    /// fills while it is written leaves no record rather than an empty `error.txt`.
     pub fn record_failure(&self, staging: Staging, key: &Digest, error: &str) -> Result<PathBuf> {
         let _ = fs::remove_dir_all(staging.out_dir());
         let dir = self.failed_dir(key);
-        let _ = fs::remove_dir_all(&dir);
-        let kept = fs::create_dir_all(&dir).at(&dir).and_then(|()| {
-            let log = dir.join(LOG);
-            if staging.log_path().exists() {
-                fs::rename(staging.log_path(), &log).at(&log)?;
-            }
-            fs::write(dir.join("error.txt"), error).at(dir.join("error.txt"))?;
-            Ok(log)
+        let error_path = staging.dir.join("error.txt");
+        let kept = fs::write(&error_path, error).at(&error_path).and_then(|()| {
+            let _ = fs::remove_dir_all(&dir);
+            fs::create_dir_all(self.root.join("failed")).at(self.root.join("failed"))?;
+            fs::rename(&staging.dir, &dir).at(&dir)?;
+            Ok(dir.join(LOG))
         });
-        let _ = fs::remove_dir_all(&staging.dir);
+        if kept.is_err() {
+            let _ = fs::remove_dir_all(&staging.dir);
+        }
         kept
     }
 
