@@ -271,9 +271,9 @@ impl Store {
     pub fn record_failure(&self, staging: Staging, key: &Digest, error: &str) -> Result<PathBuf> {
         let _ = fs::remove_dir_all(staging.out_dir());
         let dir = self.failed_dir(key);
+        let _ = fs::remove_dir_all(&dir);
         let error_path = staging.dir.join("error.txt");
         let kept = fs::write(&error_path, error).at(&error_path).and_then(|()| {
-            let _ = fs::remove_dir_all(&dir);
             fs::create_dir_all(self.root.join("failed")).at(self.root.join("failed"))?;
             fs::rename(&staging.dir, &dir).at(&dir)?;
             Ok(dir.join(LOG))
